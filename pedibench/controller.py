@@ -1,0 +1,103 @@
+"""The controller protocol and the registry that finds controllers.
+
+A controller never sees the simulator: it gets a ``RobotState`` and a target
+(3,) m in the frame it declares, and returns a ``JointCommand``.
+
+Controllers register through the ``pedibench.controllers`` entry-point group;
+the value is a factory ``f(robot: RobotModel, arg: str | None) -> Controller``.
+A name ``prefix:arg`` (e.g. ``onnx:policy.onnx``) calls factory ``prefix``
+with ``arg``. Entry points whose import fails (a missing optional extra) are
+listed as unavailable with the reason, not as errors.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from pedibench.errors import PedibenchError, UnknownNameError
+from pedibench.frames import Frame
+from pedibench.robot_model import RobotModel
+from pedibench.state import JointCommand, RobotState
+
+ENTRY_POINT_GROUP = "pedibench.controllers"
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the episode runner drives.
+
+    ``control_dt_s`` is the period between ``compute`` calls; None means every
+    physics step (torque controllers such as the whole-body QP).
+    """
+
+    name: str
+    target_frame: Frame
+    control_dt_s: float | None
+
+    def reset(self, robot: RobotModel, state: RobotState) -> None: ...
+
+    def compute(self, state: RobotState, target: np.ndarray) -> JointCommand: ...
+
+
+@runtime_checkable
+class ReachabilityOracle(Protocol):
+    """Optional: a controller that can say, without simulating, what it reaches."""
+
+    def reachable_in_base(self, targets_base: np.ndarray) -> np.ndarray:
+        """(N,) bool for targets (N, 3) m in the nominal base frame."""
+        ...
+
+
+ControllerFactory = Callable[[RobotModel, "str | None"], Controller]
+
+
+@dataclass(frozen=True)
+class RegistryEntry:
+    name: str
+    source: str  # "builtin" or the entry point's value
+    factory: ControllerFactory | None
+    error: str | None  # why it could not be loaded
+
+
+def _builtin() -> dict[str, ControllerFactory]:
+    from pedibench.stand import make_stand
+
+    return {"stand": make_stand}
+
+
+def registry() -> dict[str, RegistryEntry]:
+    """All controllers: built-ins plus entry points, loadable or not."""
+    out = {n: RegistryEntry(n, "builtin", f, None) for n, f in _builtin().items()}
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in out:
+            continue
+        try:
+            factory = ep.load()
+            out[ep.name] = RegistryEntry(ep.name, ep.value, factory, None)
+        except Exception as exc:  # noqa: BLE001 - missing extras must not break the registry
+            out[ep.name] = RegistryEntry(ep.name, ep.value, None, f"{type(exc).__name__}: {exc}")
+    return out
+
+
+def available_controllers() -> list[str]:
+    return sorted(n for n, e in registry().items() if e.factory is not None)
+
+
+def make_controller(name: str, robot: RobotModel) -> Controller:
+    """Build a registered controller; ``prefix:arg`` passes ``arg`` to the factory."""
+    prefix, _, arg = name.partition(":")
+    entries = registry()
+    entry = entries.get(prefix)
+    if entry is None:
+        raise UnknownNameError("controller", name, available_controllers())
+    if entry.factory is None:
+        raise PedibenchError(f"controller {prefix!r} is registered but cannot load: {entry.error}")
+    ctrl = entry.factory(robot, arg or None)
+    if not isinstance(ctrl, Controller):
+        raise PedibenchError(f"controller {name!r} does not implement the Controller protocol")
+    return ctrl

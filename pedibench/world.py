@@ -1,0 +1,331 @@
+"""The simulated world: MuJoCo ground, friction, payload, disturbances, read-outs.
+
+The simulator never knows which controller drives it. It takes a
+``JointCommand`` and advances a whole number of physics steps; the joint PD
+runs inside ``mj_step`` (see ``RobotModel._add_actuators``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from pedibench.errors import PedibenchError, TimingError
+from pedibench.robot_model import GROUND_CONAFFINITY, GROUND_CONTYPE, RobotModel, load_robot
+from pedibench.state import JointCommand, RobotState
+
+
+def steps_per_period(physics_dt_s: float, period_s: float) -> int:
+    """Number of physics steps in one period; raises ``TimingError`` if not whole."""
+    if physics_dt_s <= 0 or period_s <= 0:
+        raise TimingError(physics_dt_s, period_s)
+    ratio = period_s / physics_dt_s
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-6 * max(1.0, ratio):
+        raise TimingError(physics_dt_s, period_s)
+    return n
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """Flat plane, or the paper's rough height field (uniform heights on a grid)."""
+
+    kind: str = "flat"  # "flat" | "rough"
+    amplitude_m: float = 0.08
+    grid_m: float = 0.2
+    size_m: float = 8.0  # side of the square patch centred on the origin
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.kind not in ("flat", "rough"):
+            raise PedibenchError(f"terrain kind {self.kind!r}; valid: flat, rough")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    robot: str = "anymal_c"
+    physics_dt_s: float = 0.0025  # 400 Hz PD, as in the paper
+    terrain: TerrainConfig = field(default_factory=TerrainConfig)
+    friction: float = 1.0  # ground sliding friction coefficient
+    payload_kg: float = 0.0  # point mass rigidly attached at the swing foot
+
+
+@dataclass(frozen=True)
+class ForceDisturbance:
+    """An external force on the base (``link="base"``) or at a foot (``link=leg``).
+
+    ``force_n`` (3,) is in the world frame, applied at the base origin or the
+    foot point from ``start_s`` for ``duration_s`` with a time ``profile``:
+    ``constant``, ``ramp`` (linear from 0) or ``half_sine``.
+    """
+
+    link: str
+    force_n: tuple[float, float, float]
+    start_s: float = 0.0
+    duration_s: float = math.inf
+    profile: str = "constant"
+
+    def __post_init__(self):
+        if self.profile not in ("constant", "ramp", "half_sine"):
+            raise PedibenchError(f"force profile {self.profile!r}; valid: constant, ramp, half_sine")
+
+    def scale(self, t_s: float) -> float:
+        tau = t_s - self.start_s
+        if tau < 0 or tau > self.duration_s:
+            return 0.0
+        if self.profile == "constant":
+            return 1.0
+        if self.profile == "ramp":
+            return min(1.0, tau / self.duration_s) if math.isfinite(self.duration_s) else 1.0
+        return math.sin(math.pi * tau / self.duration_s)
+
+
+@dataclass(frozen=True)
+class TwistPushes:
+    """The paper's pushes: every ``interval_s`` the base twist is set to a random
+    vector, each component uniform in ±``max_lin_m_s`` / ±``max_ang_rad_s`` (world)."""
+
+    interval_s: float = 3.0
+    max_lin_m_s: float = 0.6
+    max_ang_rad_s: float = 0.6
+    seed: int = 0
+
+
+class Simulator:
+    """One MuJoCo world with one robot in it."""
+
+    def __init__(self, cfg: WorldConfig, disturbances: tuple = ()):
+        self.cfg = cfg
+        self.robot: RobotModel = load_robot(cfg.robot)
+        self.model = build_world_model(self.robot, cfg)
+        self.data = mujoco.MjData(self.model)
+        self.disturbances = tuple(disturbances)
+        self._index()
+        self._pd_on = True
+        self._next_push_s = math.inf
+        self._push_rng = np.random.default_rng(0)
+        self.reset()
+
+    # ------------------------------------------------------------------ set-up
+    def _index(self) -> None:
+        m, spec = self.model, self.robot.spec
+        jn = self.robot.joint_names
+        if [m.joint(i + 1).name for i in range(len(jn))] != list(jn):
+            raise PedibenchError("MuJoCo joint order does not match the robot spec")
+        self.base_body = m.body("base").id
+        self.foot_sites = np.array([m.site(f).id for f in spec.foot_frames])
+        self.foot_bodies = self.model.site_bodyid[self.foot_sites]
+        self.pd_ids = np.array([m.actuator(f"pd_{n}").id for n in jn])
+        self.ff_ids = np.array([m.actuator(f"ff_{n}").id for n in jn])
+        self.kp = m.actuator_gainprm[self.pd_ids, 0].copy()
+        self.kd = -m.actuator_biasprm[self.pd_ids, 2].copy()
+        self.joint_dof = np.array([m.joint(n).dofadr[0] for n in jn])
+        # geom category: -1 not robot, 0..3 foot sphere of that leg, 10 base, 11 other leg link
+        cat = np.full(m.ngeom, -1)
+        foot_geom_names = {}
+        for i, fg in enumerate(self.robot.foot_geoms):
+            for gi in range(m.ngeom):
+                if m.geom_bodyid[gi] == self.foot_bodies[i] and m.geom_type[gi] == mujoco.mjtGeom.mjGEOM_SPHERE:
+                    foot_geom_names[gi] = i
+        for gi in range(m.ngeom):
+            b = m.geom_bodyid[gi]
+            if b == 0:
+                continue
+            if gi in foot_geom_names:
+                cat[gi] = foot_geom_names[gi]
+            elif b == self.base_body:
+                cat[gi] = 10
+            else:
+                cat[gi] = 11
+        self.geom_category = cat
+
+    def reset(self, joint_pos_rad: np.ndarray | None = None, seed: int = 0) -> RobotState:
+        """Nominal stance at the origin, standing on the ground (terrain-aware)."""
+        d, r = self.data, self.robot
+        mujoco.mj_resetData(self.model, d)
+        q = r.nominal_joint_pos_rad if joint_pos_rad is None else np.asarray(joint_pos_rad, float)
+        d.qpos[7:] = q
+        d.qpos[3:7] = (1, 0, 0, 0)
+        feet_xy = r.foot_positions(r.pin_q([0, 0, 0], [1, 0, 0, 0], q))[:, :2]
+        ground = max(self.ground_height(x, y) for x, y in feet_xy)
+        d.qpos[:3] = (0.0, 0.0, r._standing_base_height(q) + ground + 0.002)
+        d.ctrl[self.pd_ids] = q
+        d.ctrl[self.ff_ids] = 0.0
+        self._set_pd(True)
+        self._push_rng = np.random.default_rng(seed)
+        pushes = [x for x in self.disturbances if isinstance(x, TwistPushes)]
+        self._next_push_s = pushes[0].interval_s if pushes else math.inf
+        mujoco.mj_forward(self.model, d)
+        return self.state()
+
+    def ground_height(self, x: float, y: float) -> float:
+        """Terrain height (m) under a world point, bilinear like MuJoCo's height field."""
+        t = self.cfg.terrain
+        if t.kind == "flat":
+            return 0.0
+        h = terrain_heights(t)
+        n = h.shape[0]
+        u = np.clip((x + t.size_m / 2) / t.grid_m, 0, n - 1.000001)
+        v = np.clip((y + t.size_m / 2) / t.grid_m, 0, n - 1.000001)
+        i, j = int(v), int(u)  # rows run along y
+        a, b = v - i, u - j
+        return float(
+            (1 - a) * (1 - b) * h[i, j] + (1 - a) * b * h[i, j + 1] + a * (1 - b) * h[i + 1, j] + a * b * h[i + 1, j + 1]
+        )
+
+    # ---------------------------------------------------------------- stepping
+    def _set_pd(self, on: bool) -> None:
+        if on == self._pd_on:
+            return
+        m = self.model
+        m.actuator_gainprm[self.pd_ids, 0] = self.kp if on else 0.0
+        m.actuator_biasprm[self.pd_ids, 1] = -self.kp if on else 0.0
+        m.actuator_biasprm[self.pd_ids, 2] = -self.kd if on else 0.0
+        self._pd_on = on
+
+    def apply(self, cmd: JointCommand) -> None:
+        """Hold ``cmd`` until the next call."""
+        d = self.data
+        ff = np.zeros(len(self.pd_ids)) if cmd.torque_ff_nm is None else np.asarray(cmd.torque_ff_nm, float)
+        if cmd.joint_pos_target_rad is None:
+            self._set_pd(False)
+        else:
+            self._set_pd(True)
+            d.ctrl[self.pd_ids] = cmd.joint_pos_target_rad
+            if cmd.joint_vel_target_rad_s is not None:
+                ff = ff + self.kd * np.asarray(cmd.joint_vel_target_rad_s, float)
+        d.ctrl[self.ff_ids] = ff
+
+    def step(self, n_steps: int = 1) -> None:
+        """Advance ``n_steps`` physics steps; disturbances update once per call."""
+        self._apply_disturbances(self.data.time)
+        mujoco.mj_step(self.model, self.data, nstep=n_steps)
+
+    def _apply_disturbances(self, t: float) -> None:
+        d = self.data
+        if not self.disturbances:
+            return
+        d.xfrc_applied[:] = 0.0
+        for dist in self.disturbances:
+            if isinstance(dist, ForceDisturbance):
+                s = dist.scale(t)
+                if s == 0.0:
+                    continue
+                f = s * np.asarray(dist.force_n, float)
+                if dist.link == "base":
+                    body, point = self.base_body, d.xpos[self.base_body]
+                else:
+                    leg = self.robot.spec.legs.index(dist.link)
+                    body, point = self.foot_bodies[leg], d.site_xpos[self.foot_sites[leg]]
+                # xfrc_applied acts at the body CoM: add the moment of the offset.
+                d.xfrc_applied[body, :3] += f
+                d.xfrc_applied[body, 3:] += np.cross(point - d.xipos[body], f)
+            elif isinstance(dist, TwistPushes) and t + 1e-9 >= self._next_push_s:
+                rng = self._push_rng
+                d.qvel[:3] = rng.uniform(-dist.max_lin_m_s, dist.max_lin_m_s, 3)
+                R = d.xmat[self.base_body].reshape(3, 3)  # free-joint angular velocity is in the base frame
+                d.qvel[3:6] = R.T @ rng.uniform(-dist.max_ang_rad_s, dist.max_ang_rad_s, 3)
+                self._next_push_s += dist.interval_s
+
+    # ---------------------------------------------------------------- read-out
+    def state(self) -> RobotState:
+        d = self.data
+        feet, base_hit, leg_hits = self.contacts()
+        quat = d.qpos[3:7].copy()
+        return RobotState(
+            time_s=float(d.time),
+            base_pos_world=d.qpos[:3].copy(),
+            base_quat_wxyz=quat,
+            base_linvel_world=d.qvel[:3].copy(),
+            base_angvel_base=d.qvel[3:6].copy(),
+            joint_pos_rad=d.qpos[7:].copy(),
+            joint_vel_rad_s=d.qvel[6:].copy(),
+            joint_torque_nm=d.qfrc_actuator[self.joint_dof].copy(),
+            foot_pos_world=d.site_xpos[self.foot_sites].copy(),
+            foot_contact=feet,
+        )
+
+    def contacts(self) -> tuple[np.ndarray, bool, int]:
+        """(foot_contact (4,) bool, base touches ground, number of leg-link ground contacts)."""
+        d = self.data
+        feet = np.zeros(len(self.foot_sites), dtype=bool)
+        if d.ncon == 0:
+            return feet, False, 0
+        g = d.contact.geom[: d.ncon]
+        cats = np.maximum(self.geom_category[g[:, 0]], self.geom_category[g[:, 1]])
+        feet[cats[(cats >= 0) & (cats < 10)]] = True
+        return feet, bool(np.any(cats == 10)), int(np.sum(cats == 11))
+
+    def fallen(self) -> bool:
+        """Base touches the ground, or the base is tilted more than 60 degrees."""
+        _, base_hit, _ = self.contacts()
+        zz = self.data.xmat[self.base_body][8]  # world z of the base z axis
+        return base_hit or zz < 0.5
+
+
+# -------------------------------------------------------------------- building
+_TERRAIN_CACHE: dict[TerrainConfig, np.ndarray] = {}
+
+
+def terrain_heights(t: TerrainConfig) -> np.ndarray:
+    """(n, n) heights (m) on the grid, rows along y; seeded, uniform in ±amplitude."""
+    if t not in _TERRAIN_CACHE:
+        n = int(round(t.size_m / t.grid_m)) + 1
+        rng = np.random.default_rng(t.seed)
+        _TERRAIN_CACHE[t] = rng.uniform(-t.amplitude_m, t.amplitude_m, (n, n))
+    return _TERRAIN_CACHE[t]
+
+
+def build_world_spec(robot: RobotModel, cfg: WorldConfig) -> mujoco.MjSpec:
+    spec = robot.mjspec()
+    spec.option.timestep = cfg.physics_dt_s
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # stiff PD damping, implicitly
+    # Elliptic cones, impratio 10 and 3 no-slip iterations remove the soft-contact creep that
+    # otherwise lets a standing robot's feet slide ~9 cm in 9 s on the rough terrain.
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0
+    spec.option.noslip_iterations = 3
+    spec.worldbody.add_light(pos=[0, 0, 4], dir=[0, 0, -1])
+    # priority 1: the ground's friction wins over the robot's (MuJoCo otherwise takes the max).
+    common = dict(
+        contype=GROUND_CONTYPE,
+        conaffinity=GROUND_CONAFFINITY,
+        friction=[cfg.friction, 0.005, 0.0001],
+        priority=1,
+        rgba=[0.35, 0.45, 0.4, 1],
+    )
+    t = cfg.terrain
+    if t.kind == "flat":
+        spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], **common)
+    else:
+        h = terrain_heights(t)
+        n = h.shape[0]
+        rng_m = 2 * t.amplitude_m
+        spec.add_hfield(
+            name="terrain",
+            size=[t.size_m / 2, t.size_m / 2, rng_m, 0.1],
+            nrow=n,
+            ncol=n,
+            userdata=((h + t.amplitude_m) / rng_m).ravel().tolist(),
+        )
+        spec.worldbody.add_geom(
+            name="ground", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain", pos=[0, 0, -t.amplitude_m], **common
+        )
+    if cfg.payload_kg > 0:
+        leg = robot.spec.swing_leg
+        foot = robot.spec.foot_frames[robot.spec.legs.index(leg)]
+        site = spec.site(foot)
+        body = site.parent.add_body(name="payload", pos=site.pos)
+        body.mass = cfg.payload_kg
+        body.ipos = [0, 0, 0]
+        body.inertia = [1e-5, 1e-5, 1e-5]
+        body.explicitinertial = True
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.03, 0, 0], contype=0, conaffinity=0, rgba=[0.2, 0.2, 0.9, 1])
+    return spec
+
+
+def build_world_model(robot: RobotModel, cfg: WorldConfig) -> mujoco.MjModel:
+    return build_world_spec(robot, cfg).compile()
