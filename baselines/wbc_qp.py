@@ -1,0 +1,523 @@
+"""``wbc_qp``: whole-body inverse-dynamics QP that reaches with RF while balancing on LF, LH, RH.
+
+Each physics step (400 Hz) one QP is built from Pinocchio's dynamics and solved
+through qpsolvers (or OSQP's own API, warm-started, with the matrices updated in
+place). Decision variables ``x = [qdd (18), f (3 n_c)]``: the free-flyer and
+joint accelerations (Pinocchio's order, base twist in the base frame) and the
+world-frame contact forces of the ``n_c`` stance feet.
+
+- Equalities: the 6 unactuated rows of the dynamics ``M_b qdd + h_b = J_cb^T f``
+  and zero stance-foot acceleration ``J_c qdd + Jdot_c v = 0``.
+- Inequalities: inner friction pyramids (``|f_t| <= mu/sqrt(2) f_z`` per axis),
+  ``f_min <= f_z <= f_max``, torque limits on ``tau = M_j qdd + h_j - J_cj^T f``,
+  joint limits as acceleration bounds over a short horizon.
+- Weighted tasks (least squares on accelerations): RF foot position PD with a
+  saturated error, CoM ground projection toward a point inside the LF-LH-RH
+  triangle, base height, base orientation (level, heading held), posture
+  toward the three-leg stance posture, and small regularisation.
+
+Phases: for ``shift_duration_s`` all four feet are stance feet while the CoM
+moves into the triangle and RF's normal force is bounded down to zero (a
+smooth unloading, not a jump); then RF becomes the swing foot and tracks a
+reference that follows the target through a critically damped filter.
+
+Output: joint torques only (``JointCommand(torque_ff_nm=tau)``, PD off). The
+MuJoCo model is generated from the same Pinocchio model, so inverse dynamics
+needs no PD to mop up model error; a failed QP falls back to a safe hold
+(last torques for a few steps, then PD at the held posture with a static
+gravity feed-forward) and reports ``info["qp_failed"] = True``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pinocchio as pin
+import qpsolvers
+
+from pedibench.errors import PedibenchError, QPFailure, UnknownNameError
+from pedibench.frames import ControlFrame, Frame
+from pedibench.robot_model import RobotModel
+from pedibench.stand import static_stance_torques
+from pedibench.state import JointCommand, RobotState
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+QP_SOLVERS = ("osqp", "daqp", "quadprog", "proxqp", "clarabel")
+
+
+def installed_solvers() -> list[str]:
+    """The QP solvers of ``QP_SOLVERS`` that qpsolvers can load here."""
+    return [s for s in QP_SOLVERS if s in qpsolvers.available_solvers]
+
+
+@dataclass(frozen=True)
+class WbcConfig:
+    """Gains (1/s^2, 1/s), weights (dimensionless), limits and timing of the controller."""
+
+    solver: str = "osqp"
+    mu: float = 0.6  # friction coefficient assumed by the controller (ground is 1.0 by default)
+    f_min_n: float = 10.0  # minimum normal force of a stance foot
+    f_max_n: float = 600.0
+    torque_limit_nm: float = 80.0
+    joint_limit_horizon_s: float = 0.1  # joint limits become qdd bounds over this horizon
+    qdd_max_rad_s2: float = 1000.0
+    # timing
+    shift_duration_s: float = 1.0  # four-foot phase: CoM shift, then RF unloading
+    unload_start_s: float = 0.5
+    swing_ref_omega_rad_s: float = 6.0  # bandwidth of the swing reference filter
+    # task gains
+    foot_kp: float = 400.0
+    foot_kd: float = 40.0
+    foot_err_max_m: float = 0.1  # saturates the position error so far targets don't explode
+    com_kp: float = 100.0
+    com_kd: float = 20.0
+    base_z_kp: float = 100.0
+    base_z_kd: float = 20.0
+    ori_kp: float = 100.0
+    ori_kd: float = 20.0
+    posture_kp: float = 30.0
+    posture_kd: float = 10.0
+    contact_kd: float = 0.0  # optional damping of stance-foot velocity (0: exact zero acceleration)
+    # task weights
+    w_foot: float = 100.0
+    w_com: float = 50.0
+    w_base_z: float = 10.0
+    w_ori: float = 10.0
+    w_posture: float = 0.5
+    w_qdd: float = 1e-4
+    w_force: float = 1e-5
+    osqp_eps: float = 1e-6
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TaskRefs:
+    """References for one QP, all in the world frame (Pinocchio's base velocity is local)."""
+
+    com_xy: np.ndarray  # (2,) m
+    com_vel_xy: np.ndarray  # (2,) m/s
+    base_z_m: float
+    rotation_ref: np.ndarray  # (3, 3) desired base-to-world rotation
+    posture_pin: np.ndarray  # (12,) rad, joint references in Pinocchio's v order
+    swing_pos: np.ndarray | None = None  # (3,) m; None while RF is a stance foot
+    swing_vel: np.ndarray | None = None  # (3,) m/s
+    swing_acc: np.ndarray | None = None  # (3,) m/s^2
+    fz_max_n: dict | None = None  # {leg index: max normal force} overrides (RF unloading)
+
+
+@dataclass(frozen=True)
+class WbcSolution:
+    qdd: np.ndarray  # (18,) Pinocchio order
+    forces_world_n: np.ndarray  # (n_c, 3)
+    tau_pin: np.ndarray  # (12,) joint torques, Pinocchio v order
+    tau_nm: np.ndarray  # (12,) joint torques, pedibench joint order
+    contacts: tuple[int, ...]
+    status: str
+    problem: dict  # P, q, G, h, A, b (dense), for checks and debugging
+
+
+def _min_jerk(s: float) -> tuple[float, float]:
+    """Min-jerk profile value and derivative (per unit s) on [0, 1]."""
+    s = min(max(s, 0.0), 1.0)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4
+
+
+class _OsqpBackend:
+    """OSQP through its own API: one instance per problem size, dense sparsity pattern, updated in place."""
+
+    def __init__(self, eps: float):
+        self.eps = eps
+        self.solvers: dict[tuple[int, int], tuple] = {}
+
+    def solve(self, P, q, A, l, u):  # noqa: E741
+        import osqp
+        import scipy.sparse as sp
+
+        key = A.shape
+        if key not in self.solvers:
+            n = P.shape[0]
+            iu = np.triu_indices(n)
+            order = np.lexsort((iu[0], iu[1]))  # column-major order of the upper triangle, as CSC stores it
+            rows, cols = iu[0][order], iu[1][order]
+            # Dense patterns (explicit zeros kept) so later updates never change the sparsity.
+            Pm = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+            Pm.data[:] = P[rows, cols]
+            ar, ac = np.nonzero(np.ones(A.shape))
+            Am = sp.csc_matrix((np.ones(len(ar)), (ar, ac)), shape=A.shape)
+            Am.data[:] = A.T.ravel()  # CSC of a full matrix = column-major values
+            s = osqp.OSQP()
+            s.setup(
+                Pm,
+                q,
+                Am,
+                l,
+                u,
+                eps_abs=self.eps,
+                eps_rel=self.eps,
+                verbose=False,
+                polishing=False,
+                max_iter=4000,
+                warm_starting=True,
+                adaptive_rho=True,
+            )
+            self.solvers[key] = (s, rows, cols)
+        else:
+            s, rows, cols = self.solvers[key]
+            s.update(Px=P[rows, cols], Ax=A.T.ravel(), q=q, l=l, u=u)
+        res = s.solve()
+        status = res.info.status_val
+        ok = status in (1, 2)  # solved, solved inaccurate
+        return (res.x.copy() if ok else None), str(res.info.status)
+
+
+class WholeBodyQP:
+    """Builds and solves the whole-body inverse-dynamics QP for one state."""
+
+    def __init__(self, robot: RobotModel, cfg: WbcConfig):
+        if cfg.solver not in qpsolvers.available_solvers:
+            raise UnknownNameError("QP solver", cfg.solver, installed_solvers())
+        self.robot = robot
+        self.cfg = cfg
+        self.model = robot.pin_model
+        self.data = self.model.createData()
+        self.nv = self.model.nv
+        self.base_frame = self.model.getFrameId("base")
+        self.swing = robot.spec.swing_index
+        qi = self.model.lowerPositionLimit
+        self.q_lo = np.asarray(qi[7:]).copy()  # Pinocchio q order of joints == v order minus 1 offset
+        self.q_hi = np.asarray(self.model.upperPositionLimit[7:]).copy()
+        self.tau_max = np.minimum(np.asarray(self.model.effortLimit[6:]), cfg.torque_limit_nm)
+        self._a0 = np.zeros(self.nv)
+        self._osqp = _OsqpBackend(cfg.osqp_eps) if cfg.solver == "osqp" else None
+        self._x_prev: dict[int, np.ndarray] = {}
+        self.last_problem: dict | None = None
+
+    # ------------------------------------------------------------------ kinematics
+    def _terms(self, q: np.ndarray, v: np.ndarray) -> None:
+        m, d = self.model, self.data
+        pin.computeAllTerms(m, d, q, v)  # M (upper), nle, joint Jacobians, com, Jcom
+        pin.forwardKinematics(m, d, q, v, self._a0)  # drift accelerations (qdd = 0)
+        pin.updateFramePlacements(m, d)
+        pin.centerOfMass(m, d, q, v, self._a0)
+
+    def foot_jacobian(self, leg: int) -> np.ndarray:
+        return pin.getFrameJacobian(self.model, self.data, self.robot.foot_frame_ids[leg], LWA)[:3]
+
+    def foot_drift(self, leg: int) -> np.ndarray:
+        return pin.getFrameClassicalAcceleration(self.model, self.data, self.robot.foot_frame_ids[leg], LWA).linear
+
+    # ------------------------------------------------------------------ the QP
+    def build(self, q: np.ndarray, v: np.ndarray, refs: TaskRefs, contacts: tuple[int, ...]) -> dict:
+        """Dense QP ``min 1/2 x'Px + q'x  s.t.  Gx <= h, Ax = b`` for state (q, v) in Pinocchio order."""
+        cfg, nv, d = self.cfg, self.nv, self.data
+        self._terms(q, v)
+        M = np.triu(d.M) + np.triu(d.M, 1).T
+        h = d.nle.copy()
+        nc = len(contacts)
+        nx = nv + 3 * nc
+        Jc = np.vstack([self.foot_jacobian(i) for i in contacts]) if nc else np.zeros((0, nv))
+        dc = np.concatenate([self.foot_drift(i) for i in contacts]) if nc else np.zeros(0)
+        # ---- equalities: base dynamics, stance feet
+        A = np.zeros((6 + 3 * nc, nx))
+        b = np.zeros(6 + 3 * nc)
+        A[:6, :nv] = M[:6]
+        A[:6, nv:] = -Jc[:, :6].T
+        b[:6] = -h[:6]
+        A[6:, :nv] = Jc
+        b[6:] = -dc - cfg.contact_kd * (Jc @ v)
+        # ---- inequalities
+        mu = cfg.mu / math.sqrt(2.0)  # inner pyramid: conservative
+        n_fric = 6 * nc
+        G = np.zeros((n_fric + 24 + 24, nx))
+        hh = np.zeros(G.shape[0])
+        fz_max = refs.fz_max_n or {}
+        for k, leg in enumerate(contacts):
+            c = nv + 3 * k
+            r = 6 * k
+            G[r, c], G[r, c + 2] = 1.0, -mu
+            G[r + 1, c], G[r + 1, c + 2] = -1.0, -mu
+            G[r + 2, c + 1], G[r + 2, c + 2] = 1.0, -mu
+            G[r + 3, c + 1], G[r + 3, c + 2] = -1.0, -mu
+            fmax = fz_max.get(leg, cfg.f_max_n)
+            fmin = min(cfg.f_min_n, fmax) if leg in fz_max else cfg.f_min_n
+            G[r + 4, c + 2], hh[r + 4] = -1.0, -fmin
+            G[r + 5, c + 2], hh[r + 5] = 1.0, fmax
+        r = n_fric
+        Mj = M[6:]
+        Jcj = Jc[:, 6:].T  # (12, 3nc)
+        G[r : r + 12, :nv] = Mj
+        G[r : r + 12, nv:] = -Jcj
+        hh[r : r + 12] = self.tau_max - h[6:]
+        G[r + 12 : r + 24, :nv] = -Mj
+        G[r + 12 : r + 24, nv:] = Jcj
+        hh[r + 12 : r + 24] = self.tau_max + h[6:]
+        r += 24
+        T = cfg.joint_limit_horizon_s
+        qj, vj = q[7:], v[6:]
+        ub = np.clip(2 * (self.q_hi - qj - vj * T) / T**2, -cfg.qdd_max_rad_s2, cfg.qdd_max_rad_s2)
+        lb = np.clip(2 * (self.q_lo - qj - vj * T) / T**2, -cfg.qdd_max_rad_s2, cfg.qdd_max_rad_s2)
+        lb = np.minimum(lb, ub)  # past a limit: keep the box non-empty (braking is what's asked)
+        idx = np.arange(12)
+        G[r + idx, 6 + idx] = 1.0
+        hh[r : r + 12] = ub
+        G[r + 12 + idx, 6 + idx] = -1.0
+        hh[r + 12 : r + 24] = -lb
+        # ---- tasks, stacked as sqrt(w) (J qdd - a_des)
+        rows, rhs = [], []
+        R = d.oMi[1].rotation
+        omega = v[3:6]
+        if refs.swing_pos is not None:
+            Js = self.foot_jacobian(self.swing)
+            p = d.oMf[self.robot.foot_frame_ids[self.swing]].translation
+            e = refs.swing_pos - p
+            n = np.linalg.norm(e)
+            if n > cfg.foot_err_max_m:
+                e *= cfg.foot_err_max_m / n
+            a_des = refs.swing_acc + cfg.foot_kp * e + cfg.foot_kd * (refs.swing_vel - Js @ v)
+            w = math.sqrt(cfg.w_foot)
+            rows.append(w * Js)
+            rhs.append(w * (a_des - self.foot_drift(self.swing)))
+        Jcom = d.Jcom[:2]
+        a_com = cfg.com_kp * (refs.com_xy - d.com[0][:2]) + cfg.com_kd * (refs.com_vel_xy - d.vcom[0][:2])
+        w = math.sqrt(cfg.w_com)
+        rows.append(w * Jcom)
+        rhs.append(w * (a_com - d.acom[0][:2]))
+        Jb = pin.getFrameJacobian(self.model, d, self.base_frame, LWA)
+        ab = pin.getFrameClassicalAcceleration(self.model, d, self.base_frame, LWA).linear
+        z, vz = d.oMf[self.base_frame].translation[2], (Jb[2] @ v)
+        w = math.sqrt(cfg.w_base_z)
+        rows.append(w * Jb[2:3])
+        rhs.append(w * np.array([cfg.base_z_kp * (refs.base_z_m - z) - cfg.base_z_kd * vz - ab[2]]))
+        e_rot = pin.log3(R.T @ refs.rotation_ref)  # base frame
+        w = math.sqrt(cfg.w_ori)
+        Jo = np.zeros((3, nv))
+        Jo[:, 3:6] = np.eye(3)  # local angular acceleration is qdd[3:6], no drift
+        rows.append(w * Jo)
+        rhs.append(w * (cfg.ori_kp * e_rot - cfg.ori_kd * omega))
+        w = math.sqrt(cfg.w_posture)
+        Jp = np.zeros((12, nv))
+        Jp[idx, 6 + idx] = 1.0
+        rows.append(w * Jp)
+        rhs.append(w * (cfg.posture_kp * (refs.posture_pin - qj) - cfg.posture_kd * vj))
+        Jt = np.vstack(rows)
+        bt = np.concatenate(rhs)
+        P = np.zeros((nx, nx))
+        P[:nv, :nv] = Jt.T @ Jt
+        P[np.arange(nv), np.arange(nv)] += cfg.w_qdd
+        P[np.arange(nv, nx), np.arange(nv, nx)] += cfg.w_force
+        qv = np.zeros(nx)
+        qv[:nv] = -Jt.T @ bt
+        return {"P": P, "q": qv, "G": G, "h": hh, "A": A, "b": b, "M": M, "nle": h, "Jc": Jc}
+
+    def solve(self, q: np.ndarray, v: np.ndarray, refs: TaskRefs, contacts: tuple[int, ...]) -> WbcSolution:
+        """Solve for one state; raises ``QPFailure`` (with the problem) if the solver fails."""
+        prob = self.build(q, v, refs, contacts)
+        self.last_problem = prob
+        nc = len(contacts)
+        x = None
+        status = "unsolved"
+        try:
+            if self._osqp is not None:
+                Aall = np.vstack([prob["A"], prob["G"]])
+                lo = np.concatenate([prob["b"], np.full(len(prob["h"]), -np.inf)])
+                up = np.concatenate([prob["b"], prob["h"]])
+                x, status = self._osqp.solve(prob["P"], prob["q"], Aall, lo, up)
+            else:
+                init = self._x_prev.get(nc)
+                x = qpsolvers.solve_qp(
+                    prob["P"],
+                    prob["q"],
+                    prob["G"],
+                    prob["h"],
+                    prob["A"],
+                    prob["b"],
+                    solver=self.cfg.solver,
+                    initvals=init,
+                )
+                status = "solved" if x is not None else "failed"
+        except Exception as exc:  # noqa: BLE001 - any solver error becomes a QPFailure
+            x, status = None, f"{type(exc).__name__}: {exc}"
+        if x is None or not np.all(np.isfinite(x)):
+            raise QPFailure(self.cfg.solver, status, problem=prob, solution=x)
+        self._x_prev[nc] = x
+        qdd = x[: self.nv]
+        f = x[self.nv :]
+        tau_full = prob["M"] @ qdd + prob["nle"] - prob["Jc"].T @ f
+        tau_pin = tau_full[6:]
+        tau_nm = np.zeros(12)
+        tau_nm[:] = self.robot.joints_from_pin_v(tau_full)
+        return WbcSolution(qdd, f.reshape(nc, 3), tau_pin, tau_nm, contacts, status, prob)
+
+
+class WbcQPController:
+    """The ``wbc_qp`` controller: phases, references and safe hold around ``WholeBodyQP``.
+
+    Targets are (3,) m in the CONTROL frame, locked from the state given to ``reset``.
+    """
+
+    target_frame = Frame.CONTROL
+    control_dt_s: float | None = None  # every physics step
+
+    def __init__(self, robot: RobotModel, cfg: WbcConfig | None = None):
+        self.robot = robot
+        self.cfg = cfg or WbcConfig()
+        self.name = "wbc_qp" if self.cfg.solver == "osqp" else f"wbc_qp:{self.cfg.solver}"
+        self.qp = WholeBodyQP(robot, self.cfg)
+        self.n_qp_failures = 0
+        self.last_failure: QPFailure | None = None
+        self.solve_times_s: list[float] = []
+        self._stance_joint_pos = _stance_posture(robot)
+        self._reset_done = False
+
+    def reset(self, robot: RobotModel, state: RobotState) -> None:
+        r = self.robot
+        self.qp = WholeBodyQP(r, self.cfg)
+        self.frame = ControlFrame.lock(state)
+        self.t0 = state.time_s
+        self.t_prev = state.time_s
+        q = self._pin_q(state)
+        data = r.pin_model.createData()
+        self.com0_xy = pin.centerOfMass(r.pin_model, data, q)[:2].copy()
+        stance = [i for i in range(len(r.spec.legs)) if i != r.spec.swing_index]
+        self.stance = tuple(stance)
+        self.triangle_xy = state.foot_pos_world[stance, :2].copy()
+        self.com_ref_xy = self.triangle_xy.mean(axis=0)
+        self.base_z_ref = float(state.base_pos_world[2])
+        self.rotation_ref = ControlFrame.lock(state).rotation_control_to_world
+        self.posture0 = state.joint_pos_rad.copy()
+        self.swing_p = None
+        self.swing_v = np.zeros(3)
+        self.last_tau = None
+        self.fail_streak = 0
+        self.hold_joint_pos = None
+        self.n_qp_failures = 0
+        self.mass_g = r.total_mass_kg * 9.81
+        self._reset_done = True
+
+    def _pin_q(self, s: RobotState) -> np.ndarray:
+        return self.robot.pin_q(s.base_pos_world, s.base_quat_wxyz, s.joint_pos_rad)
+
+    def _pin_v(self, s: RobotState) -> np.ndarray:
+        return self.robot.pin_v(s.base_linvel_base, s.base_angvel_base, s.joint_vel_rad_s)
+
+    def references(self, state: RobotState, target_world: np.ndarray) -> tuple[TaskRefs, tuple[int, ...], str]:
+        """Task references and contact set at ``state`` (advances the swing filter)."""
+        cfg, r = self.cfg, self.robot
+        t = state.time_s - self.t0
+        dt = max(0.0, state.time_s - self.t_prev)
+        self.t_prev = state.time_s
+        T = cfg.shift_duration_s
+        s, ds = _min_jerk(t / (0.8 * T))
+        com = self.com0_xy + s * (self.com_ref_xy - self.com0_xy)
+        com_v = ds / (0.8 * T) * (self.com_ref_xy - self.com0_xy)
+        sp, _ = _min_jerk(t / T)
+        posture = self.posture0 + sp * (self._stance_joint_pos - self.posture0)
+        posture_pin = np.zeros(12)
+        posture_pin[r.pin_v_index - 6] = posture
+        common = dict(
+            com_xy=com,
+            com_vel_xy=com_v,
+            base_z_m=self.base_z_ref,
+            rotation_ref=self.rotation_ref,
+            posture_pin=posture_pin,
+        )
+        if t < T:
+            u, _ = _min_jerk((t - cfg.unload_start_s) / (T - cfg.unload_start_s))
+            fz = {r.spec.swing_index: max(0.0, (1.0 - u) * self.mass_g)}
+            return TaskRefs(**common, fz_max_n=fz), tuple(range(len(r.spec.legs))), "shift"
+        if self.swing_p is None:
+            self.swing_p = state.foot_pos_world[r.spec.swing_index].copy()
+            self.swing_v = np.zeros(3)
+        w = cfg.swing_ref_omega_rad_s
+        acc = w * w * (target_world - self.swing_p) - 2 * w * self.swing_v
+        self.swing_v = self.swing_v + dt * acc
+        self.swing_p = self.swing_p + dt * self.swing_v
+        return (
+            TaskRefs(**common, swing_pos=self.swing_p.copy(), swing_vel=self.swing_v.copy(), swing_acc=acc),
+            self.stance,
+            "swing",
+        )
+
+    def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
+        from pedibench.errors import check_target
+
+        if not self._reset_done:
+            raise PedibenchError("wbc_qp: compute() called before reset()")
+        target_world = self.frame.to_world(check_target(target))
+        refs, contacts, phase = self.references(state, target_world)
+        q, v = self._pin_q(state), self._pin_v(state)
+        t_start = time.perf_counter()
+        try:
+            sol = self.qp.solve(q, v, refs, contacts)
+        except QPFailure as exc:
+            self.solve_times_s.append(time.perf_counter() - t_start)
+            return self._safe_hold(state, q, contacts, phase, exc)
+        self.solve_times_s.append(time.perf_counter() - t_start)
+        self.fail_streak = 0
+        self.hold_joint_pos = None
+        tau = np.clip(sol.tau_nm, -self.cfg.torque_limit_nm, self.cfg.torque_limit_nm)
+        self.last_tau = tau
+        return JointCommand(
+            torque_ff_nm=tau, info={"qp_failed": False, "phase": phase, "com_margin_m": self._com_margin()}
+        )
+
+    def _com_margin(self) -> float:
+        d = self.qp.data
+        return float(support_margin(d.com[0][:2], self.triangle_xy))
+
+    def _safe_hold(self, state, q, contacts, phase, exc: QPFailure) -> JointCommand:
+        """Last torques for up to 3 steps, then PD at the held posture plus static gravity torques."""
+        self.n_qp_failures += 1
+        self.fail_streak += 1
+        self.last_failure = exc
+        info = {"qp_failed": True, "qp_status": exc.status, "phase": phase}
+        if self.last_tau is not None and self.fail_streak <= 3:
+            return JointCommand(torque_ff_nm=self.last_tau, info=info)
+        if self.hold_joint_pos is None:
+            self.hold_joint_pos = state.joint_pos_rad.copy()
+        feet = tuple(i for i in contacts if state.foot_contact[i]) or contacts
+        tau = static_stance_torques(self.robot, q, feet)
+        return JointCommand(joint_pos_target_rad=self.hold_joint_pos, torque_ff_nm=tau, info=info)
+
+
+def support_margin(point_xy: np.ndarray, triangle_xy: np.ndarray) -> float:
+    """Signed distance (m) of a point to the edges of a triangle (3, 2); > 0 inside."""
+    try:
+        from pedibench.stance import support_margin as sm
+
+        return float(sm(point_xy, triangle_xy))
+    except ImportError:  # stance module not there yet: same definition, kept local
+        tri = np.asarray(triangle_xy, float)
+        c = tri.mean(axis=0)
+        out = np.inf
+        for i in range(3):
+            a, b = tri[i], tri[(i + 1) % 3]
+            e = b - a
+            n = np.array([-e[1], e[0]]) / np.linalg.norm(e)
+            if n @ (c - a) < 0:
+                n = -n
+            out = min(out, float(n @ (np.asarray(point_xy) - a)))
+        return out
+
+
+def _stance_posture(robot: RobotModel) -> np.ndarray:
+    """(12,) rad three-leg stance posture (pedibench.stance) or the nominal pose if unavailable."""
+    try:
+        from pedibench.stance import three_leg_stance
+
+        return np.asarray(three_leg_stance(robot).joint_pos_rad, float).copy()
+    except ImportError:
+        return robot.nominal_joint_pos_rad.copy()
+
+
+def make_wbc_qp(robot: RobotModel, arg: str | None = None) -> WbcQPController:
+    """Factory: ``wbc_qp`` (OSQP) or ``wbc_qp:<solver>`` (daqp, quadprog, proxqp, clarabel...)."""
+    cfg = WbcConfig()
+    if arg:
+        if arg not in qpsolvers.available_solvers:
+            raise UnknownNameError("QP solver", arg, installed_solvers())
+        cfg = replace(cfg, solver=arg)
+    return WbcQPController(robot, cfg)
