@@ -1,0 +1,209 @@
+"""The ``pedibench`` command. Every sub-command's ``--help`` documents it.
+
+Bad input ends in a one-line ``pedibench: error: ...`` and exit code 2;
+nothing is written before the inputs have been validated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from pedibench.errors import PedibenchError
+
+DEFAULT_OUT = "results"
+
+
+def _cmd_list(args) -> int:
+    from pedibench.controller import registry
+    from pedibench.experiment import list_experiments, load_experiment
+    from pedibench.robot_spec import ROBOTS
+
+    print("robots:")
+    for name in ROBOTS:
+        print(f"  {name}")
+    print("controllers:")
+    for name, e in sorted(registry().items()):
+        status = "" if e.factory else f"  (unavailable: {e.error})"
+        print(f"  {name}{status}")
+    print("experiments:")
+    for name in list_experiments():
+        print(f"  {name:24s} {load_experiment(name).kind}")
+    return 0
+
+
+def _controllers_or_all(names: list[str] | None) -> list[str]:
+    from pedibench.controller import available_controllers
+
+    return names or available_controllers()
+
+
+def _cmd_run(args) -> int:
+    from pedibench.experiment import load_experiment
+    from pedibench.summary import write_summary
+    from pedibench.sweep import run_experiment
+
+    exp = load_experiment(args.experiment, quick=args.quick)
+    ctrls = args.controller or ["stand"]
+    t0 = time.time()
+    run_dir = run_experiment(exp, ctrls, args.out, seed=args.seed, workers=args.workers, progress=not args.no_progress,
+                             quick=args.quick)
+    summary = write_summary(run_dir)
+    _print_summary(summary)
+    print(f"wrote {run_dir}/ in {time.time() - t0:.1f} s")
+    if args.plot:
+        from pedibench.plots import plot_run
+
+        for p in plot_run(run_dir):
+            print(f"wrote {p}")
+    return 0
+
+
+def _print_summary(summary: dict) -> None:
+    cols = ("n_episodes", "mean_error_m", "median_error_m", "p90_error_m", "fall_rate", "stance_kept_rate")
+    print(f"{summary['experiment']}:")
+    print("  " + f"{'controller':16s}" + "".join(f"{c:>17s}" for c in cols))
+    for name, s in summary["controllers"].items():
+        vals = "".join(f"{s[c]:17.4f}" if isinstance(s.get(c), float) else f"{str(s.get(c)):>17s}" for c in cols)
+        print(f"  {name:16s}{vals}")
+        if s.get("n_failed_episodes"):
+            print(f"    {s['n_failed_episodes']} episodes raised: {s['errors']}")
+
+
+def _cmd_plot(args) -> int:
+    from pedibench.plots import plot_tree
+
+    paths = plot_tree(Path(args.dir))
+    if not paths:
+        raise PedibenchError(f"no results (summary.json/results.jsonl) found under {args.dir}")
+    for p in paths:
+        print(f"wrote {p}")
+    return 0
+
+
+def _cmd_export_model(args) -> int:
+    from pedibench.robot_model import load_robot
+    from pedibench.robot_spec import get_robot_spec
+    from pedibench.world import TerrainConfig, WorldConfig, build_world_spec
+
+    get_robot_spec(args.robot)
+    cfg = WorldConfig(robot=args.robot, terrain=TerrainConfig(kind=args.terrain))
+    spec = build_world_spec(load_robot(args.robot), cfg)
+    spec.compile()
+    from pedibench.results import atomic_write_text
+
+    atomic_write_text(args.out, spec.to_xml())
+    print(f"wrote {args.out} (open with: python -m mujoco.viewer --mjcf {args.out})")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from pedibench.bench import format_table, run_bench
+
+    figures = run_bench(quick=not args.full, only=args.only)
+    print(json.dumps(figures, indent=2, sort_keys=True) if args.json else format_table(figures))
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from pedibench.reproduce import reproduce
+
+    reproduce(out=Path(args.out), quick=not args.full, controllers=args.controller, workers=args.workers,
+              seed=args.seed, experiments=args.experiment)
+    return 0
+
+
+def _cmd_train(args, rest: list[str]) -> int:
+    eps = {e.name: e for e in importlib.metadata.entry_points(group="pedibench.train")}
+    if "ppo" not in eps:
+        raise PedibenchError("training is not installed: pip install -e '.[train]'")
+    try:
+        main = eps["ppo"].load()
+    except ImportError as exc:
+        raise PedibenchError(f"training needs the [train] extra (torch, rsl-rl-lib): {exc}") from None
+    return int(main(rest) or 0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pedibench",
+        description="Benchmark pedipulation controllers (one foot tracks a target, three legs stand) in MuJoCo.",
+        epilog="Results go to results/EXPERIMENT/ (results.jsonl, summary.json, provenance.json, figures).",
+    )
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("list", help="list robots, controllers and experiments")
+    s.set_defaults(fn=_cmd_list)
+
+    s = sub.add_parser("run", help="run one experiment for one or more controllers",
+                       description="Run (or resume) an experiment. Rows already in OUT/EXPERIMENT/results.jsonl "
+                                   "are kept and skipped, so an interrupted run continues where it stopped.")
+    s.add_argument("experiment", help="a name from `pedibench list`, or the path of an experiment .toml file")
+    s.add_argument("--controller", "-c", action="append", help="controller name (repeatable; default: stand)")
+    s.add_argument("--quick", action="store_true", help="apply the experiment's [quick] overrides (small sizes)")
+    s.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT})")
+    s.add_argument("--seed", type=int, default=0, help="seed for target sampling and disturbances (default 0)")
+    s.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    s.add_argument("--plot", action="store_true", help="also draw this experiment's figures")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.set_defaults(fn=_cmd_run)
+
+    s = sub.add_parser("plot", help="redraw figures from results files alone (no simulation)")
+    s.add_argument("dir", help="a results directory (one experiment, or a tree of them)")
+    s.set_defaults(fn=_cmd_plot)
+
+    s = sub.add_parser("export-model", help="write the generated MuJoCo model (MJCF) of a robot")
+    s.add_argument("robot", help="robot name, e.g. anymal_c")
+    s.add_argument("--out", required=True, help="output .xml path")
+    s.add_argument("--terrain", choices=("flat", "rough"), default="flat")
+    s.set_defaults(fn=_cmd_export_model)
+
+    s = sub.add_parser("bench", help="measure speed figures (simulator, harness, controllers) in one run")
+    s.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    s.add_argument("--full", action="store_true", help="longer measurements")
+    s.add_argument("--only", action="append", help="only these groups (core, or a bench entry-point name)")
+    s.set_defaults(fn=_cmd_bench)
+
+    s = sub.add_parser("reproduce", help="run every experiment for every controller, then figures and SUMMARY.md",
+                       description="Quick by default (small sample counts, about 10 minutes on 2 cores). "
+                                   "--full uses the paper's sizes.")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--quick", action="store_true", default=True, help="small sizes (default)")
+    g.add_argument("--full", action="store_true", help="the paper's sample sizes")
+    s.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT})")
+    s.add_argument("--controller", "-c", action="append", help="restrict to these controllers (default: all)")
+    s.add_argument("--experiment", "-e", action="append", help="restrict to these experiments (default: all)")
+    s.add_argument("--workers", type=int, default=None)
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(fn=_cmd_reproduce)
+
+    s = sub.add_parser("train", help="train the learned policy with PPO (needs the [train] extra); "
+                                     "options are passed on, see `pedibench train --help`", add_help=False)
+    s.set_defaults(fn=None)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        if argv[:1] == ["train"]:
+            return _cmd_train(None, argv[1:])
+        args = parser.parse_args(argv)
+        return args.fn(args)
+    except PedibenchError as exc:
+        print(f"pedibench: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pedibench: interrupted; finished rows are kept, rerun to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""Run an experiment for several controllers across processes, resumably.
+
+Rows are appended to ``OUT/EXPERIMENT/results.jsonl`` as episodes finish;
+a rerun skips the keys already there, so a killed sweep resumes without
+losing or duplicating rows. An episode that raises is stored as a failed
+row (with the error text) and counted in the summary, never dropped.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import multiprocessing as mp
+import os
+import traceback
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from pedibench.controller import make_controller
+from pedibench.episode import EpisodeSpec, episode_metrics, run_episode
+from pedibench.experiment import Experiment, Scenario
+from pedibench.results import ResultsTable, RowKey, atomic_write_json, provenance
+from pedibench.robot_model import load_robot
+from pedibench.world import Simulator
+
+SERIES_DT_S = 0.04  # down-sampling of stored time series
+_CONTROLLERS: dict[str, object] = {}
+
+
+def _controller(name: str, robot_name: str):
+    key = f"{robot_name}/{name}"
+    if key not in _CONTROLLERS:
+        _CONTROLLERS[key] = make_controller(name, load_robot(robot_name))
+    return _CONTROLLERS[key]
+
+
+def _run_one(job) -> tuple[RowKey, dict]:
+    key, ctrl_name, spec, target, params, record_series = job
+    try:
+        sim = Simulator(spec.world, spec.disturbances)
+        ctrl = _controller(ctrl_name, spec.world.robot)
+        rec = run_episode(sim, ctrl, spec)
+        stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
+        values = {"metrics": episode_metrics(rec, spec, stance), "target": target, "params": params, "error": None}
+        if record_series:
+            step = max(1, int(round(SERIES_DT_S / max(np.diff(rec.t_s).mean(), 1e-9)))) if len(rec.t_s) > 1 else 1
+            values["series"] = {
+                "t_s": np.round(rec.t_s[::step], 4).tolist(),
+                "error_m": np.round(rec.error_m[::step], 5).tolist(),
+                "base_xy_m": np.round(rec.base_pos_world[::step, :2] - rec.base_pos_world[0, :2], 5).tolist(),
+            }
+    except Exception as exc:  # noqa: BLE001 - a failing episode is a result, not a crash
+        values = {"metrics": None, "target": target, "params": params,
+                  "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=5)}
+    return key, values
+
+
+def jobs_for(exp: Experiment, controllers: list[str], seed: int):
+    robot = load_robot(exp.robot)
+    eps = exp.episodes(robot, seed)
+    for ctrl in controllers:
+        for sc, i, spec, target in eps:
+            key = RowKey(exp.name, ctrl, sc.name, i, seed)
+            tgt = None if not np.all(np.isfinite(target)) else [float(x) for x in target]
+            yield key, ctrl, spec, tgt, dict(sc.params), exp.record_series
+
+
+def run_experiment(
+    exp: Experiment,
+    controllers: list[str],
+    out_dir: str | Path,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: bool = True,
+    quick: bool = False,
+) -> Path:
+    """Run (or resume) ``exp`` for ``controllers``; returns the experiment's run directory."""
+    robot = load_robot(exp.robot)
+    for c in controllers:  # fail fast on unknown names, before any file is written
+        _controller(c, exp.robot)
+    run_dir = Path(out_dir) / exp.name
+    table = ResultsTable(run_dir / "results.jsonl")
+    atomic_write_json(run_dir / "provenance.json", provenance({
+        "experiment": exp.raw, "path": exp.path, "controllers": controllers, "seed": seed, "quick": quick,
+        "resolved": {"duration_s": exp.duration_s, "n_scenarios": len(exp.scenarios),
+                     "n_targets": len(exp.target_points(robot, seed)), "physics_dt_s": exp.physics_dt_s},
+    }))
+    todo = [j for j in jobs_for(exp, controllers, seed) if not table.has(j[0])]
+    workers = workers or os.cpu_count() or 1
+    bar = tqdm(total=len(todo), desc=exp.name, disable=not progress, unit="ep")
+    if workers <= 1 or len(todo) <= 1:
+        for job in todo:
+            key, values = _run_one(job)
+            table.append(key, values)
+            bar.update()
+    else:
+        with mp.get_context("fork").Pool(workers) as pool:
+            for key, values in pool.imap_unordered(_run_one, todo, chunksize=1):
+                table.append(key, values)
+                bar.update()
+    bar.close()
+    write_oracles(exp, robot, run_dir, seed)
+    return run_dir
+
+
+def write_oracles(exp: Experiment, robot, run_dir: Path, seed: int) -> None:
+    """Kinematic/static reachability layers (no simulation) for the experiment's targets."""
+    if not exp.raw.get("oracles", False) or exp.targets.sampler == "none":
+        return
+    pts = exp.target_points(robot, seed)
+    layers, errors = {}, {}
+    for ep in importlib.metadata.entry_points(group="pedibench.workspaces"):
+        try:
+            fn = ep.load()
+            layers[ep.name] = [bool(x) for x in fn(robot, pts)]
+        except Exception as exc:  # noqa: BLE001 - an unavailable oracle is reported, not fatal
+            errors[ep.name] = f"{type(exc).__name__}: {exc}"
+    atomic_write_json(run_dir / "oracles.json", {"targets": pts.tolist(), "layers": layers, "errors": errors})
+
+
+__all__ = ["run_experiment", "jobs_for", "Scenario", "EpisodeSpec"]
