@@ -48,10 +48,12 @@ class RobotState:
     joint_torque_nm: np.ndarray
     foot_pos_world: np.ndarray
     foot_contact: np.ndarray
+    base_rotation: np.ndarray | None = None  # (3, 3) cache of the quaternion's matrix, if the source has it
 
     @property
     def rotation_base_to_world(self) -> np.ndarray:
-        return quat_to_rotation(self.base_quat_wxyz)
+        """(3, 3) base-to-world rotation."""
+        return self.base_rotation if self.base_rotation is not None else quat_to_rotation(self.base_quat_wxyz)
 
     @property
     def base_linvel_base(self) -> np.ndarray:

@@ -113,7 +113,7 @@ class Simulator:
     def _index(self) -> None:
         m, spec = self.model, self.robot.spec
         jn = self.robot.joint_names
-        if [m.joint(i + 1).name for i in range(len(jn))] != list(jn):
+        if [m.joint(i + 1).name for i in range(len(jn))] != list(jn) or list(m.jnt_dofadr[1:]) != list(range(6, 6 + len(jn))):
             raise PedibenchError("MuJoCo joint order does not match the robot spec")
         self.base_body = m.body("base").id
         self.foot_sites = np.array([m.site(f).id for f in spec.foot_frames])
@@ -141,11 +141,14 @@ class Simulator:
             else:
                 cat[gi] = 11
         self.geom_category = cat
+        self._geom_category_list = cat.tolist()
+        self._contacts_time = -1.0
 
     def reset(self, joint_pos_rad: np.ndarray | None = None, seed: int = 0) -> RobotState:
         """Nominal stance at the origin, standing on the ground (terrain-aware)."""
         d, r = self.data, self.robot
         mujoco.mj_resetData(self.model, d)
+        self._contacts_time = -1.0
         q = r.nominal_joint_pos_rad if joint_pos_rad is None else np.asarray(joint_pos_rad, float)
         d.qpos[7:] = q
         d.qpos[3:7] = (1, 0, 0, 0)
@@ -233,7 +236,7 @@ class Simulator:
     # ---------------------------------------------------------------- read-out
     def state(self) -> RobotState:
         d = self.data
-        feet, base_hit, leg_hits = self.contacts()
+        feet = self.contacts()[0].copy()
         quat = d.qpos[3:7].copy()
         return RobotState(
             time_s=float(d.time),
@@ -243,21 +246,32 @@ class Simulator:
             base_angvel_base=d.qvel[3:6].copy(),
             joint_pos_rad=d.qpos[7:].copy(),
             joint_vel_rad_s=d.qvel[6:].copy(),
-            joint_torque_nm=d.qfrc_actuator[self.joint_dof].copy(),
-            foot_pos_world=d.site_xpos[self.foot_sites].copy(),
+            joint_torque_nm=d.qfrc_actuator[6:].copy(),  # joint dofs follow the 6 free-joint dofs
+            foot_pos_world=d.site_xpos[self.foot_sites],
             foot_contact=feet,
+            base_rotation=d.xmat[self.base_body].reshape(3, 3).copy(),
         )
 
     def contacts(self) -> tuple[np.ndarray, bool, int]:
         """(foot_contact (4,) bool, base touches ground, number of leg-link ground contacts)."""
         d = self.data
+        if self._contacts_time == d.time:
+            return self._contacts
         feet = np.zeros(len(self.foot_sites), dtype=bool)
-        if d.ncon == 0:
-            return feet, False, 0
-        g = d.contact.geom[: d.ncon]
-        cats = np.maximum(self.geom_category[g[:, 0]], self.geom_category[g[:, 1]])
-        feet[cats[(cats >= 0) & (cats < 10)]] = True
-        return feet, bool(np.any(cats == 10)), int(np.sum(cats == 11))
+        base_hit, n_leg = False, 0
+        cat = self._geom_category_list
+        # Plain Python over a handful of contacts beats numpy's per-call overhead here.
+        for a, b in d.contact.geom[: d.ncon].tolist():
+            c = max(cat[a], cat[b])
+            if 0 <= c < 10:
+                feet[c] = True
+            elif c == 10:
+                base_hit = True
+            elif c == 11:
+                n_leg += 1
+        self._contacts_time = d.time
+        self._contacts = (feet, base_hit, n_leg)
+        return self._contacts
 
     def fallen(self) -> bool:
         """Base touches the ground, or the base is tilted more than 60 degrees."""
