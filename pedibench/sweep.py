@@ -83,6 +83,7 @@ def run_experiment(
     table = ResultsTable(run_dir / "results.jsonl")
     atomic_write_json(run_dir / "provenance.json", provenance({
         "experiment": exp.raw, "path": exp.path, "controllers": controllers, "seed": seed, "quick": quick,
+        "footprint_control": _footprint_control(robot),
         "resolved": {"duration_s": exp.duration_s, "n_scenarios": len(exp.scenarios),
                      "n_targets": len(exp.target_points(robot, seed)), "physics_dt_s": exp.physics_dt_s},
     }))
@@ -102,6 +103,12 @@ def run_experiment(
     bar.close()
     write_oracles(exp, robot, run_dir, seed)
     return run_dir
+
+
+def _footprint_control(robot) -> list:
+    """Nominal feet (4, 3) m in the control frame, for the workspace figures."""
+    q = robot.nominal_pin_q()
+    return (robot.foot_positions(q) - q[:3]).tolist()
 
 
 def write_oracles(exp: Experiment, robot, run_dir: Path, seed: int) -> None:
