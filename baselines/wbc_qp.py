@@ -41,6 +41,7 @@ import qpsolvers
 from pedibench.errors import PedibenchError, QPFailure, UnknownNameError
 from pedibench.frames import ControlFrame, Frame
 from pedibench.robot_model import RobotModel
+from pedibench.stance import support_margin, three_leg_stance
 from pedibench.stand import static_stance_torques
 from pedibench.state import JointCommand, RobotState
 
@@ -80,6 +81,13 @@ class WbcConfig:
     ori_kd: float = 20.0
     posture_kp: float = 30.0
     posture_kd: float = 10.0
+    # external base wrench observer (a sustained push would otherwise be unmodelled)
+    observer: bool = True
+    observer_tau_s: float = 0.05  # low-pass time constant of the estimate
+    observer_max_force_n: float = 300.0
+    observer_max_moment_nm: float = 100.0
+    com_ref: str = "incenter"  # CoM target in the LF-LH-RH triangle: "incenter" (largest margin) or "centroid"
+    lean_gain: float = 0.5  # CoM shifts against the estimated push: this fraction of the CoP shift it causes
     contact_kd: float = 0.0  # optional damping of stance-foot velocity (0: exact zero acceleration)
     # task weights
     w_foot: float = 100.0
@@ -106,6 +114,7 @@ class TaskRefs:
     swing_vel: np.ndarray | None = None  # (3,) m/s
     swing_acc: np.ndarray | None = None  # (3,) m/s^2
     fz_max_n: dict | None = None  # {leg index: max normal force} overrides (RF unloading)
+    ext_wrench_base: np.ndarray | None = None  # (6,) estimated external generalized force on the base coordinates
 
 
 @dataclass(frozen=True)
@@ -193,6 +202,8 @@ class WholeBodyQP:
         self._a0 = np.zeros(self.nv)
         self._osqp = _OsqpBackend(cfg.osqp_eps) if cfg.solver == "osqp" else None
         self._x_prev: dict[int, np.ndarray] = {}
+        self._templates: dict[int, dict] = {}
+        self._il = np.tril_indices(self.nv, -1)
         self.last_problem: dict | None = None
 
     # ------------------------------------------------------------------ kinematics
@@ -210,106 +221,114 @@ class WholeBodyQP:
         return pin.getFrameClassicalAcceleration(self.model, self.data, self.robot.foot_frame_ids[leg], LWA).linear
 
     # ------------------------------------------------------------------ the QP
-    def build(self, q: np.ndarray, v: np.ndarray, refs: TaskRefs, contacts: tuple[int, ...]) -> dict:
-        """Dense QP ``min 1/2 x'Px + q'x  s.t.  Gx <= h, Ax = b`` for state (q, v) in Pinocchio order."""
-        cfg, nv, d = self.cfg, self.nv, self.data
-        self._terms(q, v)
-        M = np.triu(d.M) + np.triu(d.M, 1).T
-        h = d.nle.copy()
-        nc = len(contacts)
+    def _template(self, nc: int) -> dict:
+        """State-independent parts of the QP with ``nc`` contacts (built once, then copied)."""
+        if nc in self._templates:
+            return self._templates[nc]
+        cfg, nv = self.cfg, self.nv
         nx = nv + 3 * nc
-        Jc = np.vstack([self.foot_jacobian(i) for i in contacts]) if nc else np.zeros((0, nv))
-        dc = np.concatenate([self.foot_drift(i) for i in contacts]) if nc else np.zeros(0)
-        # ---- equalities: base dynamics, stance feet
-        A = np.zeros((6 + 3 * nc, nx))
-        b = np.zeros(6 + 3 * nc)
-        A[:6, :nv] = M[:6]
-        A[:6, nv:] = -Jc[:, :6].T
-        b[:6] = -h[:6]
-        A[6:, :nv] = Jc
-        b[6:] = -dc - cfg.contact_kd * (Jc @ v)
-        # ---- inequalities
         mu = cfg.mu / math.sqrt(2.0)  # inner pyramid: conservative
         n_fric = 6 * nc
-        G = np.zeros((n_fric + 24 + 24, nx))
-        hh = np.zeros(G.shape[0])
-        fz_max = refs.fz_max_n or {}
-        for k, leg in enumerate(contacts):
-            c = nv + 3 * k
-            r = 6 * k
+        G = np.zeros((n_fric + 48, nx))
+        for k in range(nc):
+            c, r = nv + 3 * k, 6 * k
             G[r, c], G[r, c + 2] = 1.0, -mu
             G[r + 1, c], G[r + 1, c + 2] = -1.0, -mu
             G[r + 2, c + 1], G[r + 2, c + 2] = 1.0, -mu
             G[r + 3, c + 1], G[r + 3, c + 2] = -1.0, -mu
+            G[r + 4, c + 2] = -1.0
+            G[r + 5, c + 2] = 1.0
+        idx = np.arange(12)
+        r = n_fric + 24
+        G[r + idx, 6 + idx] = 1.0
+        G[r + 12 + idx, 6 + idx] = -1.0
+        # constant diagonal of the cost: orientation and posture selector tasks, regularisation
+        pdiag = np.zeros(nx)
+        pdiag[:nv] = cfg.w_qdd
+        pdiag[3:6] += cfg.w_ori
+        pdiag[6:nv] += cfg.w_posture
+        pdiag[nv:] = cfg.w_force
+        tpl = {"G": G, "nx": nx, "n_fric": n_fric, "pdiag": np.diag(pdiag)}
+        self._templates[nc] = tpl
+        return tpl
+
+    def build(self, q: np.ndarray, v: np.ndarray, refs: TaskRefs, contacts: tuple[int, ...]) -> dict:
+        """Dense QP ``min 1/2 x'Px + q'x  s.t.  Gx <= h, Ax = b`` for state (q, v) in Pinocchio order.
+
+        Also returns ``M`` (18, 18), ``nle`` (18,) and ``Jc`` (3 n_c, 18) for the torque read-out.
+        """
+        cfg, nv, d = self.cfg, self.nv, self.data
+        self._terms(q, v)
+        M = d.M
+        M[self._il] = M.T[self._il]  # Pinocchio fills the upper triangle only
+        M = M.copy()
+        h = d.nle.copy()
+        nc = len(contacts)
+        tpl = self._template(nc)
+        nx, n_fric = tpl["nx"], tpl["n_fric"]
+        if nc:
+            Jc = np.vstack([self.foot_jacobian(i) for i in contacts])
+            dc = np.concatenate([self.foot_drift(i) for i in contacts])
+        else:
+            Jc, dc = np.zeros((0, nv)), np.zeros(0)
+        # ---- equalities: base dynamics, stance feet
+        A = np.zeros((6 + 3 * nc, nx))
+        b = np.empty(6 + 3 * nc)
+        A[:6, :nv] = M[:6]
+        A[:6, nv:] = -Jc[:, :6].T
+        b[:6] = -h[:6] if refs.ext_wrench_base is None else refs.ext_wrench_base - h[:6]
+        A[6:, :nv] = Jc
+        b[6:] = -dc - cfg.contact_kd * (Jc @ v) if cfg.contact_kd else -dc
+        # ---- inequalities: friction and normal force (pattern in the template), torques, joint limits
+        G = tpl["G"].copy()
+        hh = np.zeros(G.shape[0])
+        fz_max = refs.fz_max_n or {}
+        for k, leg in enumerate(contacts):
             fmax = fz_max.get(leg, cfg.f_max_n)
-            fmin = min(cfg.f_min_n, fmax) if leg in fz_max else cfg.f_min_n
-            G[r + 4, c + 2], hh[r + 4] = -1.0, -fmin
-            G[r + 5, c + 2], hh[r + 5] = 1.0, fmax
+            hh[6 * k + 4] = -(min(cfg.f_min_n, fmax) if leg in fz_max else cfg.f_min_n)
+            hh[6 * k + 5] = fmax
         r = n_fric
-        Mj = M[6:]
         Jcj = Jc[:, 6:].T  # (12, 3nc)
-        G[r : r + 12, :nv] = Mj
+        G[r : r + 12, :nv] = M[6:]
         G[r : r + 12, nv:] = -Jcj
+        G[r + 12 : r + 24] = -G[r : r + 12]
         hh[r : r + 12] = self.tau_max - h[6:]
-        G[r + 12 : r + 24, :nv] = -Mj
-        G[r + 12 : r + 24, nv:] = Jcj
         hh[r + 12 : r + 24] = self.tau_max + h[6:]
-        r += 24
         T = cfg.joint_limit_horizon_s
         qj, vj = q[7:], v[6:]
         ub = np.clip(2 * (self.q_hi - qj - vj * T) / T**2, -cfg.qdd_max_rad_s2, cfg.qdd_max_rad_s2)
         lb = np.clip(2 * (self.q_lo - qj - vj * T) / T**2, -cfg.qdd_max_rad_s2, cfg.qdd_max_rad_s2)
-        lb = np.minimum(lb, ub)  # past a limit: keep the box non-empty (braking is what's asked)
-        idx = np.arange(12)
-        G[r + idx, 6 + idx] = 1.0
-        hh[r : r + 12] = ub
-        G[r + 12 + idx, 6 + idx] = -1.0
-        hh[r + 12 : r + 24] = -lb
-        # ---- tasks, stacked as sqrt(w) (J qdd - a_des)
-        rows, rhs = [], []
-        R = d.oMi[1].rotation
-        omega = v[3:6]
+        hh[r + 24 : r + 36] = ub
+        hh[r + 36 : r + 48] = -np.minimum(lb, ub)  # past a limit: keep the box non-empty
+        # ---- cost: sum_i w_i |J_i qdd + drift_i - a_des_i|^2
+        P = tpl["pdiag"].copy()
+        qv = np.zeros(nx)
+        Pq = P[:nv, :nv]
         if refs.swing_pos is not None:
             Js = self.foot_jacobian(self.swing)
             p = d.oMf[self.robot.foot_frame_ids[self.swing]].translation
             e = refs.swing_pos - p
-            n = np.linalg.norm(e)
+            n = math.sqrt(e @ e)
             if n > cfg.foot_err_max_m:
                 e *= cfg.foot_err_max_m / n
             a_des = refs.swing_acc + cfg.foot_kp * e + cfg.foot_kd * (refs.swing_vel - Js @ v)
-            w = math.sqrt(cfg.w_foot)
-            rows.append(w * Js)
-            rhs.append(w * (a_des - self.foot_drift(self.swing)))
+            Pq += cfg.w_foot * (Js.T @ Js)
+            qv[:nv] -= cfg.w_foot * (Js.T @ (a_des - self.foot_drift(self.swing)))
         Jcom = d.Jcom[:2]
         a_com = cfg.com_kp * (refs.com_xy - d.com[0][:2]) + cfg.com_kd * (refs.com_vel_xy - d.vcom[0][:2])
-        w = math.sqrt(cfg.w_com)
-        rows.append(w * Jcom)
-        rhs.append(w * (a_com - d.acom[0][:2]))
-        Jb = pin.getFrameJacobian(self.model, d, self.base_frame, LWA)
-        ab = pin.getFrameClassicalAcceleration(self.model, d, self.base_frame, LWA).linear
-        z, vz = d.oMf[self.base_frame].translation[2], (Jb[2] @ v)
-        w = math.sqrt(cfg.w_base_z)
-        rows.append(w * Jb[2:3])
-        rhs.append(w * np.array([cfg.base_z_kp * (refs.base_z_m - z) - cfg.base_z_kd * vz - ab[2]]))
-        e_rot = pin.log3(R.T @ refs.rotation_ref)  # base frame
-        w = math.sqrt(cfg.w_ori)
-        Jo = np.zeros((3, nv))
-        Jo[:, 3:6] = np.eye(3)  # local angular acceleration is qdd[3:6], no drift
-        rows.append(w * Jo)
-        rhs.append(w * (cfg.ori_kp * e_rot - cfg.ori_kd * omega))
-        w = math.sqrt(cfg.w_posture)
-        Jp = np.zeros((12, nv))
-        Jp[idx, 6 + idx] = 1.0
-        rows.append(w * Jp)
-        rhs.append(w * (cfg.posture_kp * (refs.posture_pin - qj) - cfg.posture_kd * vj))
-        Jt = np.vstack(rows)
-        bt = np.concatenate(rhs)
-        P = np.zeros((nx, nx))
-        P[:nv, :nv] = Jt.T @ Jt
-        P[np.arange(nv), np.arange(nv)] += cfg.w_qdd
-        P[np.arange(nv, nx), np.arange(nv, nx)] += cfg.w_force
-        qv = np.zeros(nx)
-        qv[:nv] = -Jt.T @ bt
+        Pq += cfg.w_com * (Jcom.T @ Jcom)
+        qv[:nv] -= cfg.w_com * (Jcom.T @ (a_com - d.acom[0][:2]))
+        jz = pin.getFrameJacobian(self.model, d, self.base_frame, LWA)[2]
+        az = pin.getFrameClassicalAcceleration(self.model, d, self.base_frame, LWA).linear[2]
+        z = d.oMf[self.base_frame].translation[2]
+        a_z = cfg.base_z_kp * (refs.base_z_m - z) - cfg.base_z_kd * (jz @ v) - az
+        Pq += cfg.w_base_z * np.outer(jz, jz)
+        qv[:nv] -= cfg.w_base_z * a_z * jz
+        # orientation (base frame; local angular acceleration is qdd[3:6], no drift) and posture:
+        # selector tasks, their quadratic part is in the template's diagonal
+        e_rot = pin.log3(d.oMi[1].rotation.T @ refs.rotation_ref)
+        qv[3:6] -= cfg.w_ori * (cfg.ori_kp * e_rot - cfg.ori_kd * v[3:6])
+        qv[6:nv] -= cfg.w_posture * (cfg.posture_kp * (refs.posture_pin - qj) - cfg.posture_kd * vj)
         return {"P": P, "q": qv, "G": G, "h": hh, "A": A, "b": b, "M": M, "nle": h, "Jc": Jc}
 
     def solve(self, q: np.ndarray, v: np.ndarray, refs: TaskRefs, contacts: tuple[int, ...]) -> WbcSolution:
@@ -352,6 +371,50 @@ class WholeBodyQP:
         return WbcSolution(qdd, f.reshape(nc, 3), tau_pin, tau_nm, contacts, status, prob)
 
 
+class BaseWrenchObserver:
+    """Estimates the external generalized force on the base coordinates (6,) from the last step.
+
+    From the joint rows of ``M qdd + h = S'tau + J_c'f``, with ``qdd`` by finite
+    difference of the measured velocity and ``tau`` the applied torques, each
+    stance foot's force follows from its leg's 3x3 Jacobian block; the base rows
+    then leave the unexplained wrench, which is low-pass filtered. Whatever the
+    QP's model misses on the base (a push, a payload, contact offsets) is fed
+    back as a known term of the base dynamics.
+    """
+
+    def __init__(self, robot: RobotModel, cfg: WbcConfig):
+        self.robot, self.cfg = robot, cfg
+        self.leg_cols = [robot.pin_v_index[list(robot.spec.leg_joint_indices(leg))] for leg in robot.spec.legs]
+        self.estimate = np.zeros(6)
+        self._prev: tuple | None = None
+
+    def update(self, v: np.ndarray, t_s: float, tau_applied_nm: np.ndarray) -> np.ndarray:
+        """Advance with the velocity (18,) now and the torques (12,) applied since the last call."""
+        if self._prev is not None:
+            v0, t0, prob, contacts = self._prev
+            dt = t_s - t0
+            if dt > 0:
+                qdd = (v - v0) / dt
+                tau = np.zeros(len(v))
+                tau[self.robot.pin_v_index] = tau_applied_nm
+                r = prob["M"] @ qdd + prob["nle"] - tau
+                Jc = prob["Jc"]
+                f = np.zeros(Jc.shape[0])
+                for k, leg in enumerate(contacts):
+                    cols = self.leg_cols[leg]
+                    blk = Jc[3 * k : 3 * k + 3, cols]  # (3, 3) foot Jacobian in its own leg's joints
+                    f[3 * k : 3 * k + 3] = np.linalg.lstsq(blk.T, r[cols], rcond=None)[0]
+                w = r[:6] - Jc[:, :6].T @ f
+                w[:3] = np.clip(w[:3], -self.cfg.observer_max_force_n, self.cfg.observer_max_force_n)
+                w[3:] = np.clip(w[3:], -self.cfg.observer_max_moment_nm, self.cfg.observer_max_moment_nm)
+                a = min(1.0, dt / self.cfg.observer_tau_s)
+                self.estimate = self.estimate + a * (w - self.estimate)
+        return self.estimate
+
+    def remember(self, v: np.ndarray, t_s: float, prob: dict, contacts: tuple[int, ...]) -> None:
+        self._prev = (v.copy(), t_s, prob, contacts)
+
+
 class WbcQPController:
     """The ``wbc_qp`` controller: phases, references and safe hold around ``WholeBodyQP``.
 
@@ -384,8 +447,9 @@ class WbcQPController:
         stance = [i for i in range(len(r.spec.legs)) if i != r.spec.swing_index]
         self.stance = tuple(stance)
         self.triangle_xy = state.foot_pos_world[stance, :2].copy()
-        self.com_ref_xy = self.triangle_xy.mean(axis=0)
+        self.com_ref_xy = _incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
         self.base_z_ref = float(state.base_pos_world[2])
+        self.ground_z = float(state.foot_pos_world[stance, 2].mean())
         self.rotation_ref = ControlFrame.lock(state).rotation_control_to_world
         self.posture0 = state.joint_pos_rad.copy()
         self.swing_p = None
@@ -395,6 +459,7 @@ class WbcQPController:
         self.hold_joint_pos = None
         self.n_qp_failures = 0
         self.mass_g = r.total_mass_kg * 9.81
+        self.observer = BaseWrenchObserver(r, self.cfg)
         self._reset_done = True
 
     def _pin_q(self, s: RobotState) -> np.ndarray:
@@ -417,7 +482,17 @@ class WbcQPController:
         posture = self.posture0 + sp * (self._stance_joint_pos - self.posture0)
         posture_pin = np.zeros(12)
         posture_pin[r.pin_v_index - 6] = posture
+        w_ext = None
+        if cfg.observer:
+            w_ext = self.observer.estimate
+            # Lean against a sustained push: a horizontal force F at the base height z moves the
+            # centre of pressure by F z / (m g); shifting the CoM back by a part of that keeps
+            # both the CoM and the centre of pressure inside the triangle.
+            f_world = state.rotation_base_to_world @ w_ext[:3]
+            z = state.base_pos_world[2] - self.ground_z
+            com = com - cfg.lean_gain * f_world[:2] * z / self.mass_g
         common = dict(
+            ext_wrench_base=w_ext,
             com_xy=com,
             com_vel_xy=com_v,
             base_z_m=self.base_z_ref,
@@ -447,8 +522,10 @@ class WbcQPController:
         if not self._reset_done:
             raise PedibenchError("wbc_qp: compute() called before reset()")
         target_world = self.frame.to_world(check_target(target))
-        refs, contacts, phase = self.references(state, target_world)
         q, v = self._pin_q(state), self._pin_v(state)
+        if self.cfg.observer:
+            self.observer.update(v, state.time_s, state.joint_torque_nm)
+        refs, contacts, phase = self.references(state, target_world)
         t_start = time.perf_counter()
         try:
             sol = self.qp.solve(q, v, refs, contacts)
@@ -456,6 +533,8 @@ class WbcQPController:
             self.solve_times_s.append(time.perf_counter() - t_start)
             return self._safe_hold(state, q, contacts, phase, exc)
         self.solve_times_s.append(time.perf_counter() - t_start)
+        if self.cfg.observer:
+            self.observer.remember(v, state.time_s, sol.problem, contacts)
         self.fail_streak = 0
         self.hold_joint_pos = None
         tau = np.clip(sol.tau_nm, -self.cfg.torque_limit_nm, self.cfg.torque_limit_nm)
@@ -483,34 +562,16 @@ class WbcQPController:
         return JointCommand(joint_pos_target_rad=self.hold_joint_pos, torque_ff_nm=tau, info=info)
 
 
-def support_margin(point_xy: np.ndarray, triangle_xy: np.ndarray) -> float:
-    """Signed distance (m) of a point to the edges of a triangle (3, 2); > 0 inside."""
-    try:
-        from pedibench.stance import support_margin as sm
-
-        return float(sm(point_xy, triangle_xy))
-    except ImportError:  # stance module not there yet: same definition, kept local
-        tri = np.asarray(triangle_xy, float)
-        c = tri.mean(axis=0)
-        out = np.inf
-        for i in range(3):
-            a, b = tri[i], tri[(i + 1) % 3]
-            e = b - a
-            n = np.array([-e[1], e[0]]) / np.linalg.norm(e)
-            if n @ (c - a) < 0:
-                n = -n
-            out = min(out, float(n @ (np.asarray(point_xy) - a)))
-        return out
+def _incenter(triangle_xy: np.ndarray) -> np.ndarray:
+    """(2,) the point of a triangle (3, 2) farthest from its edges (margin = inradius)."""
+    a, b, c = triangle_xy
+    la, lb, lc = np.linalg.norm(b - c), np.linalg.norm(c - a), np.linalg.norm(a - b)
+    return (la * a + lb * b + lc * c) / (la + lb + lc)
 
 
 def _stance_posture(robot: RobotModel) -> np.ndarray:
-    """(12,) rad three-leg stance posture (pedibench.stance) or the nominal pose if unavailable."""
-    try:
-        from pedibench.stance import three_leg_stance
-
-        return np.asarray(three_leg_stance(robot).joint_pos_rad, float).copy()
-    except ImportError:
-        return robot.nominal_joint_pos_rad.copy()
+    """(12,) rad three-leg stance posture (RF lifted, CoM inside LF-LH-RH): the posture reference."""
+    return np.asarray(three_leg_stance(robot).joint_pos_rad, float).copy()
 
 
 def make_wbc_qp(robot: RobotModel, arg: str | None = None) -> WbcQPController:
