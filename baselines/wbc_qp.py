@@ -32,11 +32,13 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
 import qpsolvers
+from qpsolvers.warnings import SparseConversionWarning
 
 from pedibench.errors import PedibenchError, QPFailure, UnknownNameError
 from pedibench.frames import ControlFrame, Frame
@@ -47,6 +49,8 @@ from pedibench.state import JointCommand, RobotState
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 QP_SOLVERS = ("osqp", "daqp", "quadprog", "proxqp", "clarabel")
+# Tighter than qpsolvers' defaults where those leave constraint violations of ~1e-2 N.
+_SOLVER_SETTINGS: dict[str, dict] = {"proxqp": {"eps_abs": 1e-7, "eps_rel": 0.0}}
 
 
 def installed_solvers() -> list[str]:
@@ -176,7 +180,7 @@ class _OsqpBackend:
         else:
             s, rows, cols = self.solvers[key]
             s.update(Px=P[rows, cols], Ax=A.T.ravel(), q=q, l=l, u=u)
-        res = s.solve()
+        res = s.solve(raise_error=False)
         status = res.info.status_val
         ok = status in (1, 2)  # solved, solved inaccurate
         return (res.x.copy() if ok else None), str(res.info.status)
@@ -346,16 +350,19 @@ class WholeBodyQP:
                 x, status = self._osqp.solve(prob["P"], prob["q"], Aall, lo, up)
             else:
                 init = self._x_prev.get(nc)
-                x = qpsolvers.solve_qp(
-                    prob["P"],
-                    prob["q"],
-                    prob["G"],
-                    prob["h"],
-                    prob["A"],
-                    prob["b"],
-                    solver=self.cfg.solver,
-                    initvals=init,
-                )
+                with warnings.catch_warnings():  # clarabel wants sparse input; the conversion is part of its cost
+                    warnings.simplefilter("ignore", SparseConversionWarning)
+                    x = qpsolvers.solve_qp(
+                        prob["P"],
+                        prob["q"],
+                        prob["G"],
+                        prob["h"],
+                        prob["A"],
+                        prob["b"],
+                        solver=self.cfg.solver,
+                        initvals=init,
+                        **_SOLVER_SETTINGS.get(self.cfg.solver, {}),
+                    )
                 status = "solved" if x is not None else "failed"
         except Exception as exc:  # noqa: BLE001 - any solver error becomes a QPFailure
             x, status = None, f"{type(exc).__name__}: {exc}"
@@ -582,3 +589,45 @@ def make_wbc_qp(robot: RobotModel, arg: str | None = None) -> WbcQPController:
             raise UnknownNameError("QP solver", arg, installed_solvers())
         cfg = replace(cfg, solver=arg)
     return WbcQPController(robot, cfg)
+
+
+def bench(quick: bool = True, n_states: int | None = None) -> dict[str, float]:
+    """QP build + solve time per control step (ms), per installed solver, on states of a short sim.
+
+    The states come from one closed-loop run (daqp if installed, else OSQP)
+    through the CoM shift into the swing; each solver then replays them in
+    order with a fresh controller, so warm starts see realistic successive
+    problems. Keys ``wbc_qp_solve_ms_median[<solver>]`` and
+    ``wbc_qp_solve_ms_p99[<solver>]``, plus unsuffixed keys for the fastest
+    solver (by median).
+    """
+    from pedibench.robot_model import load_robot
+    from pedibench.world import Simulator, WorldConfig
+
+    robot = load_robot("anymal_c")
+    sim = Simulator(WorldConfig())
+    s0 = sim.reset()
+    solvers = installed_solvers()
+    driver = make_wbc_qp(robot, "daqp" if "daqp" in solvers else None)
+    driver.reset(robot, s0)
+    target = np.array([0.6, -0.25, -0.25])  # control frame, in the close-range box
+    n = n_states or (600 if quick else 1600)  # 1.5 s or 4 s at 400 Hz
+    states = []
+    for _ in range(n):
+        s = sim.state()
+        states.append(s)
+        sim.apply(driver.compute(s, target))
+        sim.step(1)
+    out: dict[str, float] = {}
+    for name in solvers:
+        ctrl = make_wbc_qp(robot, name)
+        ctrl.reset(robot, s0)
+        for s in states:
+            ctrl.compute(s, target)
+        ms = 1e3 * np.asarray(ctrl.solve_times_s[1:])  # the first call sets up the solver
+        out[f"wbc_qp_solve_ms_median[{name}]"] = float(np.median(ms))
+        out[f"wbc_qp_solve_ms_p99[{name}]"] = float(np.percentile(ms, 99))
+    best = min(solvers, key=lambda k: out[f"wbc_qp_solve_ms_median[{k}]"])
+    out["wbc_qp_solve_ms_median"] = out[f"wbc_qp_solve_ms_median[{best}]"]
+    out["wbc_qp_solve_ms_p99"] = out[f"wbc_qp_solve_ms_p99[{best}]"]
+    return out

@@ -1,0 +1,160 @@
+"""Tests of the whole-body inverse-dynamics QP (``pedibench.baselines.wbc_qp``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from pedibench.baselines import wbc_qp
+from pedibench.baselines.wbc_qp import TaskRefs, WbcConfig, WbcQPController, WholeBodyQP, make_wbc_qp
+
+from pedibench.controller import make_controller
+from pedibench.errors import QPFailure, UnknownNameError
+from pedibench.robot_model import load_robot
+from pedibench.world import Simulator, WorldConfig
+
+ROBOT = load_robot("anymal_c")
+SOLVERS = wbc_qp.installed_solvers()
+
+
+def _random_problem(rng: np.random.Generator, contacts: tuple[int, ...]):
+    """A state near the three-leg stance, with random joint offsets, tilt and velocities."""
+    r = ROBOT
+    joints = wbc_qp._stance_posture(r) + rng.normal(0, 0.05, 12)
+    rpy = rng.normal(0, 0.05, 3)
+    quat = pin.Quaternion(pin.rpy.rpyToMatrix(*rpy))
+    q = r.pin_q([0.01, -0.02, 0.53], [quat.w, quat.x, quat.y, quat.z], joints)
+    v = rng.normal(0, 0.2, r.pin_model.nv)
+    posture = np.zeros(12)
+    posture[r.pin_v_index - 6] = wbc_qp._stance_posture(r)
+    swing = None if 1 in contacts else r.foot_positions(q)[1] + rng.normal(0, 0.05, 3)
+    refs = TaskRefs(
+        com_xy=np.array([-0.15, 0.07]),
+        com_vel_xy=np.zeros(2),
+        base_z_m=0.53,
+        rotation_ref=np.eye(3),
+        posture_pin=posture,
+        swing_pos=swing,
+        swing_vel=None if swing is None else np.zeros(3),
+        swing_acc=None if swing is None else np.zeros(3),
+    )
+    return q, v, refs
+
+
+@pytest.mark.parametrize("solver", [s for s in ("daqp", "osqp", "quadprog", "proxqp") if s in SOLVERS])
+def test_solution_satisfies_constraints_on_random_states(solver):
+    cfg = WbcConfig(solver=solver)
+    qp = WholeBodyQP(ROBOT, cfg)
+    rng = np.random.default_rng(3)
+    m, d = ROBOT.pin_model, ROBOT.pin_model.createData()
+    # OSQP is first-order: its residuals are looser than the active-set solvers'
+    tol_dyn = 1e-3 if solver == "osqp" else 1e-6
+    for trial in range(12):
+        contacts = (0, 2, 3) if trial % 3 else (0, 1, 2, 3)
+        q, v, refs = _random_problem(rng, contacts)
+        sol = qp.solve(q, v, refs, contacts)
+        f = sol.forces_world_n
+        # dynamics: rnea(q, v, qdd) = S' tau + J_c' f, recomputed independently of the QP's matrices
+        lhs = pin.rnea(m, d, q, v, sol.qdd)
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        Jc = np.vstack(
+            [pin.getFrameJacobian(m, d, ROBOT.foot_frame_ids[i], pin.LOCAL_WORLD_ALIGNED)[:3] for i in contacts]
+        )
+        rhs = Jc.T @ f.ravel()
+        rhs[6:] += sol.tau_pin
+        scale = max(1.0, np.abs(lhs).max())
+        assert np.abs(lhs - rhs).max() / scale < tol_dyn, (trial, np.abs(lhs - rhs).max())
+        assert np.allclose(ROBOT.joints_from_pin_v(np.r_[np.zeros(6), sol.tau_pin]), sol.tau_nm)
+        # friction pyramid (inner, mu / sqrt 2), unilateral normal force, torque limits
+        mu = cfg.mu / math.sqrt(2)
+        tol_f = 1e-2 if solver == "osqp" else 1e-6
+        assert np.all(np.abs(f[:, 0]) <= mu * f[:, 2] + tol_f)
+        assert np.all(np.abs(f[:, 1]) <= mu * f[:, 2] + tol_f)
+        assert np.all(f[:, 2] >= cfg.f_min_n - tol_f)
+        assert np.all(np.abs(sol.tau_nm) <= cfg.torque_limit_nm + tol_f)
+        # stance feet do not accelerate: J_c qdd + Jdot_c v = 0
+        pin.forwardKinematics(m, d, q, v, sol.qdd)
+        pin.updateFramePlacements(m, d)
+        for i in contacts:
+            acc = pin.getFrameClassicalAcceleration(m, d, ROBOT.foot_frame_ids[i], pin.LOCAL_WORLD_ALIGNED).linear
+            assert np.abs(acc).max() < (1e-2 if solver == "osqp" else 1e-6), (trial, i, acc)
+
+
+def test_daqp_and_osqp_agree():
+    if not {"daqp", "osqp"} <= set(SOLVERS):
+        pytest.skip("needs daqp and osqp")
+    rng = np.random.default_rng(7)
+    q, v, refs = _random_problem(rng, (0, 2, 3))
+    a = WholeBodyQP(ROBOT, WbcConfig(solver="daqp")).solve(q, v, refs, (0, 2, 3))
+    b = WholeBodyQP(ROBOT, WbcConfig(solver="osqp")).solve(q, v, refs, (0, 2, 3))
+    assert np.abs(a.tau_nm - b.tau_nm).max() < 0.5  # Nm
+
+
+def _run(ctrl, target_control, seconds):
+    sim = Simulator(WorldConfig())
+    s = sim.reset()
+    ctrl.reset(sim.robot, s)
+    target_world = ctrl.frame.to_world(np.asarray(target_control, float))
+    errs, infos, cmds = {}, [], []
+    for _ in range(int(round(seconds / sim.cfg.physics_dt_s))):
+        s = sim.state()
+        cmd = ctrl.compute(s, ctrl.frame.from_world(target_world))
+        infos.append(cmd.info)
+        cmds.append(cmd)
+        sim.apply(cmd)
+        sim.step(1)
+        errs[round(sim.data.time, 4)] = float(np.linalg.norm(sim.state().foot_pos_world[1] - target_world))
+    return sim, errs, infos, cmds
+
+
+def test_short_simulation_reaches_target():
+    solver = "daqp" if "daqp" in SOLVERS else "osqp"
+    ctrl = make_controller(f"wbc_qp:{solver}", ROBOT)
+    sim, errs, infos, _ = _run(ctrl, [0.6, -0.25, -0.25], 3.0)
+    e = lambda t: errs[round(t, 4)]  # noqa: E731
+    assert e(1.0) > 0.3  # still on the ground after the CoM shift
+    assert e(1.0) > e(1.5) > e(2.0)  # falls once RF swings
+    assert e(3.0) < 0.01  # m, final
+    assert not sim.fallen()
+    assert not any(i["qp_failed"] for i in infos)
+    assert sim.state().foot_contact[[0, 2, 3]].all()
+    # the CoM stays inside the LF-LH-RH triangle with margin during the swing
+    margins = [i["com_margin_m"] for i in infos[int(1.0 / 0.0025) :]]
+    assert min(margins) > 0.1
+
+
+@pytest.mark.parametrize("solver", [s for s in ("daqp", "osqp") if s in SOLVERS])
+def test_infeasible_qp_falls_back_to_safe_hold(solver):
+    # f_min above f_max: no contact force satisfies both, every QP is infeasible
+    cfg = replace(WbcConfig(solver=solver), f_min_n=2000.0, f_max_n=600.0)
+    ctrl = WbcQPController(ROBOT, cfg)
+    sim, errs, infos, cmds = _run(ctrl, [0.6, -0.25, -0.25], 0.1)
+    assert all(i["qp_failed"] for i in infos)
+    assert ctrl.n_qp_failures == len(infos) == 40
+    assert isinstance(ctrl.last_failure, QPFailure)
+    assert ctrl.last_failure.problem["P"].shape == (30, 30)  # the problem is kept for debugging
+    held = [c for c in cmds if c.joint_pos_target_rad is not None]
+    assert len(held) == 40  # no torques to repeat before the first success: PD hold from the start
+    assert all(np.all(np.isfinite(c.torque_ff_nm)) for c in cmds)
+    assert abs(sim.state().base_pos_world[2] - ROBOT.nominal_base_height_m) < 0.03  # stands
+
+
+def test_factory_and_errors():
+    assert make_wbc_qp(ROBOT).cfg.solver == "osqp"
+    with pytest.raises(UnknownNameError):
+        make_wbc_qp(ROBOT, "no_such_solver")
+    ctrl = make_wbc_qp(ROBOT)
+    with pytest.raises(Exception, match="reset"):
+        ctrl.compute(Simulator(WorldConfig()).state(), np.zeros(3))
+
+
+def test_bench_keys():
+    out = wbc_qp.bench(quick=True, n_states=40)
+    for s in SOLVERS:
+        assert out[f"wbc_qp_solve_ms_median[{s}]"] > 0
+        assert out[f"wbc_qp_solve_ms_p99[{s}]"] >= out[f"wbc_qp_solve_ms_median[{s}]"]
+    assert out["wbc_qp_solve_ms_median"] == min(out[f"wbc_qp_solve_ms_median[{s}]"] for s in SOLVERS)
