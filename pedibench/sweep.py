@@ -18,11 +18,11 @@ import numpy as np
 from tqdm import tqdm
 
 from pedibench.controller import make_controller
-from pedibench.episode import EpisodeSpec, episode_metrics, run_episode
+from pedibench.episode import RECORD_DT_S, EpisodeSpec, episode_metrics, run_episode
 from pedibench.experiment import Experiment, Scenario
 from pedibench.results import ResultsTable, RowKey, atomic_write_json, provenance
 from pedibench.robot_model import load_robot
-from pedibench.world import Simulator
+from pedibench.world import Simulator, steps_per_period
 
 SERIES_DT_S = 0.04  # down-sampling of stored time series
 _CONTROLLERS: dict[str, object] = {}
@@ -77,8 +77,12 @@ def run_experiment(
 ) -> Path:
     """Run (or resume) ``exp`` for ``controllers``; returns the experiment's run directory."""
     robot = load_robot(exp.robot)
-    for c in controllers:  # fail fast on unknown names, before any file is written
-        _controller(c, exp.robot)
+    # Fail fast, before any file is written: unknown names and timings that don't divide.
+    steps_per_period(exp.physics_dt_s, RECORD_DT_S)
+    for c in controllers:
+        period = _controller(c, exp.robot).control_dt_s
+        if period is not None:
+            steps_per_period(exp.physics_dt_s, period)
     run_dir = Path(out_dir) / exp.name
     table = ResultsTable(run_dir / "results.jsonl")
     atomic_write_json(run_dir / "provenance.json", provenance({

@@ -317,16 +317,17 @@ def build_world_spec(robot: RobotModel, cfg: WorldConfig) -> mujoco.MjSpec:
     else:
         h = terrain_heights(t)
         n = h.shape[0]
-        rng_m = 2 * t.amplitude_m
+        # MuJoCo rescales height-field data to [0, 1]; hand it exactly that, so heights match h.
+        lo, hi = float(h.min()), float(h.max())
         spec.add_hfield(
             name="terrain",
-            size=[t.size_m / 2, t.size_m / 2, rng_m, 0.1],
+            size=[t.size_m / 2, t.size_m / 2, hi - lo, 0.1],
             nrow=n,
             ncol=n,
-            userdata=((h + t.amplitude_m) / rng_m).ravel().tolist(),
+            userdata=((h - lo) / (hi - lo)).ravel().tolist(),
         )
         spec.worldbody.add_geom(
-            name="ground", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain", pos=[0, 0, -t.amplitude_m], **common
+            name="ground", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain", pos=[0, 0, lo], **common
         )
     if cfg.payload_kg > 0:
         leg = robot.spec.swing_leg

@@ -1,0 +1,88 @@
+"""The command line: one-line errors, exit code 2, nothing written on bad input."""
+
+import json
+import subprocess
+import sys
+
+import mujoco
+import pytest
+
+from pedibench.cli import main
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (("run", "stand_still", "-c", "teleop"), "unknown controller 'teleop'; valid controllers:"),
+        (("run", "nosuch"), "unknown experiment 'nosuch'; valid experiments:"),
+        (("export-model", "spot", "--out", "{tmp}/m.xml"), "unknown robot 'spot'; valid robots: anymal_c"),
+    ],
+)
+def test_bad_names(capsys, tmp_path, argv, message):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv] + ["--out", str(tmp_path / "o")] * (argv[0] == "run")
+    code, _, err = _run(capsys, *argv)
+    assert code == 2
+    assert err.startswith("pedibench: error: ") and message in err and err.count("\n") == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_malformed_experiment_file(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nkind = "tracking"\n[episode]\nduration_s = "ten"\n')
+    code, _, err = _run(capsys, "run", str(bad), "--out", str(tmp_path / "o"))
+    assert code == 2 and "episode.duration_s: expected float" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_timing_that_does_not_divide(capsys, tmp_path):
+    f = tmp_path / "t.toml"
+    f.write_text('name = "t"\nkind = "tracking"\n[episode]\nduration_s = 2.0\nphysics_dt_s = 0.003\n'
+                 '[targets]\nsampler = "none"\n[[scenario]]\nname = "flat"\n')
+    code, _, err = _run(capsys, "run", str(f), "--out", str(tmp_path / "o"), "--workers", "1")
+    assert code == 2 and "not a whole multiple of the physics step" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_run_writes_summary_and_list(capsys, tmp_path):
+    code, out, _ = _run(capsys, "run", "stand_still", "-c", "stand", "--out", str(tmp_path), "--workers", "1",
+                        "--no-progress", "--plot")
+    assert code == 0
+    s = json.loads((tmp_path / "stand_still" / "summary.json").read_text())
+    assert set(s["controllers"]["stand"]) >= {"n_episodes", "mean_error_m", "median_error_m", "p90_error_m",
+                                              "fall_rate", "stance_kept_rate"}
+    assert s["controllers"]["stand"]["fall_rate"] == 0.0
+    assert (tmp_path / "stand_still" / "stand_still.png").stat().st_size > 1000
+    code, out, _ = _run(capsys, "plot", str(tmp_path))
+    assert code == 0 and "stand_still.pdf" in out
+    code, out, _ = _run(capsys, "list")
+    assert "anymal_c" in out and "stand" in out and "close_range_tracking" in out
+
+
+def test_export_model_loads_in_mujoco(capsys, tmp_path):
+    out = tmp_path / "anymal.xml"
+    code, _, _ = _run(capsys, "export-model", "anymal_c", "--out", str(out), "--terrain", "rough")
+    assert code == 0
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert m.nu == 24 and m.njnt == 13 and m.nhfield == 1
+    assert abs(sum(m.body_mass) - 52.13485) < 1e-4  # MJCF text keeps ~6 significant digits
+
+
+def test_bench_json_has_the_core_figures():
+    p = subprocess.run([sys.executable, "-m", "pedibench.cli", "bench", "--json", "--only", "core"],
+                       capture_output=True, text=True, check=True)
+    figures = json.loads(p.stdout)
+    assert set(figures) == {"mj_step_per_s_raw", "harness_steps_per_s_stand", "harness_overhead_ratio"}
+    assert figures["harness_overhead_ratio"] == pytest.approx(figures["mj_step_per_s_raw"] / figures["harness_steps_per_s_stand"])
+
+
+def test_help_reads_like_documentation(capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    out = capsys.readouterr().out
+    assert "resume" in out and "--controller" in out and "--quick" in out

@@ -1,0 +1,80 @@
+"""Every experiment runs end to end on tiny sizes with `stand`; summaries, plots and SUMMARY.md follow."""
+
+import json
+import tomllib
+
+import pytest
+
+from pedibench.experiment import EXPERIMENTS_DIR, list_experiments, parse_experiment
+from pedibench.plots import plot_run
+from pedibench.reproduce import summary_markdown
+from pedibench.summary import write_summary
+from pedibench.sweep import run_experiment
+
+COMMON = {"n_episodes", "mean_error_m", "median_error_m", "p90_error_m", "fall_rate", "stance_kept_rate"}
+EXTRA = {
+    "close_range_workspace": {"n_samples", "n_reached", "volume_m3"},
+    "close_range_tracking": {"reachable_fraction", "reachable_mean_error_m"},
+    "base_disturbance": {"max_force_survived_n", "displacement_m_at_132n", "error_increase_m_at_132n"},
+    "slippery": {"standing_rate", "stance_foot_slip_m_max"},
+    "payload": {"by_param"},
+    "step_response": {"by_target"},
+}
+
+
+def _tiny(name):
+    raw = tomllib.loads((EXPERIMENTS_DIR / f"{name}.toml").read_text())
+    raw["episode"]["duration_s"] = 0.6
+    raw["episode"]["settle_s"] = min(raw["episode"].get("settle_s", 0.1), 0.1)
+    if raw["targets"].get("step_time_s"):
+        raw["targets"]["step_time_s"] = 0.2
+    if "n" in raw["targets"]:
+        raw["targets"]["n"] = 3
+    for sc in raw["scenario"]:
+        if "force_start_s" in sc:
+            sc["force_start_s"] = 0.2
+    if "sweep" in raw:
+        sw = raw["sweep"]
+        if "magnitudes_n" in sw:
+            sw["magnitudes_n"] = [0, 132, 400]
+            sw["directions"] = sw["directions"][:2]
+        else:
+            sw["values"] = sw["values"][:2]
+    raw.pop("quick", None)
+    return parse_experiment(raw, f"{name}.toml")
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("results")
+    for name in list_experiments():
+        run_dir = run_experiment(_tiny(name), ["stand"], out, workers=1, progress=False)
+        write_summary(run_dir)
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(set(list_experiments())))
+def test_summary_has_documented_keys(tiny_runs, name):
+    s = json.loads((tiny_runs / name / "summary.json").read_text())
+    assert s["experiment"] == name
+    c = s["controllers"]["stand"]
+    assert COMMON | EXTRA.get(name, set()) <= set(c), name
+    assert c["n_failed_episodes"] == 0
+    if name == "base_disturbance":
+        assert set(c["max_force_survived_n"]) == {"+x", "-x"}
+
+
+@pytest.mark.parametrize("name", sorted(set(list_experiments())))
+def test_plots_from_results_files(tiny_runs, name):
+    paths = plot_run(tiny_runs / name)
+    assert {p.suffix for p in paths} == {".png", ".pdf"}
+    assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_workspace_oracle_file_and_summary_markdown(tiny_runs):
+    o = json.loads((tiny_runs / "close_range_workspace" / "oracles.json").read_text())
+    assert len(o["targets"]) == 3
+    for layer in o["layers"].values():
+        assert len(layer) == 3
+    md = summary_markdown(tiny_runs, quick=True, wall_s=1.0, timings={})
+    assert "| metric |" in md and "stand_still" in md and "0.037" in md

@@ -1,0 +1,96 @@
+"""Sweeps resume after SIGKILL without losing or duplicating rows."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pedibench.experiment import load_experiment
+from pedibench.results import ResultsTable
+from pedibench.summary import write_summary
+from pedibench.sweep import run_experiment
+
+EXP = """
+name = "kill_test"
+kind = "tracking"
+[episode]
+duration_s = 1.5
+settle_s = 0.5
+[targets]
+sampler = "box"
+low = [0.45, -0.45, -0.35]
+high = [0.75, -0.05, -0.15]
+n = 12
+[[scenario]]
+name = "flat"
+[[scenario]]
+name = "rough"
+terrain = "rough"
+"""
+
+# Timings differ from run to run; everything else must be identical.
+VOLATILE = {"compute_us_median", "compute_us_p99"}
+
+
+def _table(path: Path) -> list:
+    rows = []
+    for r in ResultsTable(path).rows():
+        r = dict(r)
+        r["metrics"] = {k: v for k, v in r["metrics"].items() if k not in VOLATILE}
+        rows.append(r)
+    return rows
+
+
+def test_sigkill_and_resume_gives_the_uninterrupted_table(tmp_path):
+    exp_path = tmp_path / "kill_test.toml"
+    exp_path.write_text(EXP)
+    ref_dir = run_experiment(load_experiment(str(exp_path)), ["stand"], tmp_path / "ref", workers=1, progress=False)
+    reference = _table(ref_dir / "results.jsonl")
+    assert len(reference) == 24
+
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "pedibench.cli", "run", str(exp_path), "-c", "stand", "--out", str(out),
+           "--workers", "2", "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    results = out / "kill_test" / "results.jsonl"
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        if results.exists() and results.read_text().count("\n") >= 5:
+            break
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    n_before = results.read_text().count("\n")
+    assert 5 <= n_before < 24, "the kill should land mid-sweep"
+
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    resumed = _table(results)
+    assert sorted(json.dumps(r, sort_keys=True) for r in resumed) == sorted(json.dumps(r, sort_keys=True) for r in reference)
+
+
+def test_failed_episode_is_a_row_not_a_crash(tmp_path, monkeypatch):
+    import pedibench.sweep as sweep
+
+    exp_path = tmp_path / "e.toml"
+    exp_path.write_text(EXP.replace("n = 12", "n = 2").replace('[[scenario]]\nname = "rough"\nterrain = "rough"\n', ""))
+
+    def boom(*a, **k):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(sweep, "run_episode", boom)
+    run_dir = run_experiment(load_experiment(str(exp_path)), ["stand"], tmp_path, workers=1, progress=False)
+    s = write_summary(run_dir)["controllers"]["stand"]
+    assert s["n_failed_episodes"] == 2 and "RuntimeError: solver exploded" in s["errors"][0]
+
+
+def test_unknown_controller_writes_nothing(tmp_path):
+    from pedibench.errors import UnknownNameError
+
+    with pytest.raises(UnknownNameError, match="valid controllers:.*stand"):
+        run_experiment(load_experiment("stand_still"), ["nope"], tmp_path, progress=False)
+    assert not any(tmp_path.iterdir())

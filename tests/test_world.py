@@ -1,0 +1,138 @@
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from pedibench.episode import EpisodeSpec, episode_metrics, run_episode
+from pedibench.errors import TimingError
+from pedibench.stand import make_stand
+from pedibench.world import (
+    ForceDisturbance,
+    Simulator,
+    TerrainConfig,
+    TwistPushes,
+    WorldConfig,
+    steps_per_period,
+    terrain_heights,
+)
+
+STANCE = (0, 2, 3)
+
+
+def test_timing_must_divide():
+    assert steps_per_period(0.0025, 0.02) == 8
+    assert steps_per_period(0.005, 0.02) == 4
+    with pytest.raises(TimingError, match="whole multiple"):
+        steps_per_period(0.0025, 0.021)
+    with pytest.raises(TimingError):
+        steps_per_period(0.003, 0.02)
+
+
+@pytest.mark.parametrize("terrain", ["flat", "rough"])
+def test_stand_holds_for_10_s(terrain):
+    spec = EpisodeSpec(world=WorldConfig(terrain=TerrainConfig(kind=terrain)), duration_s=10.0, settle_s=1.0)
+    sim = Simulator(spec.world)
+    rec = run_episode(sim, make_stand(sim.robot), spec)
+    m = episode_metrics(rec, spec, STANCE)
+    assert not m["fallen"]
+    assert m["base_height_change_m"] < 0.01
+    assert m["stance_foot_slip_m"] < 0.01
+    assert rec.foot_contact[-1].all()
+
+
+def test_rough_terrain_heights_and_seed():
+    t = TerrainConfig(kind="rough", seed=3)
+    h = terrain_heights(t)
+    assert h.shape == (41, 41)
+    assert h.min() >= -0.08 and h.max() <= 0.08 and h.std() > 0.03
+    assert not np.allclose(h, terrain_heights(TerrainConfig(kind="rough", seed=4)))
+    sim = Simulator(WorldConfig(terrain=t))
+    # The model's height field reproduces the heights at grid nodes (to float32 precision).
+    x, y = -4.0 + 0.2 * 7, -4.0 + 0.2 * 11
+    assert sim.ground_height(x, y) == pytest.approx(h[11, 7], abs=1e-9)
+    hf = sim.model.hfield_data.reshape(41, 41) * sim.model.hfield_size[0, 2] + sim.model.geom("ground").pos[2]
+    np.testing.assert_allclose(hf, h, atol=1e-6)
+
+
+def test_friction_and_payload_reach_the_model():
+    sim = Simulator(WorldConfig(friction=0.1, payload_kg=2.0))
+    g = sim.model.geom("ground")
+    assert g.friction[0] == pytest.approx(0.1)
+    assert g.priority[0] == 1  # the ground's friction wins over the robot's
+    assert float(sim.model.body_mass[1:].sum()) == pytest.approx(sim.robot.total_mass_kg + 2.0)
+    assert sim.model.body("payload").parentid[0] == sim.model.body("RF_KFE_link").id
+
+
+def test_base_force_pushes_along_its_direction():
+    spec = EpisodeSpec(duration_s=2.0, disturbances=(ForceDisturbance("base", (150.0, 0, 0), start_s=0.5),), settle_s=0.4)
+    sim = Simulator(spec.world, spec.disturbances)
+    rec = run_episode(sim, make_stand(sim.robot), spec)
+    dx = rec.base_pos_world[-1, 0] - rec.base_pos_world[0, 0]
+    assert dx > 0.01 and abs(rec.base_pos_world[-1, 1] - rec.base_pos_world[0, 1]) < 0.5 * dx
+
+
+def test_foot_force_applies_at_the_foot_point():
+    f = np.array([0.0, 0.0, -30.0])
+    sim = Simulator(WorldConfig(), (ForceDisturbance("RF", tuple(f)),))
+    sim.reset()
+    sim._apply_disturbances(0.0)
+    b = sim.foot_bodies[1]
+    wrench = sim.data.xfrc_applied[b]
+    np.testing.assert_allclose(wrench[:3], f)
+    lever = sim.data.site_xpos[sim.foot_sites[1]] - sim.data.xipos[b]
+    np.testing.assert_allclose(wrench[3:], np.cross(lever, f), atol=1e-12)
+
+
+def test_force_profiles():
+    d = ForceDisturbance("base", (1, 0, 0), start_s=1.0, duration_s=2.0, profile="half_sine")
+    assert d.scale(0.5) == 0 and d.scale(2.0) == pytest.approx(1.0) and d.scale(3.5) == 0
+    r = ForceDisturbance("base", (1, 0, 0), start_s=0.0, duration_s=2.0, profile="ramp")
+    assert r.scale(1.0) == pytest.approx(0.5)
+    assert ForceDisturbance("base", (1, 0, 0)).scale(1e6) == 1.0 and math.isinf(ForceDisturbance("base", (1, 0, 0)).duration_s)
+
+
+def _trajectory(seed):
+    spec = EpisodeSpec(world=WorldConfig(terrain=TerrainConfig(kind="rough")), duration_s=3.5,
+                       disturbances=(TwistPushes(interval_s=1.0, seed=0),), seed=seed)
+    sim = Simulator(spec.world, spec.disturbances)
+    return run_episode(sim, make_stand(sim.robot), spec).base_pos_world
+
+
+def test_determinism_under_a_seed():
+    a, b, c = _trajectory(5), _trajectory(5), _trajectory(6)
+    assert np.array_equal(a, b)
+    assert not np.allclose(a, c)
+
+
+def test_twist_push_sets_base_velocity():
+    sim = Simulator(WorldConfig(), (TwistPushes(interval_s=0.1, max_lin_m_s=0.6, max_ang_rad_s=0.6),))
+    sim.reset(seed=1)
+    sim.data.time = 0.1
+    sim._apply_disturbances(0.1)
+    v = sim.data.qvel[:3].copy()
+    assert np.all(np.abs(v) <= 0.6) and np.linalg.norm(v) > 0.05
+
+
+def test_fall_flag_on_base_contact():
+    sim = Simulator(WorldConfig())
+    sim.reset()
+    sim.data.qpos[2] = 0.05  # base on the ground
+    mujoco.mj_forward(sim.model, sim.data)
+    sim._contacts_time = -1.0
+    assert sim.fallen()
+    sim.reset()
+    assert not sim.fallen()
+
+
+def test_torque_only_command_switches_pd_off():
+    from pedibench.state import JointCommand
+
+    sim = Simulator(WorldConfig())
+    sim.reset()
+    sim.apply(JointCommand(torque_ff_nm=np.full(12, 5.0)))
+    sim.step(1)
+    np.testing.assert_allclose(sim.data.qfrc_actuator[6:], 5.0, atol=1e-9)
+    sim.apply(JointCommand(torque_ff_nm=np.full(12, 500.0)))
+    sim.step(1)
+    np.testing.assert_allclose(sim.data.qfrc_actuator[6:], 80.0, atol=1e-9)  # clipped to the effort limit
