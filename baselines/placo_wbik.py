@@ -1,0 +1,336 @@
+"""``placo_wbik``: whole-body inverse kinematics with placo, joint targets to the PD.
+
+placo's ``KinematicsSolver`` on the same URDF (floating base free):
+
+- LF, LH, RH FOOT positions: hard tasks, fixed where the feet stand;
+- CoM ground projection inside the LF-LH-RH triangle with a margin: hard
+  (``add_com_polygon_constraint``);
+- joint limits (and joint velocity limits, so one step never jumps);
+- RF FOOT position: soft task toward a reference that follows the target
+  through a critically damped filter;
+- base orientation (level, heading held) and the three-leg stance posture:
+  weak soft tasks that pick one of the many solutions.
+
+The IK integrates its own planned configuration (``solve(True)`` once per
+50 Hz control step); the planned joint angles and their rate go to the PD,
+plus the static gravity feed-forward of the planned posture on the three
+stance feet. Before that, ``pedibench.stance.stance_transition`` shifts the
+CoM onto three legs and lifts RF (1 s), ending at the posture the IK starts
+from.
+
+The IK works in a "nominal" frame: the control frame with its origin moved
+down by the nominal base height, so the stance feet sit at their nominal
+positions and the ground is at z = 0. ``stance_workspace`` uses the same
+frame to say which control-frame targets a statically stable stance reaches.
+
+placo's model is built from the same URDF (visual meshes stripped, since
+placo would try to load the .dae files); its joint order and quaternion
+convention are Pinocchio's, and joints are mapped by name.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from pedibench.errors import PedibenchError, check_target
+from pedibench.frames import ControlFrame, Frame
+from pedibench.robot_model import RobotModel
+from pedibench.stance import stance_transition, support_margin, three_leg_stance
+from pedibench.stand import static_stance_torques
+from pedibench.state import JointCommand, RobotState
+
+
+@dataclass(frozen=True)
+class PlacoWbikConfig:
+    com_margin_m: float = 0.08  # hard: CoM projection at least this far inside the triangle
+    stance_margin_m: float = 0.10  # CoM margin of the three-leg posture the IK starts from
+    swing_weight: float = 1.0
+    base_orientation_weight: float = 0.1
+    posture_weight: float = 1e-3
+    joint_vel_limit_rad_s: float = 3.0  # IK step limit (placo velocity limits over dt)
+    swing_ref_omega_rad_s: float = 6.0  # bandwidth of the swing reference filter
+    gravity_ff: bool = True
+    unreachable_tol_m: float = 0.02  # planned foot farther than this from a settled target: "unreachable"
+    control_dt_s: float = 0.02
+
+
+@functools.cache
+def _urdf_without_visuals(path: str) -> str:
+    return re.sub(r"<visual\b.*?</visual>", "", open(path).read(), flags=re.S)
+
+
+def placo_robot(robot: RobotModel):
+    """A fresh ``placo.RobotWrapper`` of ``robot``'s URDF (collisions ignored, visuals stripped)."""
+    import placo
+
+    rw = placo.RobotWrapper(
+        str(robot.urdf_path.parent), placo.Flags.ignore_collisions, _urdf_without_visuals(str(robot.urdf_path))
+    )
+    missing = [n for n in robot.joint_names if not rw.model.existJointName(n)]
+    if missing:
+        raise PedibenchError(f"placo model of {robot.spec.name} lacks joints {missing}")
+    return rw
+
+
+class _Ik:
+    """One placo solver: three hard stance feet, hard CoM polygon, soft RF, weak base and posture."""
+
+    def __init__(self, robot: RobotModel, cfg: PlacoWbikConfig, dt_s: float):
+        import placo
+
+        self.robot, self.cfg = robot, cfg
+        self.rw = placo_robot(robot)
+        m = self.rw.model
+        # placo q index of each pedibench joint, by name (placo's model is a Pinocchio model)
+        self.q_index = np.array([m.joints[m.getJointId(n)].idx_q for n in robot.joint_names])
+        spec = robot.spec
+        self.swing = spec.swing_index
+        self.stance = tuple(i for i in range(len(spec.legs)) if i != self.swing)
+        st = three_leg_stance(robot, margin_m=cfg.stance_margin_m)
+        self.q_start = self._to_placo_q(st.q_pin)
+        self.swing_start = st.swing_foot_world.copy()
+        feet = robot.foot_positions(robot.nominal_pin_q())
+        self.stance_feet = feet[list(self.stance)]
+        self.triangle_xy = self.stance_feet[:, :2].copy()
+        s = placo.KinematicsSolver(self.rw)
+        for k, leg in enumerate(self.stance):
+            t = s.add_position_task(spec.foot_frames[leg], self.stance_feet[k].copy())
+            t.configure(spec.foot_frames[leg], "hard", 1.0)
+        self.swing_task = s.add_position_task(spec.foot_frames[self.swing], self.swing_start.copy())
+        self.swing_task.configure("swing", "soft", cfg.swing_weight)
+        tri = self.triangle_xy
+        area2 = np.sum(tri[:, 0] * np.roll(tri[:, 1], -1) - np.roll(tri[:, 0], -1) * tri[:, 1])
+        polygon = tri if area2 < 0 else tri[::-1]  # placo wants the polygon clockwise
+        self.com = s.add_com_polygon_constraint(polygon, cfg.com_margin_m)
+        self.com.configure("com", "hard")
+        ori = s.add_orientation_task("base", np.eye(3))
+        ori.configure("base_orientation", "soft", cfg.base_orientation_weight)
+        posture = s.add_joints_task()
+        posture.set_joints({n: float(v) for n, v in zip(robot.joint_names, st.joint_pos_rad, strict=True)})
+        posture.configure("posture", "soft", cfg.posture_weight)
+        s.enable_joint_limits(True)
+        self.rw.set_velocity_limits(cfg.joint_vel_limit_rad_s)
+        s.enable_velocity_limits(True)
+        s.dt = dt_s
+        self.solver = s
+        self.set_q(self.q_start)
+
+    def _to_placo_q(self, q_pin: np.ndarray) -> np.ndarray:
+        q = np.zeros(self.rw.model.nq)
+        q[:7] = q_pin[:7]
+        q[self.q_index] = self.robot.joints_from_pin_q(q_pin)
+        return q
+
+    def set_q(self, q: np.ndarray) -> None:
+        self.rw.state.q = np.asarray(q, float).copy()
+        self.rw.update_kinematics()
+
+    def step(self, swing_target: np.ndarray, n: int = 1) -> None:
+        self.swing_task.target_world = np.asarray(swing_target, float)
+        for _ in range(n):
+            self.solver.solve(True)
+            self.rw.update_kinematics()
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.asarray(self.rw.state.q).copy()
+
+    def joints(self) -> np.ndarray:
+        return self.q[self.q_index]
+
+    def pin_q(self) -> np.ndarray:
+        """The planned configuration in ``robot.pin_model``'s layout."""
+        q = self.q
+        out = np.zeros(self.robot.pin_model.nq)
+        out[:7] = q[:7]
+        out[self.robot.pin_q_index] = q[self.q_index]
+        return out
+
+    def frame_pos(self, leg: int) -> np.ndarray:
+        return np.asarray(self.rw.get_T_world_frame(self.robot.spec.foot_frames[leg]))[:3, 3].copy()
+
+    def stance_ok(self, tol_foot_m: float = 1e-3) -> bool:
+        """Stance feet where they stand, CoM inside with the margin, joints within limits."""
+        feet = np.array([self.frame_pos(leg) for leg in self.stance])
+        if np.abs(feet - self.stance_feet).max() > tol_foot_m:
+            return False
+        com = np.asarray(self.rw.com_world())
+        if support_margin(com[:2], self.triangle_xy) < self.cfg.com_margin_m - 1e-3:
+            return False
+        j = self.joints()
+        return bool(np.all(j >= self.robot.joint_lower_rad - 1e-6) and np.all(j <= self.robot.joint_upper_rad + 1e-6))
+
+
+class PlacoWbikController:
+    """The ``placo_wbik`` controller; targets (3,) m in the CONTROL frame."""
+
+    name = "placo_wbik"
+    target_frame = Frame.CONTROL
+
+    def __init__(self, robot: RobotModel, cfg: PlacoWbikConfig | None = None):
+        self.robot = robot
+        self.cfg = cfg or PlacoWbikConfig()
+        self.control_dt_s: float | None = self.cfg.control_dt_s
+        self.transition = stance_transition(robot, margin_m=self.cfg.stance_margin_m)
+        self.ik = _Ik(robot, self.cfg, self.cfg.control_dt_s)
+        self.solve_times_s: list[float] = []
+        self._reset_done = False
+
+    def reset(self, robot: RobotModel, state: RobotState) -> None:
+        self.frame = ControlFrame.lock(state)
+        self.t0 = state.time_s
+        self.ik.set_q(self.ik.q_start)
+        self.swing_p = self.ik.swing_start.copy()
+        self.swing_v = np.zeros(3)
+        self.q_prev = None
+        self.nominal_offset = np.array([0.0, 0.0, self.robot.nominal_base_height_m])
+        self._reset_done = True
+
+    def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
+        if not self._reset_done:
+            raise PedibenchError("placo_wbik: compute() called before reset()")
+        target_nominal = check_target(target) + self.nominal_offset  # control frame -> IK frame
+        t = state.time_s - self.t0
+        tr = self.transition
+        if t < tr.duration_s:
+            q, tau = tr.at(t)
+            return JointCommand(joint_pos_target_rad=q, torque_ff_nm=tau, info={"phase": "shift", "unreachable": False})
+        dt = self.cfg.control_dt_s
+        w = self.cfg.swing_ref_omega_rad_s
+        for _ in range(4):  # the reference filter, in sub-steps for accuracy
+            acc = w * w * (target_nominal - self.swing_p) - 2 * w * self.swing_v
+            self.swing_v = self.swing_v + dt / 4 * acc
+            self.swing_p = self.swing_p + dt / 4 * self.swing_v
+        t_start = time.perf_counter()
+        self.ik.step(self.swing_p)
+        q_plan = self.ik.joints()
+        self.solve_times_s.append(time.perf_counter() - t_start)
+        qd = np.zeros(12) if self.q_prev is None else (q_plan - self.q_prev) / dt
+        self.q_prev = q_plan
+        tau = static_stance_torques(self.robot, self.ik.pin_q(), self.ik.stance) if self.cfg.gravity_ff else None
+        residual = float(np.linalg.norm(self.ik.frame_pos(self.ik.swing) - target_nominal))
+        settled = np.linalg.norm(self.swing_p - target_nominal) < 1e-3
+        return JointCommand(
+            joint_pos_target_rad=q_plan,
+            joint_vel_target_rad_s=qd,
+            torque_ff_nm=tau,
+            info={
+                "phase": "swing",
+                "ik_residual_m": residual,
+                "unreachable": bool(settled and residual > self.cfg.unreachable_tol_m),
+            },
+        )
+
+
+def make_placo_wbik(robot: RobotModel, arg: str | None = None) -> PlacoWbikController:
+    """Factory for ``placo_wbik`` (no argument)."""
+    if arg:
+        raise PedibenchError(f"placo_wbik takes no argument, got {arg!r}")
+    return PlacoWbikController(robot)
+
+
+def _greedy_order(points: np.ndarray) -> np.ndarray:
+    """Visit order of ``points`` (N, 3) by nearest neighbour, so each solve warm-starts from a close one."""
+    n = len(points)
+    left = np.ones(n, bool)
+    order = np.empty(n, int)
+    cur = int(np.argmin(points[:, 0]))
+    for k in range(n):
+        order[k] = cur
+        left[cur] = False
+        if k + 1 < n:
+            d = np.linalg.norm(points - points[cur], axis=1)
+            d[~left] = np.inf
+            cur = int(np.argmin(d))
+    return order
+
+
+def stance_workspace(
+    robot: RobotModel,
+    targets_control: np.ndarray,
+    tol_m: float = 0.05,
+    max_iters: int = 40,
+    cfg: PlacoWbikConfig | None = None,
+    return_residuals: bool = False,
+):
+    """(N,) bool: whether a statically stable stance configuration puts RF within ``tol_m`` of each target.
+
+    Targets (N, 3) m are in the control frame of a robot started at the nominal
+    stance (``Simulator.reset()``). Stable means: LF, LH, RH at their nominal
+    positions, CoM projection inside their triangle with ``cfg.com_margin_m``,
+    joints within limits (self-collision is not checked). Targets are visited
+    in nearest-neighbour order; each solve starts from the previous solution
+    when that one was stable and near, else from the three-leg stance, and runs
+    at most ``max_iters`` placo steps. With ``return_residuals`` also returns the
+    (N,) kinematic residuals in m.
+    """
+    cfg = cfg or PlacoWbikConfig()
+    targets = np.atleast_2d(np.asarray(targets_control, float))
+    if targets.ndim != 2 or targets.shape[1] != 3 or not np.all(np.isfinite(targets)):
+        raise PedibenchError(f"targets_control must be finite (N, 3), got shape {targets.shape}")
+    # a larger step limit than the controller's: only the end configuration matters here
+    ik = _Ik(robot, PlacoWbikConfig(**{**cfg.__dict__, "joint_vel_limit_rad_s": 7.5}), 0.02)
+    offset = np.array([0.0, 0.0, robot.nominal_base_height_m])
+    ok = np.zeros(len(targets), bool)
+    residual = np.full(len(targets), np.inf)
+    prev_q, prev_target = None, None
+    for i in _greedy_order(targets):
+        tgt = targets[i] + offset
+        if prev_q is not None and np.linalg.norm(tgt - prev_target) < 0.15:
+            ik.set_q(prev_q)
+        else:
+            ik.set_q(ik.q_start)
+        last = None
+        for _ in range(max_iters):
+            ik.step(tgt)
+            p = ik.frame_pos(ik.swing)
+            if last is not None and np.linalg.norm(p - last) < 1e-5:
+                break
+            last = p
+        residual[i] = float(np.linalg.norm(ik.frame_pos(ik.swing) - tgt))
+        stable = ik.stance_ok()
+        ok[i] = stable and residual[i] <= tol_m
+        if stable:
+            prev_q, prev_target = ik.q, tgt
+        else:
+            prev_q = None
+    return (ok, residual) if return_residuals else ok
+
+
+def bench(quick: bool = True) -> dict[str, float]:
+    """``placo_wbik_solve_ms_median``: one placo IK step (solve + kinematics update) per control step, ms."""
+    from pedibench.robot_model import load_robot
+
+    robot = load_robot("anymal_c")
+    ik = _Ik(robot, PlacoWbikConfig(), 0.02)
+    rng = np.random.default_rng(0)
+    offset = np.array([0.0, 0.0, robot.nominal_base_height_m])
+    times = []
+    n_targets = 10 if quick else 50
+    for _ in range(n_targets):
+        tgt = rng.uniform([0.45, -0.45, -0.35], [0.75, -0.05, -0.15]) + offset
+        ik.set_q(ik.q_start)
+        for _ in range(25):
+            t0 = time.perf_counter()
+            ik.step(tgt)
+            times.append(time.perf_counter() - t0)
+    out = {"placo_wbik_solve_ms_median": float(1e3 * np.median(times))}
+    t0 = time.perf_counter()
+    stance_workspace(robot, rng.uniform([0.3, -0.6, -0.45], [0.9, 0.1, 0.0], (100 if quick else 1000, 3)))
+    out["placo_wbik_workspace_ms_per_target"] = float(1e3 * (time.perf_counter() - t0) / (100 if quick else 1000))
+    return out
+
+
+__all__ = [
+    "PlacoWbikConfig",
+    "PlacoWbikController",
+    "make_placo_wbik",
+    "placo_robot",
+    "stance_workspace",
+    "bench",
+]
