@@ -42,6 +42,7 @@ leg's and body's weight.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -64,9 +65,9 @@ class FixedBaseIKConfig:
     damping_m: float = 0.01  # DLS damping lambda (J is in m/rad)
     tol_m: float = 1e-4  # stop iterating when the foot error is below this, m
     max_iters: int = 20  # DLS iterations per compute call (warm-started across calls)
-    restart_iters: int = 30  # DLS iterations per seed of the multi-start on an unreachable target
+    restart_iters: int = 25  # DLS iterations per seed of the multi-start on an unreachable target
     unreachable_tol_m: float = 0.005  # residual above this (after settling) flags the target unreachable, m
-    max_joint_speed_rad_s: float = 3.0  # swing-leg command rate limit, rad/s
+    max_joint_speed_rad_s: float = 2.0  # swing-leg command rate limit, rad/s
     ff_refresh_rad: float = 0.02  # recompute the gravity feed-forward after this much swing motion, rad
     control_dt_s: float = 0.02  # 50 Hz, as the paper's policy
 
@@ -239,7 +240,7 @@ def _dls_step(a, b, c, ex: float, ey: float, ez: float, lam2: float) -> tuple[fl
     )
 
 
-def _box_dls_step(a, b, c, ex, ey, ez, lam2, lo, hi, sweeps: int = 30) -> tuple[float, float, float]:
+def _box_dls_step(a, b, c, ex, ey, ez, lam2, lo, hi, sweeps: int = 10) -> tuple[float, float, float]:
     """min |J d - e|^2 + lam2 |d|^2 s.t. lo <= d <= hi, by projected Gauss-Seidel (3 variables)."""
     haa = a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + lam2
     hab = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -330,8 +331,8 @@ class _ScalarChain:
         Returns (q (3 floats), residual m, iterations used). Stops when the error is
         below ``tol_m``, after ``max_iters`` steps, or when no step of radius >= 1e-7 rad helps.
         """
-        tx, ty, tz = target
-        q1, q2, q3 = q0
+        tx, ty, tz = map(float, target)  # numpy scalars are several times slower than floats here
+        q1, q2, q3 = map(float, q0)
         lo, hi = self.lower, self.upper
         lam2 = damping_m * damping_m
         radius = max_step
@@ -389,10 +390,11 @@ class FixedBaseIKController:
         seeds = np.array(np.meshgrid(*grid, indexing="ij")).reshape(3, -1).T  # (8, 3) spread over the IK limits
         self._seeds = [tuple(map(float, x)) for x in seeds]
         self._restart_target: tuple[float, float, float] | None = None
+        self._next_seed = 0
         # stance base pose in the control frame: a pure translation (level, zero yaw; see docstring)
         self.stance_base_in_control = self.stance.base_pos_world - np.array([0.0, 0.0, robot.nominal_base_height_m])
         self._t0_s = 0.0
-        self._q_ik = tuple(self.stance.joint_pos_rad[self.swing_idx])
+        self._q_ik = tuple(map(float, self.stance.joint_pos_rad[self.swing_idx]))
         self._q_cmd = self.stance.joint_pos_rad.copy()
         self._tau_ff = self.transition.tau_stance_nm.copy()
         self._q_ff = self._q_cmd[self.swing_idx].copy()
@@ -400,7 +402,7 @@ class FixedBaseIKController:
     def reset(self, robot: RobotModel, state: RobotState) -> None:
         self._t0_s = state.time_s
         self._restart_target = None
-        self._q_ik = tuple(self.stance.joint_pos_rad[self.swing_idx])
+        self._q_ik = tuple(map(float, self.stance.joint_pos_rad[self.swing_idx]))
         self._q_cmd = self.stance.joint_pos_rad.copy()
         self._tau_ff = self.transition.tau_stance_nm.copy()
         self._q_ff = self._q_cmd[self.swing_idx].copy()
@@ -412,18 +414,21 @@ class FixedBaseIKController:
     def solve(self, target_in_base) -> tuple[tuple[float, float, float], float, int]:
         """One warm-started DLS solve (what ``compute`` pays per control step).
 
-        If the target looks unreachable, a multi-start (8 seeds spread over the
-        IK limits) runs once per new target, because DLS alone can
-        stop in a local minimum against a joint limit; its result is taken only
-        if it is at least 1 mm closer. Returns (swing joint angles rad, residual m, iterations).
+        DLS alone can stop in a local minimum against a joint limit. So while the
+        target looks unreachable, a multi-start runs: 8 seeds spread over the IK
+        limits, *one seed per call* (bounded cost per control step), restarted for
+        each new target; a seed's result is taken only if it is at least 1 mm closer.
+        Returns (swing joint angles rad, residual m, iterations of the warm-started solve).
         """
         c = self.cfg
         q, err, it = self._scalar.solve(target_in_base, self._q_ik, c.damping_m, c.tol_m, c.max_iters)
-        if err > c.unreachable_tol_m and (
-            self._restart_target is None or math.dist(self._restart_target, target_in_base) > 1e-3
-        ):
-            self._restart_target = tuple(target_in_base)
-            for seed in self._seeds:
+        if err > c.unreachable_tol_m:
+            if self._restart_target is None or math.dist(self._restart_target, target_in_base) > 1e-3:
+                self._restart_target = tuple(target_in_base)
+                self._next_seed = 0
+            if self._next_seed < len(self._seeds):
+                seed = self._seeds[self._next_seed]
+                self._next_seed += 1
                 qs, es, _ = self._scalar.solve(target_in_base, seed, c.damping_m, c.tol_m, c.restart_iters)
                 if es < err - 1e-3:
                     q, err = qs, es
@@ -497,9 +502,14 @@ def close_range_box_control() -> tuple[np.ndarray, np.ndarray]:
 
 
 def bench(quick: bool = True) -> dict[str, float]:
-    """Time one IK solve per control step on random close-range targets (new target every call).
+    """Time the IK on random close-range targets.
 
-    Returns ``fixed_base_ik_solve_us_median`` and ``fixed_base_ik_solve_us_p99`` (microseconds).
+    Returns (microseconds):
+    - ``fixed_base_ik_solve_us_median`` / ``_p99``: one warm-started ``solve`` per call with a
+      *new* random target every call (the worst case for a control step; unreachable targets
+      also pay the multi-start, which sets the p99);
+    - ``fixed_base_ik_compute_us_median``: a full ``compute`` call with a held target
+      (the usual case in an episode: target constant, IK already converged).
     """
     robot = load_robot("anymal_c")
     ctrl = FixedBaseIKController(robot)
@@ -513,7 +523,30 @@ def bench(quick: bool = True) -> dict[str, float]:
         ctrl.solve(tgt)
         times[i] = time.perf_counter() - t0
     times_us = times * 1e6
+    state = RobotState(
+        time_s=ctrl.transition.duration_s + 1.0,
+        base_pos_world=np.array([0.0, 0.0, robot.nominal_base_height_m]),
+        base_quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+        base_linvel_world=np.zeros(3),
+        base_angvel_base=np.zeros(3),
+        joint_pos_rad=ctrl.stance.joint_pos_rad.copy(),
+        joint_vel_rad_s=np.zeros(12),
+        joint_torque_nm=np.zeros(12),
+        foot_pos_world=np.zeros((4, 3)),
+        foot_contact=np.ones(4, dtype=bool),
+    )
+    held = np.array([0.6, -0.25, -0.25])
+    ctrl.reset(robot, dataclasses.replace(state, time_s=0.0))
+    for _ in range(100):  # converge and let the rate limiter arrive
+        ctrl.compute(state, held)
+    m = 500 if quick else 5000
+    ctimes = np.empty(m)
+    for i in range(m):
+        t0 = time.perf_counter()
+        ctrl.compute(state, held)
+        ctimes[i] = time.perf_counter() - t0
     return {
         "fixed_base_ik_solve_us_median": float(np.median(times_us)),
         "fixed_base_ik_solve_us_p99": float(np.percentile(times_us, 99)),
+        "fixed_base_ik_compute_us_median": float(np.median(ctimes) * 1e6),
     }
