@@ -229,3 +229,12 @@ def test_mujoco_closed_loop_close_range_target(robot):
     assert np.linalg.norm(s.foot_pos_world[1] - target_world) < 0.05
     assert np.all(s.foot_contact[[0, 2, 3]])
     assert cmd.info["unreachable"] is False
+
+
+def test_no_cycle_on_unreachable_target_near_singularity(ctrl):
+    """Regression: from this stretched-leg start, undamped-enough DLS steps used to 2-cycle."""
+    target = tuple(ctrl.target_in_stance_base(np.array([1.5, -0.8, 0.3])))
+    q0 = (0.72, -1.8052032886704987, -0.05)
+    errs = [ctrl._scalar.solve(target, q0, 0.01, 0.0, k)[1] for k in range(40)]
+    assert all(b <= a + 1e-12 for a, b in zip(errs, errs[1:], strict=False))
+    assert errs[-1] < errs[0] - 0.01  # and it actually moves toward the closest point (0.767 m)
