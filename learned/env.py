@@ -1,0 +1,482 @@
+"""Vectorised pedipulation training env: N MuJoCo worlds stepped with ``mujoco.rollout``.
+
+The model is the core's world (``pedibench.world.build_world_spec``) at
+dt = 0.005 s on the paper's rough terrain, plus contact sensors added here
+(base, hips/thighs, shanks, RF foot against the ground) and one frame sensor
+for the foot-force moment arm. ``mujoco.rollout`` only returns states and
+sensor data, so everything the env needs is read from sensors.
+
+One policy step = ``decimation`` (4) physics steps, one ``Rollout.rollout``
+call over all N worlds on a persistent 2-thread pool. The per-episode ground
+friction lives in N model copies (``rollout`` takes one model per world).
+
+The env is numpy-only (no torch); ``learned/train.py`` wraps it for rsl_rl.
+See learned/README.md for every difference from the paper.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from pedibench.robot_model import RobotModel, load_robot
+from pedibench.stance import three_leg_stance
+from pedibench.stand import static_stance_torques
+from pedibench.world import TerrainConfig, WorldConfig, build_world_spec, terrain_heights
+
+from .observations import OBS_DIM, build_observations, quat_to_rotation_batch, world_to_base_batch
+from .rewards import REWARD_WEIGHTS, reward_terms, total_reward
+
+
+@dataclass(frozen=True)
+class CommandBox:
+    """Axis-aligned box (m) in the episode's control frame (origin: base at reset, x: heading, z up)."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class CurriculumConfig:
+    """Level 0 box, growth per level and the final box (control frame, m).
+
+    Level 0 covers the lifted RF foot of the three-leg stance (control-frame
+    z ~ -0.46) and the benchmark's close-range box (which, seen from the
+    stance base, is shifted by the stance's base offset of ~(-0.035, 0.056) m). Each level grows the box
+    by 0.2 m forward and 0.2 m to each side (the paper), and 0.1 m up, clipped
+    to the final box (the paper's 2.2 x 3.0 x 1.3 m).
+    """
+
+    start: CommandBox = CommandBox((0.35, -0.52, -0.47), (0.80, -0.02, -0.12))
+    grow_lo: tuple[float, float, float] = (-0.05, -0.2, 0.0)
+    grow_hi: tuple[float, float, float] = (0.2, 0.2, 0.1)
+    final: CommandBox = CommandBox((0.0, -1.5, -0.47), (2.2, 1.5, 0.83))
+    advance_below_m: float = 0.06  # mean end-of-command error that moves one level up (paper)
+    min_commands: int = 256  # finished commands averaged before a level decision
+
+    def box(self, level: int) -> CommandBox:
+        lo = np.maximum(np.add(self.start.lo, np.multiply(level, self.grow_lo)), self.final.lo)
+        hi = np.minimum(np.add(self.start.hi, np.multiply(level, self.grow_hi)), self.final.hi)
+        return CommandBox(tuple(lo.tolist()), tuple(hi.tolist()))
+
+    @property
+    def max_level(self) -> int:
+        lvl = 0
+        while self.box(lvl) != self.box(lvl + 1):
+            lvl += 1
+        return lvl
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Training env settings; times in s, forces in N, angles in rad."""
+
+    num_envs: int = 512
+    physics_dt_s: float = 0.005
+    decimation: int = 4
+    episode_s: float = 12.0
+    command_resample_s: float = 6.0
+    push_interval_s: float = 3.0
+    push_max_lin_m_s: float = 0.6
+    push_max_ang_rad_s: float = 0.6
+    foot_force_max_n: float = 12.0
+    friction_range: tuple[float, float] = (0.4, 1.25)
+    terrain: TerrainConfig = field(default_factory=lambda: TerrainConfig(kind="rough", size_m=8.0, seed=0))
+    spawn_half_extent_m: float = 3.0  # base spawn xy uniform in +-this (terrain is 8 m wide)
+    stance_lift_m: float = 0.08
+    stance_margin_m: float = 0.06
+    init_joint_noise_rad: float = 0.03
+    action_scale: float = 0.5
+    action_clip: float = 3.0
+    obs_noise: bool = True
+    stance_feedforward: bool = True
+    max_tilt_cos: float = 0.5  # terminate when the base z axis is more than 60 deg from vertical
+    nthread: int = 2
+    cone: int = int(mujoco.mjtCone.mjCONE_PYRAMIDAL)
+    impratio: float = 1.0
+    solver_iterations: int = 10
+    noslip_iterations: int = 3
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    reward_weights: tuple[tuple[str, float], ...] = tuple(REWARD_WEIGHTS.items())
+
+    @property
+    def policy_dt_s(self) -> float:
+        return self.physics_dt_s * self.decimation
+
+    @property
+    def episode_steps(self) -> int:
+        return int(round(self.episode_s / self.policy_dt_s))
+
+
+def _add_training_sensors(spec: mujoco.MjSpec, robot: RobotModel) -> dict[str, list[str]]:
+    """Contact sensors (count of ground contacts) and the RF shank CoM frame sensor; returns groups."""
+    S, O = mujoco.mjtSensor, mujoco.mjtObj
+    groups: dict[str, list[str]] = {"base": [], "collision": []}
+
+    def contact(name: str, objtype, objname: str) -> str:
+        spec.add_sensor(
+            name=name,
+            type=S.mjSENS_CONTACT,
+            objtype=objtype,
+            objname=objname,
+            reftype=O.mjOBJ_GEOM,
+            refname="ground",
+            intprm=[1, 0, 1],  # data: "found" (number of matching contacts)
+        )
+        return name
+
+    groups["base"].append(contact("c_base", O.mjOBJ_BODY, "base"))
+    swing = robot.spec.swing_leg
+    geom_names = {spec.geoms[i].name for i in range(len(spec.geoms))}
+    for leg in robot.spec.legs:
+        # One collision per link (hip+thigh, shank), as the paper counts thigh/shank collisions.
+        thigh = [
+            contact(f"c_{leg}_hip", O.mjOBJ_BODY, f"{leg}_HAA_link"),
+            contact(f"c_{leg}_thigh", O.mjOBJ_BODY, f"{leg}_HFE_link"),
+        ]
+        shank = [
+            contact(f"c_{leg}_shank{k}", O.mjOBJ_GEOM, f"{leg}_shank_fixed_{k}")
+            for k in range(2)
+            if f"{leg}_shank_fixed_{k}" in geom_names
+        ]
+        groups[f"{leg}_thigh"] = thigh
+        groups[f"{leg}_shank"] = shank
+        groups["collision"] += [f"{leg}_thigh", f"{leg}_shank"]
+    # The swing foot touching the ground counts as a collision too (as in the port).
+    foot = [
+        contact(f"c_{swing}_foot{k}", O.mjOBJ_GEOM, f"{swing}_FOOT_{k}")
+        for k in range(2)
+        if f"{swing}_FOOT_{k}" in geom_names
+    ]
+    groups[f"{swing}_foot"] = foot
+    groups["collision"].append(f"{swing}_foot")
+    spec.add_sensor(name="swing_body_com", type=S.mjSENS_FRAMEPOS, objtype=O.mjOBJ_BODY, objname=f"{swing}_KFE_link")
+    return groups
+
+
+def build_training_model(robot: RobotModel, cfg: EnvConfig) -> tuple[mujoco.MjModel, dict[str, list[str]]]:
+    """The core world model at the env's dt and terrain, with the training sensors."""
+    spec = build_world_spec(
+        robot, WorldConfig(robot=robot.spec.name, physics_dt_s=cfg.physics_dt_s, terrain=cfg.terrain)
+    )
+    groups = _add_training_sensors(spec, robot)
+    # Training-only solver settings (measured 2.3x faster than the core's elliptic cones with
+    # impratio 10 and 100 iterations); evaluation runs in the unchanged core world.
+    spec.option.cone = mujoco.mjtCone(cfg.cone)
+    spec.option.impratio = cfg.impratio
+    spec.option.iterations = cfg.solver_iterations
+    spec.option.ls_iterations = cfg.solver_iterations
+    spec.option.noslip_iterations = cfg.noslip_iterations
+    return spec.compile(), groups
+
+
+def ground_height_batch(terrain: TerrainConfig, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Terrain heights (m) under world points, bilinear like MuJoCo's height field (rows along y)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if terrain.kind == "flat":
+        return np.zeros_like(x)
+    h = terrain_heights(terrain)
+    n = h.shape[0]
+    u = np.clip((x + terrain.size_m / 2) / terrain.grid_m, 0, n - 1.000001)
+    v = np.clip((y + terrain.size_m / 2) / terrain.grid_m, 0, n - 1.000001)
+    i, j = v.astype(int), u.astype(int)
+    a, b = v - i, u - j
+    return (1 - a) * (1 - b) * h[i, j] + (1 - a) * b * h[i, j + 1] + a * (1 - b) * h[i + 1, j] + a * b * h[i + 1, j + 1]
+
+
+def _yaw_rot(yaw: np.ndarray) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((len(yaw), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+class PedipulationEnv:
+    """N pedipulation worlds; numpy in, numpy out.
+
+    ``reset(seed)`` -> obs (N, 48); ``step(actions (N, 12))`` -> (obs, reward (N,),
+    terminated (N,) bool, timed_out (N,) bool, info). Environments that end are
+    reset inside ``step``; the returned obs is then the new episode's first one.
+    """
+
+    def __init__(self, cfg: EnvConfig = EnvConfig(), robot: RobotModel | None = None, seed: int = 0):
+        self.cfg = cfg
+        self.robot = robot or load_robot("anymal_c")
+        self.num_envs = cfg.num_envs
+        self.num_actions = len(self.robot.joint_names)
+        self.num_obs = OBS_DIM
+        self.model, self.groups = build_training_model(self.robot, cfg)
+        m = self.model
+        self.models = [_copy_model(m) for _ in range(self.num_envs)]
+        self.datas = [mujoco.MjData(m) for _ in range(max(1, cfg.nthread))]
+        self.pool = mj_rollout.Rollout(nthread=cfg.nthread)
+        self.ground_geom = m.geom("ground").id
+        self.nstate = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
+        self.control_spec = mujoco.mjtState.mjSTATE_CTRL.value | mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
+        self.ncontrol = mujoco.mj_stateSize(m, self.control_spec)
+        self.swing_body = m.body(f"{self.robot.spec.swing_leg}_KFE_link").id
+        self._index_sensors()
+        st = three_leg_stance(self.robot, cfg.stance_lift_m, cfg.stance_margin_m)
+        self.stance = st
+        self.default_joint_pos = st.joint_pos_rad.copy()
+        self.weights = dict(cfg.reward_weights)
+        # Gravity feed-forward of the three-leg stance: with it a zero action holds the stance
+        # instead of sagging ~6 cm under kp = 400 (an exploration aid, not in the paper).
+        self.torque_ff = (
+            static_stance_torques(self.robot, st.q_pin, st.stance_legs) if cfg.stance_feedforward else np.zeros(12)
+        )
+        self.pd_ids = np.array([m.actuator(f"pd_{n}").id for n in self.robot.joint_names])
+        self.ff_ids = np.array([m.actuator(f"ff_{n}").id for n in self.robot.joint_names])
+        N = self.num_envs
+        self.state = np.zeros((N, self.nstate))
+        self.control = np.zeros((N, cfg.decimation, self.ncontrol))
+        self.state_out = np.zeros((N, cfg.decimation, self.nstate))
+        self.sens_out = np.zeros((N, cfg.decimation, m.nsensordata))
+        self.sens = np.zeros((N, m.nsensordata))
+        self.episode_step = np.zeros(N, dtype=np.int64)
+        self.last_action = np.zeros((N, 12))
+        self.prev_joint_vel = np.zeros((N, 12))
+        self.target_world = np.zeros((N, 3))
+        self.frame_origin = np.zeros((N, 3))
+        self.frame_yaw = np.zeros(N)
+        self.foot_force_world = np.zeros((N, 3))
+        self.level = 0
+        self.push_scale = 1.0  # multiplies the push size; train.py ramps it up (see README)
+        self.terrain_scale = 1.0  # multiplies the terrain heights at each env's next reset; ramped likewise
+        self.env_terrain_scale = np.ones(N)
+        self.hfield_id = m.hfield("terrain").id if m.nhfield else -1
+        self._finished_errors: list[float] = []
+        self.episode_sums: dict[str, np.ndarray] = {k: np.zeros(N) for k in self.weights}
+        self.rng = np.random.default_rng(seed)
+        self.obs = self.reset(seed)
+
+    # ------------------------------------------------------------------ set-up
+    def _index_sensors(self) -> None:
+        m = self.model
+
+        def rng(name: str) -> slice:
+            s = m.sensor(name)
+            return slice(int(s.adr[0]), int(s.adr[0]) + int(s.dim[0]))
+
+        jn = self.robot.joint_names
+        self.s_base_pos = rng("base_pos")
+        self.s_base_quat = rng("base_quat")
+        self.s_linvel = rng("base_linvel_base")
+        self.s_angvel = rng("base_angvel_base")
+        self.s_q = np.array([m.sensor(f"q_{n}").adr[0] for n in jn])
+        self.s_qd = np.array([m.sensor(f"qd_{n}").adr[0] for n in jn])
+        self.s_tau = np.array([m.sensor(f"tau_{n}").adr[0] for n in jn])
+        swing_foot = self.robot.spec.foot_frames[self.robot.spec.swing_index]
+        self.s_foot = rng(f"pos_{swing_foot}")
+        self.s_swing_com = rng("swing_body_com")
+        self.s_base_contact = np.array([m.sensor(n).adr[0] for n in self.groups["base"]])
+        self.s_collision_groups = [
+            np.array([m.sensor(n).adr[0] for n in self.groups[g]]) for g in self.groups["collision"] if self.groups[g]
+        ]
+
+    # ------------------------------------------------------------------ resets
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Reset every environment; returns obs (N, 48)."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self._reset_envs(np.arange(self.num_envs))
+        return self._observe()
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        if len(ids) == 0:
+            return
+        cfg, rng, st, m = self.cfg, self.rng, self.stance, self.model
+        n = len(ids)
+        yaw = rng.uniform(-math.pi, math.pi, n)
+        xy = rng.uniform(-cfg.spawn_half_extent_m, cfg.spawn_half_extent_m, (n, 2))
+        Rz = _yaw_rot(yaw)
+        feet_rel = np.vstack([st.stance_feet_world, st.swing_foot_world[None]]) - st.base_pos_world  # (4, 3)
+        feet_w = np.einsum("nij,kj->nki", Rz, feet_rel) + np.c_[xy, np.zeros(n)][:, None, :]
+        self._set_terrain_scale(ids)
+        ground = ground_height_batch(cfg.terrain, feet_w[..., 0], feet_w[..., 1])  # (n, 4)
+        ground = ground * self.env_terrain_scale[ids, None]
+        # Each foot frame must stay at least as high above its ground as a stance foot above flat ground.
+        foot_above_ground = st.stance_feet_world[0, 2]
+        base_z = np.max(ground + foot_above_ground - feet_rel[:, 2], axis=1) + 0.005
+        s = np.zeros((n, self.nstate))
+        s[:, 1] = xy[:, 0]
+        s[:, 2] = xy[:, 1]
+        s[:, 3] = base_z
+        s[:, 4] = np.cos(yaw / 2)
+        s[:, 7] = np.sin(yaw / 2)
+        q0 = self.default_joint_pos + rng.uniform(-cfg.init_joint_noise_rad, cfg.init_joint_noise_rad, (n, 12))
+        s[:, 8:20] = q0
+        self.state[ids] = s
+        self.episode_step[ids] = 0
+        self.last_action[ids] = 0.0
+        self.prev_joint_vel[ids] = 0.0
+        self.frame_origin[ids] = np.c_[xy, base_z]
+        self.frame_yaw[ids] = yaw
+        mu = rng.uniform(*cfg.friction_range, n)
+        for k, i in enumerate(ids):
+            self.models[i].geom_friction[self.ground_geom, 0] = mu[k]
+        d = rng.normal(size=(n, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        self.foot_force_world[ids] = d * rng.uniform(0, cfg.foot_force_max_n, (n, 1))
+        self._sample_commands(ids)
+        for k in self.episode_sums:
+            self.episode_sums[k][ids] = 0.0
+        # Sensor read-out of the fresh states: one forward pass per reset env.
+        data = self.datas[0]
+        for i in ids:
+            mujoco.mj_setState(self.models[i], data, self.state[i], mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
+            mujoco.mj_forward(self.models[i], data)
+            self.sens[i] = data.sensordata
+
+    def _set_terrain_scale(self, ids: np.ndarray) -> None:
+        """Scale each reset env's height field to ``terrain_scale`` times the paper's roughness."""
+        if self.hfield_id < 0:
+            return
+        t = self.cfg.terrain
+        h = terrain_heights(t).ravel()
+        for i in ids:
+            if self.env_terrain_scale[i] != self.terrain_scale:
+                # Same normalisation as build_world_spec: height = -A + 2A * data.
+                data = (self.terrain_scale * h + t.amplitude_m) / (2 * t.amplitude_m)
+                m = self.models[i]
+                adr = m.hfield_adr[self.hfield_id]
+                m.hfield_data[adr : adr + h.size] = data
+                self.env_terrain_scale[i] = self.terrain_scale
+
+    def _sample_commands(self, ids: np.ndarray) -> None:
+        box = self.cfg.curriculum.box(self.level)
+        p_c = self.rng.uniform(box.lo, box.hi, (len(ids), 3))
+        self.target_world[ids] = self.frame_origin[ids] + np.einsum("nij,nj->ni", _yaw_rot(self.frame_yaw[ids]), p_c)
+
+    # ---------------------------------------------------------------- stepping
+    def _joint_targets(self, actions: np.ndarray) -> np.ndarray:
+        return self.default_joint_pos + self.cfg.action_scale * actions
+
+    def step(self, actions: np.ndarray):
+        cfg = self.cfg
+        a = np.clip(np.asarray(actions, float), -cfg.action_clip, cfg.action_clip)
+        ctrl = self.control
+        ctrl[:, :, self.pd_ids] = self._joint_targets(a)[:, None, :]
+        ctrl[:, :, self.ff_ids] = self.torque_ff  # constant stance gravity feed-forward (see README)
+        # Constant foot force at the RF foot point, as a force + moment at the shank CoM (xfrc_applied).
+        foot = self.sens[:, self.s_foot]
+        com = self.sens[:, self.s_swing_com]
+        off = 24 + 6 * self.swing_body
+        ctrl[:, :, off : off + 3] = self.foot_force_world[:, None, :]
+        ctrl[:, :, off + 3 : off + 6] = np.cross(foot - com, self.foot_force_world)[:, None, :]
+        self._apply_pushes()
+        # skip_checks path: all arrays are preallocated with the exact shapes rollout expects.
+        self.pool.rollout_.rollout(
+            self.models,
+            self.datas,
+            cfg.decimation,
+            self.control_spec,
+            self.state,
+            None,
+            ctrl,
+            self.state_out,
+            self.sens_out,
+            None,
+        )
+        self.state[:] = self.state_out[:, -1]
+        self.sens[:] = self.sens_out[:, -1]
+        self.episode_step += 1
+
+        # --- read-out
+        sens = self.sens
+        quat = sens[:, self.s_base_quat]
+        R = quat_to_rotation_batch(quat)
+        base_pos = sens[:, self.s_base_pos]
+        qd = sens[:, self.s_qd]
+        tau = sens[:, self.s_tau]
+        foot = sens[:, self.s_foot]
+        err = np.linalg.norm(foot - self.target_world, axis=1)
+        any_sub = self.sens_out.max(axis=1)  # a contact in any of the physics sub-steps counts
+        base_hit = any_sub[:, self.s_base_contact].sum(axis=1) > 0
+        n_coll = sum((any_sub[:, g].sum(axis=1) > 0).astype(float) for g in self.s_collision_groups)
+        tilted = R[:, 2, 2] < cfg.max_tilt_cos
+        bad = ~np.all(np.isfinite(self.state), axis=1)
+        terminated = base_hit | tilted | bad
+        timed_out = (self.episode_step >= cfg.episode_steps) & ~terminated
+
+        terms = reward_terms(
+            err, qd, self.prev_joint_vel, tau, a, self.last_action, n_coll, terminated, cfg.policy_dt_s
+        )
+        reward = total_reward(terms, self.weights, cfg.policy_dt_s)
+        for k, v in terms.items():
+            self.episode_sums[k] += self.weights[k] * cfg.policy_dt_s * v
+        self.prev_joint_vel = qd.copy()
+        self.last_action = a
+
+        # --- command bookkeeping: errors at the end of each command period feed the curriculum
+        period = int(round(cfg.command_resample_s / cfg.policy_dt_s))
+        resample = (self.episode_step % period == 0) & ~terminated
+        self._finished_errors.extend(err[resample].tolist())
+        info: dict = {"err_m": err, "terms": terms, "base_pos": base_pos}
+        done = terminated | timed_out
+        done_ids = np.flatnonzero(done)
+        info["episode"] = {k: v[done_ids].copy() for k, v in self.episode_sums.items()}
+        info["episode_len"] = self.episode_step[done_ids].copy()
+        again = np.flatnonzero(resample & ~done)
+        if len(again):
+            self._sample_commands(again)
+        self._reset_envs(done_ids)
+        self._update_curriculum(info)
+        self.obs = self._observe()
+        return self.obs, reward, terminated, timed_out, info
+
+    def _apply_pushes(self) -> None:
+        """The paper's pushes: every ``push_interval_s`` set a random base twist (world frame)."""
+        cfg = self.cfg
+        every = int(round(cfg.push_interval_s / cfg.policy_dt_s))
+        ids = np.flatnonzero((self.episode_step > 0) & (self.episode_step % every == 0))
+        if len(ids) == 0:
+            return
+        n = len(ids)
+        lin = self.rng.uniform(-1, 1, (n, 3)) * cfg.push_max_lin_m_s * self.push_scale
+        ang_w = self.rng.uniform(-1, 1, (n, 3)) * cfg.push_max_ang_rad_s * self.push_scale
+        R = quat_to_rotation_batch(self.state[ids, 4:8])
+        self.state[ids, 20:23] = lin
+        self.state[ids, 23:26] = np.einsum("nji,nj->ni", R, ang_w)  # free-joint angular velocity is in the base frame
+
+    def _update_curriculum(self, info: dict) -> None:
+        c = self.cfg.curriculum
+        info["level"] = self.level
+        if len(self._finished_errors) < c.min_commands:
+            return
+        mean_err = float(np.mean(self._finished_errors))
+        self._finished_errors = []
+        info["command_end_err_m"] = mean_err
+        if mean_err < c.advance_below_m and self.level < c.max_level:
+            self.level += 1
+
+    def _observe(self) -> np.ndarray:
+        sens = self.sens
+        R = quat_to_rotation_batch(sens[:, self.s_base_quat])
+        cmd_b = world_to_base_batch(self.target_world, sens[:, self.s_base_pos], R)
+        return build_observations(
+            sens[:, self.s_linvel],
+            sens[:, self.s_angvel],
+            -R[:, 2, :],  # R^T (0, 0, -1)
+            sens[:, self.s_q],
+            sens[:, self.s_qd],
+            cmd_b,
+            self.last_action,
+            self.default_joint_pos,
+            noise_rng=self.rng if self.cfg.obs_noise else None,
+        )
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.close()
+            self.pool = None
+
+
+def _copy_model(m: mujoco.MjModel) -> mujoco.MjModel:
+    import copy
+
+    return copy.copy(m)

@@ -1,0 +1,274 @@
+"""The shipped policy format: one ``.npz`` with MLP weights and JSON metadata, run with numpy.
+
+File contents (``numpy.savez``, no pickles):
+
+- ``meta``: a 0-d unicode array holding JSON (see ``PolicyMeta`` and docs/policy_contract.md):
+  format, robot, joint_names (order of every 12-vector), obs_layout, obs_scales,
+  action (type, scale, clip), default_joint_pos_rad, torque_ff_nm, policy_dt_s,
+  activation, start posture, provenance.
+- ``obs_mean``, ``obs_std`` (48,): the empirical observation normaliser,
+  applied as (obs - mean) / (std + ``normalizer_eps``).
+- ``W0, b0, W1, b1, ...``: dense layers, ``y = x @ W.T + b``, ELU between layers,
+  linear output (the Gaussian mean; the policy is run noise-free).
+
+Command line::
+
+    python -m pedibench.learned.policy export CHECKPOINT.pt [--out learned/policy.npz]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pedibench.errors import PolicyFileError
+
+from .observations import OBS_DIM, OBS_LAYOUT, OBS_SCALES
+
+FORMAT = "pedibench-policy-v1"
+DEFAULT_POLICY_PATH = Path(__file__).resolve().parent / "policy.npz"
+
+
+@dataclass(frozen=True)
+class PolicyMeta:
+    """Parsed metadata; 12-vectors are in ``joint_names`` order."""
+
+    raw: dict
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(self.raw["joint_names"])
+
+    @property
+    def default_joint_pos_rad(self) -> np.ndarray:
+        return np.asarray(self.raw["default_joint_pos_rad"], float)
+
+    @property
+    def torque_ff_nm(self) -> np.ndarray:
+        return np.asarray(self.raw.get("torque_ff_nm", [0.0] * len(self.joint_names)), float)
+
+    @property
+    def action_scale(self) -> float:
+        return float(self.raw["action"]["scale"])
+
+    @property
+    def action_clip(self) -> float:
+        return float(self.raw["action"].get("clip", np.inf))
+
+    @property
+    def policy_dt_s(self) -> float:
+        return float(self.raw["policy_dt_s"])
+
+
+def _elu(x: np.ndarray) -> np.ndarray:
+    return np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))
+
+
+class NumpyPolicy:
+    """Deterministic MLP forward: ``policy(obs (48,) or (N, 48)) -> actions (12,) or (N, 12)``."""
+
+    def __init__(self, weights: list[tuple[np.ndarray, np.ndarray]], obs_mean, obs_std, meta: dict):
+        self.weights = [(np.asarray(W, float), np.asarray(b, float)) for W, b in weights]
+        self.obs_mean = np.asarray(obs_mean, float)
+        self.obs_std = np.asarray(obs_std, float)
+        self.meta = PolicyMeta(meta)
+        self.eps = float(meta.get("normalizer_eps", 1e-2))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = (np.asarray(obs, float) - self.obs_mean) / (self.obs_std + self.eps)
+        for k, (W, b) in enumerate(self.weights):
+            x = x @ W.T + b
+            if k < len(self.weights) - 1:
+                x = _elu(x)
+        return x
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | Path) -> None:
+        arrays = {"meta": np.array(json.dumps(self.meta.raw)), "obs_mean": self.obs_mean, "obs_std": self.obs_std}
+        for k, (W, b) in enumerate(self.weights):
+            arrays[f"W{k}"] = W.astype(np.float32)
+            arrays[f"b{k}"] = b.astype(np.float32)
+        np.savez_compressed(path, **arrays)
+
+    @classmethod
+    def load(cls, path: str | Path, joint_names: tuple[str, ...] | None = None) -> NumpyPolicy:
+        """Read and validate a policy file; raises ``PolicyFileError`` with the reason."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                files = {k: z[k] for k in z.files}
+        except FileNotFoundError:
+            raise PolicyFileError(str(path), "no such policy file") from None
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+            raise PolicyFileError(str(path), f"not a readable .npz policy ({e})") from None
+        try:
+            meta = json.loads(str(files["meta"]))
+        except (KeyError, json.JSONDecodeError) as e:
+            raise PolicyFileError(str(path), f"missing or corrupt metadata ({e})") from None
+        if meta.get("format") != FORMAT:
+            raise PolicyFileError(str(path), f"format {meta.get('format')!r}, expected {FORMAT!r}")
+        n_layers = len([k for k in files if k.startswith("W")])
+        try:
+            weights = [(files[f"W{k}"], files[f"b{k}"]) for k in range(n_layers)]
+            obs_mean, obs_std = files["obs_mean"], files["obs_std"]
+        except KeyError as e:
+            raise PolicyFileError(str(path), f"missing array {e}") from None
+        validate(weights, obs_mean, obs_std, meta, str(path), joint_names)
+        return cls(weights, obs_mean, obs_std, meta)
+
+
+def validate(weights, obs_mean, obs_std, meta: dict, where: str, joint_names: tuple[str, ...] | None = None) -> None:
+    """Shape and contract checks; raise ``PolicyFileError`` naming what is wrong."""
+    if not weights:
+        raise PolicyFileError(where, "no layers")
+    layout = [tuple(x) for x in meta.get("obs_layout", [])]
+    if layout != [tuple(x) for x in OBS_LAYOUT]:
+        raise PolicyFileError(where, f"observation layout {layout} differs from pedibench's {list(OBS_LAYOUT)}")
+    if meta.get("obs_scales") != OBS_SCALES:
+        raise PolicyFileError(where, f"observation scales {meta.get('obs_scales')} differ from {OBS_SCALES}")
+    names = tuple(meta.get("joint_names", ()))
+    if joint_names is not None and names != tuple(joint_names):
+        raise PolicyFileError(where, f"joint order {names} does not match the robot's {tuple(joint_names)}")
+    n_act = len(names)
+    if np.shape(obs_mean) != (OBS_DIM,) or np.shape(obs_std) != (OBS_DIM,):
+        raise PolicyFileError(
+            where, f"normaliser shapes {np.shape(obs_mean)}, {np.shape(obs_std)}; expected ({OBS_DIM},)"
+        )
+    n_in = OBS_DIM
+    for k, (W, b) in enumerate(weights):
+        if W.ndim != 2 or W.shape[1] != n_in or b.shape != (W.shape[0],):
+            raise PolicyFileError(where, f"layer {k} has W {W.shape}, b {b.shape}; expected input size {n_in}")
+        n_in = W.shape[0]
+    if n_in != n_act:
+        raise PolicyFileError(where, f"output size {n_in} != number of joints {n_act}")
+    for key in ("default_joint_pos_rad", "torque_ff_nm"):
+        if key in meta and len(meta[key]) != n_act:
+            raise PolicyFileError(where, f"{key} has {len(meta[key])} entries, expected {n_act}")
+    arrays = [obs_mean, obs_std] + [a for wb in weights for a in wb]
+    if not all(np.all(np.isfinite(a)) for a in arrays):
+        raise PolicyFileError(where, "non-finite weights")
+
+
+# ------------------------------------------------------------------ export
+def policy_meta(env_cfg, robot, default_joint_pos, torque_ff, hidden_dims, provenance: dict) -> dict:
+    """Metadata dict for a policy trained with ``learned.env`` settings ``env_cfg`` (dict or EnvConfig)."""
+    cfg = env_cfg if isinstance(env_cfg, dict) else __import__("dataclasses").asdict(env_cfg)
+    return {
+        "format": FORMAT,
+        "robot": robot.spec.name,
+        "joint_names": list(robot.joint_names),
+        "obs_layout": [list(x) for x in OBS_LAYOUT],
+        "obs_scales": OBS_SCALES,
+        "obs_frame": "base (B): all vectors in the base frame; quaternion order w,x,y,z",
+        "command": "RF FOOT frame target minus base origin, in B, m",
+        "action": {
+            "type": "joint_pos_offset_from_default",
+            "scale": float(cfg["action_scale"]),
+            "clip": float(cfg["action_clip"]),
+            "formula": "q_target = default_joint_pos_rad + scale * clip(a, -clip, clip)",
+        },
+        "default_joint_pos_rad": [float(x) for x in default_joint_pos],
+        "torque_ff_nm": [float(x) for x in torque_ff],
+        "pd_gains": {
+            "kp_nm_per_rad": float(robot.spec.kp_nm_per_rad),
+            "kd_nm_s_per_rad": float(robot.spec.kd_nm_s_per_rad),
+        },
+        "policy_dt_s": float(cfg["physics_dt_s"]) * int(cfg["decimation"]),
+        "train_physics_dt_s": float(cfg["physics_dt_s"]),
+        "activation": "elu",
+        "hidden_dims": list(hidden_dims),
+        "normalizer_eps": 1e-2,
+        "start": {
+            "posture": "three_leg_stance",
+            "lift_m": float(cfg["stance_lift_m"]),
+            "margin_m": float(cfg["stance_margin_m"]),
+            "transition_shift_s": 0.6,
+            "transition_lift_s": 0.4,
+        },
+        "noise_free": True,
+        "provenance": provenance,
+    }
+
+
+def policy_from_actor_state(state_dict: dict, meta: dict) -> NumpyPolicy:
+    """Numpy policy from an rsl_rl ``MLPModel`` actor state dict (torch tensors)."""
+    lin = sorted(
+        {int(k.split(".")[1]) for k in state_dict if k.startswith("mlp.") and k.endswith(".weight")},
+    )
+    weights = [
+        (
+            state_dict[f"mlp.{i}.weight"].detach().cpu().double().numpy(),
+            state_dict[f"mlp.{i}.bias"].detach().cpu().double().numpy(),
+        )
+        for i in lin
+    ]
+    if "obs_normalizer._mean" in state_dict:
+        mean = state_dict["obs_normalizer._mean"].detach().cpu().double().numpy().reshape(-1)
+        std = state_dict["obs_normalizer._std"].detach().cpu().double().numpy().reshape(-1)
+    else:
+        mean, std = np.zeros(OBS_DIM), np.ones(OBS_DIM) - meta.get("normalizer_eps", 1e-2)
+    return NumpyPolicy(weights, mean, std, meta)
+
+
+def export_checkpoint(checkpoint: str | Path, out: str | Path = DEFAULT_POLICY_PATH) -> NumpyPolicy:
+    """Write the shipped ``.npz`` from a ``learned.train`` checkpoint (needs torch)."""
+    import torch
+
+    from pedibench.robot_model import load_robot
+    from pedibench.stance import three_leg_stance
+    from pedibench.stand import static_stance_torques
+
+    ck = torch.load(checkpoint, weights_only=False, map_location="cpu")
+    env_cfg = ck["env_cfg"]
+    robot = load_robot("anymal_c")
+    st = three_leg_stance(robot, env_cfg["stance_lift_m"], env_cfg["stance_margin_m"])
+    ff = (
+        static_stance_torques(robot, st.q_pin, st.stance_legs)
+        if env_cfg.get("stance_feedforward", True)
+        else np.zeros(12)
+    )
+    sd = ck["actor_state_dict"]
+    hidden = [
+        int(sd[k].shape[0])
+        for k in sorted(sd, key=lambda k: int(k.split(".")[1]) if k.startswith("mlp.") else -1)
+        if k.startswith("mlp.") and k.endswith(".weight")
+    ][:-1]
+    prov = {
+        "checkpoint": Path(checkpoint).name,
+        "iteration": int(ck["iter"]),
+        "total_env_steps": int(ck.get("total_steps", 0)),
+        "train_wall_s": float(ck.get("wall_s", 0.0)),
+        "curriculum_level": int(ck.get("curriculum_level", 0)),
+    }
+    pol = policy_from_actor_state(sd, policy_meta(env_cfg, robot, st.joint_pos_rad, ff, hidden, prov))
+    pol.save(out)
+    return NumpyPolicy.load(out, robot.joint_names)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m pedibench.learned.policy", description="Export a checkpoint to the shipped policy file."
+    )
+    sub = p.add_subparsers(dest="cmd", required=True)
+    e = sub.add_parser("export", help="checkpoint (.pt) -> policy (.npz)")
+    e.add_argument("checkpoint")
+    e.add_argument("--out", default=str(DEFAULT_POLICY_PATH))
+    e.add_argument("--onnx", default=None, help="also write an ONNX file here")
+    a = p.parse_args(argv)
+    pol = export_checkpoint(a.checkpoint, a.out)
+    print(f"wrote {a.out}: {pol.meta.raw['provenance']}")
+    if a.onnx:
+        from .onnx_policy import export_onnx
+
+        export_onnx(pol, a.onnx)
+        print(f"wrote {a.onnx}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

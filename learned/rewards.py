@@ -1,0 +1,96 @@
+"""Reward terms of the paper (plus one documented extra), each a small pure function.
+
+Every function takes batched arrays (leading dimension N environments) and
+returns an (N,) array of the *unweighted* term. ``REWARD_WEIGHTS`` holds the
+paper's weights; as in Isaac Lab (the public port), the weighted sum is
+multiplied by the policy period dt (0.02 s), which keeps the paper's ratios.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def foot_tracking(err_m: np.ndarray, sigma_m: float = 0.8) -> np.ndarray:
+    """Paper's task kernel exp(-||r_f - r_f*|| / sigma); err_m (N,) m."""
+    return np.exp(-np.asarray(err_m) / sigma_m)
+
+
+def foot_tracking_sharp(err_m: np.ndarray, sigma_m: float = 0.15) -> np.ndarray:
+    """Extra precision kernel exp(-(e / sigma)^2) (not in the paper; see learned/README.md)."""
+    return np.exp(-np.square(np.asarray(err_m) / sigma_m))
+
+
+def joint_vel_sq(joint_vel_rad_s: np.ndarray) -> np.ndarray:
+    """||qd||^2, (N, 12) rad/s -> (N,)."""
+    return np.sum(np.square(joint_vel_rad_s), axis=1)
+
+
+def joint_acc_sq(joint_vel_rad_s: np.ndarray, prev_joint_vel_rad_s: np.ndarray, dt_s: float) -> np.ndarray:
+    """||(qd - qd_prev) / dt||^2 over one policy period."""
+    return np.sum(np.square((joint_vel_rad_s - prev_joint_vel_rad_s) / dt_s), axis=1)
+
+
+def torque_sq(joint_torque_nm: np.ndarray) -> np.ndarray:
+    """||tau||^2, (N, 12) Nm -> (N,)."""
+    return np.sum(np.square(joint_torque_nm), axis=1)
+
+
+def action_rate_sq(action: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
+    """||a_t - a_{t-1}||^2."""
+    return np.sum(np.square(action - prev_action), axis=1)
+
+
+def collisions(n_collisions: np.ndarray) -> np.ndarray:
+    """Number of thigh/shank (and RF foot) links touching the ground, (N,)."""
+    return np.asarray(n_collisions, float)
+
+
+def termination(terminated: np.ndarray) -> np.ndarray:
+    """1 where the episode ended by a base collision or tilt (not a time-out)."""
+    return np.asarray(terminated, float)
+
+
+REWARD_WEIGHTS: dict[str, float] = {
+    "foot_tracking": 15.0,
+    "foot_tracking_sharp": 10.0,
+    "joint_vel": -5e-2,
+    "joint_acc": -5e-6,
+    "torque": -2e-5,
+    "action_rate": -1e-2,
+    "collisions": -2.0,
+    "termination": -80.0,
+}
+
+
+def reward_terms(
+    err_m: np.ndarray,
+    joint_vel_rad_s: np.ndarray,
+    prev_joint_vel_rad_s: np.ndarray,
+    joint_torque_nm: np.ndarray,
+    action: np.ndarray,
+    prev_action: np.ndarray,
+    n_collisions: np.ndarray,
+    terminated: np.ndarray,
+    dt_s: float,
+) -> dict[str, np.ndarray]:
+    """All unweighted terms by name, each (N,)."""
+    return {
+        "foot_tracking": foot_tracking(err_m),
+        "foot_tracking_sharp": foot_tracking_sharp(err_m),
+        "joint_vel": joint_vel_sq(joint_vel_rad_s),
+        "joint_acc": joint_acc_sq(joint_vel_rad_s, prev_joint_vel_rad_s, dt_s),
+        "torque": torque_sq(joint_torque_nm),
+        "action_rate": action_rate_sq(action, prev_action),
+        "collisions": collisions(n_collisions),
+        "termination": termination(terminated),
+    }
+
+
+def total_reward(terms: dict[str, np.ndarray], weights: dict[str, float], dt_s: float) -> np.ndarray:
+    """(N,) sum_k w_k * term_k * dt."""
+    out = None
+    for name, w in weights.items():
+        v = w * dt_s * terms[name]
+        out = v if out is None else out + v
+    return out

@@ -1,0 +1,266 @@
+"""``pedibench train``: PPO (rsl_rl) on the vectorised MuJoCo pedipulation env, on the CPU.
+
+Uses rsl_rl's ``PPO`` algorithm and ``MLPModel`` actor/critic with the Isaac
+Lab port's hyperparameters; the loop around them is ours so that the CSV log
+carries every reward term, the tracking error, the curriculum level and the
+throughput, and so that checkpoints also hold the curriculum state.
+
+Checkpoints (``<log-dir>/model_<it>.pt`` and ``<log-dir>/latest.pt``) are
+resumable with ``--resume PATH``; the CSV (``<log-dir>/progress.csv``) is
+appended to. Export to the shipped policy with ``python -m
+pedibench.learned.policy export CHECKPOINT``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def ppo_config(num_steps_per_env: int = 24, hidden_dims=(256, 128, 128), init_std: float = 0.3) -> dict:
+    """rsl_rl train cfg; PPO numbers from the Isaac Lab port (REFERENCE.md)."""
+    return {
+        "num_steps_per_env": num_steps_per_env,
+        "obs_groups": {"actor": ["policy"], "critic": ["policy"]},  # actor and critic see the same obs (paper)
+        "algorithm": {
+            "class_name": "rsl_rl.algorithms.PPO",
+            "num_learning_epochs": 5,
+            "num_mini_batches": 4,
+            "clip_param": 0.2,
+            "gamma": 0.99,
+            "lam": 0.95,
+            "value_loss_coef": 1.0,
+            "entropy_coef": 0.004,
+            "learning_rate": 1e-4,
+            "max_grad_norm": 1.0,
+            "use_clipped_value_loss": True,
+            "schedule": "adaptive",
+            "desired_kl": 0.01,
+        },
+        "actor": {
+            "class_name": "rsl_rl.models.MLPModel",
+            "hidden_dims": list(hidden_dims),
+            "activation": "elu",
+            "obs_normalization": True,
+            "distribution_cfg": {"class_name": "rsl_rl.modules.GaussianDistribution", "init_std": init_std},
+        },
+        "critic": {
+            "class_name": "rsl_rl.models.MLPModel",
+            "hidden_dims": list(hidden_dims),
+            "activation": "elu",
+            "obs_normalization": True,
+        },
+        "multi_gpu": None,
+    }
+
+
+class TorchVecEnv:
+    """rsl_rl ``VecEnv`` adapter around the numpy ``PedipulationEnv``."""
+
+    def __init__(self, env):
+        import torch
+        from tensordict import TensorDict
+
+        self._torch, self._td = torch, TensorDict
+        self.env = env
+        self.num_envs = env.num_envs
+        self.num_actions = env.num_actions
+        self.max_episode_length = env.cfg.episode_steps
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long)
+        self.device = "cpu"
+        self.cfg = dataclasses.asdict(env.cfg)
+
+    def _wrap(self, obs: np.ndarray):
+        t = self._torch.from_numpy(obs.astype(np.float32))
+        return self._td({"policy": t}, batch_size=[self.num_envs])
+
+    def get_observations(self):
+        return self._wrap(self.env.obs)
+
+    def step(self, actions):
+        obs, rew, term, tout, info = self.env.step(actions.numpy().astype(np.float64))
+        torch = self._torch
+        dones = torch.from_numpy(term | tout).to(torch.long)
+        extras = {"time_outs": torch.from_numpy(tout).to(torch.float32), "info": info}
+        self.episode_length_buf = torch.from_numpy(self.env.episode_step.copy())
+        return self._wrap(obs), torch.from_numpy(rew.astype(np.float32)), dones, extras
+
+
+def _save(path: Path, alg, it: int, env, args_dict: dict, total_steps: int, wall_s: float) -> None:
+    import torch
+
+    d = alg.save()
+    d.update(
+        {
+            "iter": it,
+            "curriculum_level": env.level,
+            "total_steps": total_steps,
+            "wall_s": wall_s,
+            "args": args_dict,
+            "env_cfg": json.loads(json.dumps(dataclasses.asdict(env.cfg), default=str)),
+        }
+    )
+    tmp = path.with_suffix(".tmp")
+    torch.save(d, tmp)
+    os.replace(tmp, path)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pedibench train",
+        description="Train the RF-foot tracking policy with PPO (rsl_rl) in MuJoCo on the CPU. "
+        "Writes progress.csv and resumable checkpoints to --log-dir.",
+    )
+    p.add_argument("--iterations", type=int, default=4000, help="PPO iterations to run (on top of a resumed run)")
+    p.add_argument("--num-envs", type=int, default=512, help="parallel MuJoCo worlds")
+    p.add_argument("--resume", type=str, default=None, help="checkpoint (.pt) to continue from")
+    p.add_argument("--log-dir", type=str, default=str(HERE / "runs" / "pedipulation"), help="output folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--save-interval", type=int, default=50, help="iterations between checkpoints")
+    p.add_argument("--threads", type=int, default=2, help="MuJoCo rollout threads")
+    p.add_argument(
+        "--torch-threads",
+        type=int,
+        default=1,
+        help="torch threads; 1 by default: on a shared 2-core machine 2 threads made the PPO update 4-12x slower",
+    )
+    p.add_argument(
+        "--push-ramp-iters",
+        type=int,
+        default=800,
+        help="iterations over which pushes (from 1/4) and terrain roughness (from 0) grow to full size",
+    )
+    p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 2 iterations, 8 steps each")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        import torch
+        from rsl_rl.algorithms import PPO
+    except ImportError as e:  # pragma: no cover - depends on the optional extra
+        raise SystemExit(f"training needs the optional extra: pip install 'pedibench[train]' ({e})") from None
+
+    from .env import EnvConfig, PedipulationEnv
+
+    if args.quick:
+        args.num_envs, args.iterations, args.save_interval = 32, 2, 1
+    torch.set_num_threads(args.torch_threads)
+    torch.manual_seed(args.seed)
+    log_dir = Path(args.log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env = PedipulationEnv(EnvConfig(num_envs=args.num_envs, nthread=args.threads), seed=args.seed)
+    venv = TorchVecEnv(env)
+    cfg = ppo_config(num_steps_per_env=8 if args.quick else 24)
+    alg = PPO.construct_algorithm(venv.get_observations(), venv, cfg, "cpu")
+    start_it, total_steps, wall0 = 0, 0, 0.0
+    if args.resume:
+        ck = torch.load(args.resume, weights_only=False, map_location="cpu")
+        alg.load(ck, None, strict=True)
+        start_it = int(ck["iter"]) + 1
+        env.level = int(ck.get("curriculum_level", 0))
+        total_steps = int(ck.get("total_steps", 0))
+        wall0 = float(ck.get("wall_s", 0.0))
+        print(f"resumed {args.resume}: iteration {start_it}, level {env.level}, {total_steps} steps", flush=True)
+    args_dict = vars(args)
+    (log_dir / "config.json").write_text(
+        json.dumps({"args": args_dict, "ppo": cfg, "env": dataclasses.asdict(env.cfg)}, indent=1, default=str)
+    )
+    csv_path = log_dir / "progress.csv"
+    fields = None
+    stop = {"flag": False}
+    signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
+    obs = venv.get_observations()
+    alg.train_mode()
+    t_start = time.time()
+    it = start_it - 1
+    try:
+        for it in range(start_it, start_it + args.iterations):
+            ramp = min(1.0, it / max(1, args.push_ramp_iters))
+            env.push_scale = 0.25 + 0.75 * ramp
+            env.terrain_scale = ramp
+            t0 = time.time()
+            ep_terms: dict[str, list] = {}
+            ep_len, errs, falls, dones_n, cmd_err = [], [], 0, 0, []
+            with torch.inference_mode():
+                for _ in range(cfg["num_steps_per_env"]):
+                    actions = alg.act(obs)
+                    obs, rew, dones, extras = venv.step(actions)
+                    alg.process_env_step(obs, rew, dones, extras)
+                    info = extras["info"]
+                    errs.append(float(info["err_m"].mean()))
+                    falls += int(info["terms"]["termination"].sum())
+                    dones_n += int(dones.sum())
+                    for k, v in info["episode"].items():
+                        ep_terms.setdefault(k, []).extend(v.tolist())
+                    ep_len.extend(info["episode_len"].tolist())
+                    if "command_end_err_m" in info:
+                        cmd_err.append(info["command_end_err_m"])
+                t1 = time.time()
+                alg.compute_returns(obs)
+            losses = alg.update()
+            t2 = time.time()
+            n_steps = cfg["num_steps_per_env"] * env.num_envs
+            total_steps += n_steps
+            row = {
+                "iter": it,
+                "total_steps": total_steps,
+                "wall_s": round(wall0 + time.time() - t_start, 1),
+                "steps_per_s": round(n_steps / (t2 - t0), 1),
+                "collect_steps_per_s": round(n_steps / (t1 - t0), 1),
+                "learn_s": round(t2 - t1, 3),
+                "level": env.level,
+                "push_scale": round(env.push_scale, 3),
+                "terrain_scale": round(env.terrain_scale, 3),
+                "err_mean_m": round(float(np.mean(errs)), 4),
+                "command_end_err_m": round(cmd_err[-1], 4) if cmd_err else "",
+                "falls_per_step": falls / n_steps,
+                "episodes_done": dones_n,
+                "ep_len_mean": round(float(np.mean(ep_len)), 1) if ep_len else "",
+                "lr": alg.learning_rate,
+                "action_std": round(float(alg.get_policy().output_std.detach().mean()), 4),
+            }
+            row.update({f"loss_{k}": round(float(v), 5) for k, v in losses.items()})
+            for k in env.weights:
+                row[f"ep_{k}"] = round(float(np.mean(ep_terms[k])), 4) if ep_terms.get(k) else ""
+            if fields is None:
+                fields = list(row)
+                new = not csv_path.exists()
+                fh = open(csv_path, "a", newline="")
+                writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
+                if new:
+                    writer.writeheader()
+            writer.writerow(row)
+            fh.flush()
+            print(
+                f"it {it} steps {total_steps} {row['steps_per_s']}/s err {row['err_mean_m']} "
+                f"cmd_end {row['command_end_err_m']} lvl {env.level} falls/step {row['falls_per_step']:.2e} "
+                f"std {row['action_std']} lr {alg.learning_rate:.2e}",
+                flush=True,
+            )
+            if it % args.save_interval == 0:
+                wall = wall0 + time.time() - t_start
+                _save(log_dir / f"model_{it}.pt", alg, it, env, args_dict, total_steps, wall)
+                _save(log_dir / "latest.pt", alg, it, env, args_dict, total_steps, wall)
+            if stop["flag"]:
+                break
+    finally:
+        if it >= start_it:
+            _save(log_dir / "latest.pt", alg, it, env, args_dict, total_steps, wall0 + time.time() - t_start)
+        env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
