@@ -51,8 +51,9 @@ def _cmd_run(args) -> int:
     exp = load_experiment(args.experiment, quick=args.quick)
     ctrls = args.controller or ["stand"]
     t0 = time.time()
-    run_dir = run_experiment(exp, ctrls, args.out, seed=args.seed, workers=args.workers, progress=not args.no_progress,
-                             quick=args.quick)
+    run_dir = run_experiment(
+        exp, ctrls, args.out, seed=args.seed, workers=args.workers, progress=not args.no_progress, quick=args.quick
+    )
     summary = write_summary(run_dir)
     _print_summary(summary)
     print(f"wrote {run_dir}/ in {time.time() - t0:.1f} s")
@@ -113,8 +114,14 @@ def _cmd_bench(args) -> int:
 def _cmd_reproduce(args) -> int:
     from pedibench.reproduce import reproduce
 
-    reproduce(out=Path(args.out), quick=not args.full, controllers=args.controller, workers=args.workers,
-              seed=args.seed, experiments=args.experiment)
+    reproduce(
+        out=Path(args.out),
+        quick=not args.full,
+        controllers=args.controller,
+        workers=args.workers,
+        seed=args.seed,
+        experiments=args.experiment,
+    )
     return 0
 
 
@@ -140,9 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("list", help="list robots, controllers and experiments")
     s.set_defaults(fn=_cmd_list)
 
-    s = sub.add_parser("run", help="run one experiment for one or more controllers",
-                       description="Run (or resume) an experiment. Rows already in OUT/EXPERIMENT/results.jsonl "
-                                   "are kept and skipped, so an interrupted run continues where it stopped.")
+    s = sub.add_parser(
+        "run",
+        help="run one experiment for one or more controllers",
+        description="Run (or resume) an experiment. Rows already in OUT/EXPERIMENT/results.jsonl "
+        "are kept and skipped, so an interrupted run continues where it stopped.",
+    )
     s.add_argument("experiment", help="a name from `pedibench list`, or the path of an experiment .toml file")
     s.add_argument("--controller", "-c", action="append", help="controller name (repeatable; default: stand)")
     s.add_argument("--quick", action="store_true", help="apply the experiment's [quick] overrides (small sizes)")
@@ -169,9 +179,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--only", action="append", help="only these groups (core, or a bench entry-point name)")
     s.set_defaults(fn=_cmd_bench)
 
-    s = sub.add_parser("reproduce", help="run every experiment for every controller, then figures and SUMMARY.md",
-                       description="Quick by default (small sample counts, about 10 minutes on 2 cores). "
-                                   "--full uses the paper's sizes.")
+    s = sub.add_parser(
+        "reproduce",
+        help="run every experiment for every controller, then figures and SUMMARY.md",
+        description="Quick by default (small sample counts, about 10 minutes on 2 cores). "
+        "--full uses the paper's sizes.",
+    )
     g = s.add_mutually_exclusive_group()
     g.add_argument("--quick", action="store_true", default=True, help="small sizes (default)")
     g.add_argument("--full", action="store_true", help="the paper's sample sizes")
@@ -182,8 +195,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(fn=_cmd_reproduce)
 
-    s = sub.add_parser("train", help="train the learned policy with PPO (needs the [train] extra); "
-                                     "options are passed on, see `pedibench train --help`", add_help=False)
+    s = sub.add_parser(
+        "train",
+        help="train the learned policy with PPO (needs the [train] extra); "
+        "options are passed on, see `pedibench train --help`",
+        add_help=False,
+    )
     s.set_defaults(fn=None)
     return p
 

@@ -142,8 +142,17 @@ def run_episode(sim: Simulator, controller: Controller, spec: EpisodeSpec) -> Ep
             fallen, fall_time = True, state.time_s
     s = slice(0, k_rec)
     return EpisodeRecord(
-        t_rec[s], foot_rec[s], tgt_rec[s], base_rec[s], feet_rec[s], contact_rec[s],
-        compute_s[: max(call, 0)], fallen, fall_time, info_counts, call,
+        t_rec[s],
+        foot_rec[s],
+        tgt_rec[s],
+        base_rec[s],
+        feet_rec[s],
+        contact_rec[s],
+        compute_s[: max(call, 0)],
+        fallen,
+        fall_time,
+        info_counts,
+        call,
     )
 
 
@@ -162,7 +171,9 @@ def episode_metrics(record: EpisodeRecord, spec: EpisodeSpec, stance: tuple[int,
         "stance_lost_time_s": lost_t,
         "base_displacement_m": metrics.horizontal_displacement(record.base_pos_world, t, spec.settle_s),
         "base_height_change_m": metrics.height_change(record.base_pos_world, t, spec.settle_s),
-        "stance_foot_slip_m": metrics.stance_foot_slip(record.feet_world, record.foot_contact, t, stance, spec.settle_s),
+        "stance_foot_slip_m": metrics.stance_foot_slip(
+            record.feet_world, record.foot_contact, t, stance, spec.settle_s
+        ),
         "compute_us_median": float(np.median(comp) * 1e6) if len(comp) else float("nan"),
         "compute_us_p99": float(np.percentile(comp, 99) * 1e6) if len(comp) else float("nan"),
         "n_calls": int(record.n_calls),

@@ -78,7 +78,7 @@ class QPFailure(PedibenchError, RuntimeError):
         super().__init__(f"QP solver {solver!r} failed: {status}")
 
 
-def check_target(target: object, shape: tuple[int, ...] = (3,)) -> "object":
+def check_target(target: object, shape: tuple[int, ...] = (3,)) -> object:
     """Return ``target`` as a float array of ``shape``, or raise ``InvalidTargetError``."""
     import numpy as np
 

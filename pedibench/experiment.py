@@ -106,10 +106,14 @@ class Experiment:
             )
             dist: list = []
             if any(sc.base_force_n):
-                dist.append(ForceDisturbance("base", sc.base_force_n, sc.force_start_s, sc.force_duration_s, sc.force_profile))
+                dist.append(
+                    ForceDisturbance("base", sc.base_force_n, sc.force_start_s, sc.force_duration_s, sc.force_profile)
+                )
             if any(sc.foot_force_n):
                 dist.append(
-                    ForceDisturbance(robot.spec.swing_leg, sc.foot_force_n, sc.force_start_s, sc.force_duration_s, sc.force_profile)
+                    ForceDisturbance(
+                        robot.spec.swing_leg, sc.foot_force_n, sc.force_start_s, sc.force_duration_s, sc.force_profile
+                    )
                 )
             if sc.twist_pushes:
                 dist.append(TwistPushes(seed=seed))
@@ -320,8 +324,12 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
                     for m in mags:
                         f = tuple(float(m) * c for c in DIRECTIONS[d])
                         expanded.append(
-                            replace(sc, name=f"{sc.name}/{d}/{float(m):g}N", params=(("direction", d), ("force_n", float(m))),
-                                    **{param: f})
+                            replace(
+                                sc,
+                                name=f"{sc.name}/{d}/{float(m):g}N",
+                                params=(("direction", d), ("force_n", float(m))),
+                                **{param: f},
+                            )
                         )
         else:
             values = sw.get("values", list)
@@ -329,8 +337,11 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
                 for v in values:
                     if not isinstance(v, int | float) or (param == "friction" and v <= 0) or v < 0:
                         raise ExperimentFileError(path, "sweep.values", f"invalid {param} value {v!r}")
-                    expanded.append(replace(sc, name=f"{sc.name}/{param}={float(v):g}", params=((param, float(v)),),
-                                            **{param: float(v)}))
+                    expanded.append(
+                        replace(
+                            sc, name=f"{sc.name}/{param}={float(v):g}", params=((param, float(v)),), **{param: float(v)}
+                        )
+                    )
         sw.finish()
         if not expanded:
             raise ExperimentFileError(path, "sweep", "expands to no scenario")
@@ -338,7 +349,19 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
     top.used |= {"sweep", "scenario", "episode", "targets"}
     top.finish()
     return Experiment(
-        name=name, path=path, kind=kind, description=description, robot=robot, duration_s=duration,
-        settle_s=settle, final_window_s=window, physics_dt_s=dt, targets=tgt, scenarios=tuple(scenarios),
-        record_series=record_series, reach_tol_m=reach_tol, paper=paper, raw=raw,
+        name=name,
+        path=path,
+        kind=kind,
+        description=description,
+        robot=robot,
+        duration_s=duration,
+        settle_s=settle,
+        final_window_s=window,
+        physics_dt_s=dt,
+        targets=tgt,
+        scenarios=tuple(scenarios),
+        record_series=record_series,
+        reach_tol_m=reach_tol,
+        paper=paper,
+        raw=raw,
     )

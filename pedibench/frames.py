@@ -17,13 +17,13 @@ from pedibench.errors import UnknownNameError
 from pedibench.state import RobotState
 
 
-class Frame(str, enum.Enum):
+class Frame(enum.StrEnum):
     WORLD = "world"
     CONTROL = "control"
     BASE = "base"
 
     @classmethod
-    def parse(cls, name: str) -> "Frame":
+    def parse(cls, name: str) -> Frame:
         try:
             return cls(name)
         except ValueError:
@@ -43,7 +43,7 @@ class ControlFrame:
     yaw_rad: float
 
     @classmethod
-    def lock(cls, state: RobotState) -> "ControlFrame":
+    def lock(cls, state: RobotState) -> ControlFrame:
         R = state.rotation_base_to_world
         return cls(np.array(state.base_pos_world, dtype=float), float(np.arctan2(R[1, 0], R[0, 0])))
 

@@ -22,7 +22,10 @@ from pedibench.summary import reached  # noqa: E402
 # One colour per controller, everywhere.
 _PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#17becf"]
 _KNOWN = ["learned", "fixed_base_ik", "wbc_qp", "placo_wbik", "stand"]
-ORACLE_STYLE = {"fixed_base_ik": ("#ff7f0e", "fixed-base IK (kinematic)"), "placo_wbik": ("#bcbd22", "stance workspace (placo, static)")}
+ORACLE_STYLE = {
+    "fixed_base_ik": ("#ff7f0e", "fixed-base IK (kinematic)"),
+    "placo_wbik": ("#bcbd22", "stance workspace (placo, static)"),
+}
 plt.rcParams.update({"font.size": 9, "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": 120})
 
 
@@ -75,20 +78,36 @@ def plot_tracking(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
     by = _by_ctrl(rows)
     fig, ax = plt.subplots(figsize=(5, 3.2))
     names = list(by)
-    data = [[r["metrics"]["final_error_m"] for r in by[n] if r.get("metrics") and not r["metrics"]["fallen"]] for n in names]
+    data = [
+        [r["metrics"]["final_error_m"] for r in by[n] if r.get("metrics") and not r["metrics"]["fallen"]] for n in names
+    ]
     pos = np.arange(len(names))
     for k, (n, d) in enumerate(zip(names, data, strict=True)):
         if d:
-            ax.boxplot([d], positions=[k], widths=0.5, patch_artist=True,
-                       boxprops={"facecolor": color(n), "alpha": 0.5}, medianprops={"color": "k"})
-            ax.plot(np.full(len(d), k) + np.random.default_rng(0).uniform(-0.15, 0.15, len(d)), d, ".", color=color(n), ms=3)
+            ax.boxplot(
+                [d],
+                positions=[k],
+                widths=0.5,
+                patch_artist=True,
+                boxprops={"facecolor": color(n), "alpha": 0.5},
+                medianprops={"color": "k"},
+            )
+            ax.plot(
+                np.full(len(d), k) + np.random.default_rng(0).uniform(-0.15, 0.15, len(d)), d, ".", color=color(n), ms=3
+            )
         fr = summary["controllers"][n]["fall_rate"]
         ax.annotate(f"falls {fr:.0%}", (k, 0), xytext=(0, -24), textcoords="offset points", ha="center", fontsize=7)
     for key, v in (summary.get("paper") or {}).items():
         if key.endswith("mean_error_m"):
             ax.axhline(v, ls="--", lw=0.8, color="gray")
-            ax.annotate(f"paper: {key.replace('_mean_error_m', '').replace('_', ' ')} {v:.3f} m", (len(names) - 0.5, v),
-                        fontsize=7, ha="right", va="bottom", color="gray")
+            ax.annotate(
+                f"paper: {key.replace('_mean_error_m', '').replace('_', ' ')} {v:.3f} m",
+                (len(names) - 0.5, v),
+                fontsize=7,
+                ha="right",
+                va="bottom",
+                color="gray",
+            )
     ax.set_xticks(pos, names, rotation=15)
     ax.set_ylabel("final tracking error [m]")
     ax.set_title(summary["experiment"].replace("_", " "))
@@ -109,14 +128,30 @@ def plot_workspace(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
                 c, label = ORACLE_STYLE.get(name, ("#999999", name))
                 o = summary.get("oracles", {}).get(name, {})
                 vol = o.get("volume_m3")
-                ax.scatter(targets[m, i], targets[m, j], s=14, c=c, alpha=0.35, marker="o", lw=0,
-                           label=f"{label}: {int(m.sum())}/{len(m)}" + (f", {vol:.3f} m³" if vol is not None else ""))
+                ax.scatter(
+                    targets[m, i],
+                    targets[m, j],
+                    s=14,
+                    c=c,
+                    alpha=0.35,
+                    marker="o",
+                    lw=0,
+                    label=f"{label}: {int(m.sum())}/{len(m)}" + (f", {vol:.3f} m³" if vol is not None else ""),
+                )
         for n, rs in by.items():
             pts = np.array([r["target"] for r in rs if reached(r, tol)]).reshape(-1, 3)
             s = summary["controllers"][n]
             vol = s.get("volume_m3")
-            ax.scatter(pts[:, i], pts[:, j], s=6, c=color(n), alpha=0.9, lw=0,
-                       label=f"{n}: {s.get('n_reached')}/{s.get('n_samples')}" + (f", {vol:.3f} m³" if vol is not None else ""))
+            ax.scatter(
+                pts[:, i],
+                pts[:, j],
+                s=6,
+                c=color(n),
+                alpha=0.9,
+                lw=0,
+                label=f"{n}: {s.get('n_reached')}/{s.get('n_samples')}"
+                + (f", {vol:.3f} m³" if vol is not None else ""),
+            )
         _footprint(ax, prov, view)
         ax.set_xlabel("x (heading) [m]")
         ax.set_ylabel("y (left) [m]" if view == "top" else "z (up) [m]")
@@ -156,10 +191,14 @@ def plot_disturbance(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
     base_err = {}
     for n, rs in by.items():
         for d in dirs:
-            pts = sorted(((r["params"]["force_n"], r) for r in rs if r["params"].get("direction") == d), key=lambda x: x[0])
+            pts = sorted(
+                ((r["params"]["force_n"], r) for r in rs if r["params"].get("direction") == d), key=lambda x: x[0]
+            )
             f = np.array([p[0] for p in pts])
             ok = [p[1].get("metrics") and not p[1]["metrics"]["fallen"] for p in pts]
-            disp = np.array([p[1]["metrics"]["base_displacement_m"] if o else np.nan for p, o in zip(pts, ok, strict=True)])
+            disp = np.array(
+                [p[1]["metrics"]["base_displacement_m"] if o else np.nan for p, o in zip(pts, ok, strict=True)]
+            )
             err = np.array([p[1]["metrics"]["final_error_m"] if o else np.nan for p, o in zip(pts, ok, strict=True)])
             e0 = err[f == 0][0] if np.any(f == 0) else np.nan
             base_err[n] = e0
@@ -211,11 +250,25 @@ def plot_by_param(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
             err = np.array([np.nan if f else mm["final_error_m"] for mm, f in zip(m, fell, strict=True)], float)
             slip = np.array([np.nan if f else mm["stance_foot_slip_m"] for mm, f in zip(m, fell, strict=True)], float)
             ux = np.unique(xs)
-            axes[0].plot(ux, [np.nanmean(err[xs == u]) if np.any(~np.isnan(err[xs == u])) else np.nan for u in ux],
-                         "o-", color=color(n), ms=3, label=f"{n} {label}".strip())
-            axes[1].plot(ux, [fell[xs == u].mean() for u in ux], "o-", color=color(n), ms=3, label=f"{n} {label}".strip())
-            axes[2].plot(ux, [np.nanmax(slip[xs == u]) if np.any(~np.isnan(slip[xs == u])) else np.nan for u in ux],
-                         "o-", color=color(n), ms=3, label=f"{n} {label}".strip())
+            axes[0].plot(
+                ux,
+                [np.nanmean(err[xs == u]) if np.any(~np.isnan(err[xs == u])) else np.nan for u in ux],
+                "o-",
+                color=color(n),
+                ms=3,
+                label=f"{n} {label}".strip(),
+            )
+            axes[1].plot(
+                ux, [fell[xs == u].mean() for u in ux], "o-", color=color(n), ms=3, label=f"{n} {label}".strip()
+            )
+            axes[2].plot(
+                ux,
+                [np.nanmax(slip[xs == u]) if np.any(~np.isnan(slip[xs == u])) else np.nan for u in ux],
+                "o-",
+                color=color(n),
+                ms=3,
+                label=f"{n} {label}".strip(),
+            )
     xl = "payload at the foot [kg]" if kind == "payload" else "force on the foot [N]"
     for ax, yl in zip(axes, ("mean final error [m]", "fall rate", "max stance-foot slip [m]"), strict=True):
         ax.set_xlabel(xl)

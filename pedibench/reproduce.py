@@ -18,10 +18,12 @@ from pedibench.results import atomic_write_text
 from pedibench.summary import write_summary
 from pedibench.sweep import run_experiment
 
+
 def controllers_for(experiment: str, ctrls: list[str]) -> list[str]:
     if experiment == "stand_still":
         return [c for c in ctrls if c == "stand"]
     return [c for c in ctrls if c != "stand"]
+
 
 # The paper's numbers (simulation unless marked), for the comparison table.
 PAPER = {
@@ -34,8 +36,14 @@ PAPER = {
 }
 
 
-def reproduce(out: Path, quick: bool = True, controllers: list[str] | None = None, workers: int | None = None,
-              seed: int = 0, experiments: list[str] | None = None) -> Path:
+def reproduce(
+    out: Path,
+    quick: bool = True,
+    controllers: list[str] | None = None,
+    workers: int | None = None,
+    seed: int = 0,
+    experiments: list[str] | None = None,
+) -> Path:
     ctrls = controllers or available_controllers()
     if "stand" not in ctrls:
         ctrls = ["stand", *ctrls]
@@ -78,36 +86,91 @@ def summary_markdown(out: Path, quick: bool, wall_s: float, timings: dict) -> st
     g = lambda exp, c, k: s[exp]["controllers"].get(c, {}).get(k)  # noqa: E731
     rows = []
     header = ["metric", *ctrls, "paper"]
+
     def row(label, vals, paper):  # noqa: E306
         rows.append([label, *vals, paper])
 
-    row("close-range mean error [m]", [_fmt(g("close_range_tracking", c, "mean_error_m")) for c in ctrls], "0.037 (learned), 0.041 (IK)")
-    row("close-range median / p90 [m]", [f"{_fmt(g('close_range_tracking', c, 'median_error_m'))} / "
-                                         f"{_fmt(g('close_range_tracking', c, 'p90_error_m'))}" for c in ctrls], "–")
-    row("close-range mean error, IK-reachable targets [m]",
-        [_fmt(g("close_range_tracking", c, "reachable_mean_error_m")) for c in ctrls], "0.041 (IK)")
-    row("close-range IK-reachable fraction", [_fmt(g("close_range_tracking", c, "reachable_fraction"), digits=2) for c in ctrls], "–")
+    row(
+        "close-range mean error [m]",
+        [_fmt(g("close_range_tracking", c, "mean_error_m")) for c in ctrls],
+        "0.037 (learned), 0.041 (IK)",
+    )
+    row(
+        "close-range median / p90 [m]",
+        [
+            f"{_fmt(g('close_range_tracking', c, 'median_error_m'))} / "
+            f"{_fmt(g('close_range_tracking', c, 'p90_error_m'))}"
+            for c in ctrls
+        ],
+        "–",
+    )
+    row(
+        "close-range mean error, IK-reachable targets [m]",
+        [_fmt(g("close_range_tracking", c, "reachable_mean_error_m")) for c in ctrls],
+        "0.041 (IK)",
+    )
+    row(
+        "close-range IK-reachable fraction",
+        [_fmt(g("close_range_tracking", c, "reachable_fraction"), digits=2) for c in ctrls],
+        "–",
+    )
     row("close-range fall rate", [_fmt(g("close_range_tracking", c, "fall_rate"), digits=2) for c in ctrls], "–")
-    row("far-range mean error [m]", [_fmt(g("far_range_tracking", c, "mean_error_m")) for c in ctrls], "0.043 (learned)")
+    row(
+        "far-range mean error [m]", [_fmt(g("far_range_tracking", c, "mean_error_m")) for c in ctrls], "0.043 (learned)"
+    )
     row("far-range fall rate", [_fmt(g("far_range_tracking", c, "fall_rate"), digits=2) for c in ctrls], "–")
-    row("workspace reached / samples", [f"{_fmt(g('close_range_workspace', c, 'n_reached'))}/"
-                                        f"{_fmt(g('close_range_workspace', c, 'n_samples'))}" for c in ctrls], "Fig. 6")
+    row(
+        "workspace reached / samples",
+        [
+            f"{_fmt(g('close_range_workspace', c, 'n_reached'))}/{_fmt(g('close_range_workspace', c, 'n_samples'))}"
+            for c in ctrls
+        ],
+        "Fig. 6",
+    )
     row("workspace volume [m³]", [_fmt(g("close_range_workspace", c, "volume_m3")) for c in ctrls], "–")
     for d in ("+x", "-x", "+y", "-y"):
-        row(f"base push survived {d} [N]", [_fmt((g("base_disturbance", c, "max_force_survived_n") or {}).get(d), digits=0)
-                                             for c in ctrls], "≥ 132")
-    row("base displacement at 132 N +x [m]", [_fmt((g("base_disturbance", c, "displacement_m_at_132n") or {}).get("+x"))
-                                                for c in ctrls], "≤ 0.1")
-    row("error increase at 132 N +x [m]", [_fmt((g("base_disturbance", c, "error_increase_m_at_132n") or {}).get("+x"))
-                                             for c in ctrls], "0.06")
-    row("slippery (μ 0.1): standing rate", [_fmt(g("slippery", c, "standing_rate"), digits=2) for c in ctrls], "stays up")
-    row("slippery: max stance-foot slip [m]", [_fmt(g("slippery", c, "stance_foot_slip_m_max")) for c in ctrls], "slips")
-    row("payload: mean error [m] / fall rate", [f"{_fmt(g('payload', c, 'mean_error_m'))} / {_fmt(g('payload', c, 'fall_rate'), digits=2)}"
-                                               for c in ctrls], "2 kg carried")
+        row(
+            f"base push survived {d} [N]",
+            [_fmt((g("base_disturbance", c, "max_force_survived_n") or {}).get(d), digits=0) for c in ctrls],
+            "≥ 132",
+        )
+    row(
+        "base displacement at 132 N +x [m]",
+        [_fmt((g("base_disturbance", c, "displacement_m_at_132n") or {}).get("+x")) for c in ctrls],
+        "≤ 0.1",
+    )
+    row(
+        "error increase at 132 N +x [m]",
+        [_fmt((g("base_disturbance", c, "error_increase_m_at_132n") or {}).get("+x")) for c in ctrls],
+        "0.06",
+    )
+    row(
+        "slippery (μ 0.1): standing rate",
+        [_fmt(g("slippery", c, "standing_rate"), digits=2) for c in ctrls],
+        "stays up",
+    )
+    row(
+        "slippery: max stance-foot slip [m]", [_fmt(g("slippery", c, "stance_foot_slip_m_max")) for c in ctrls], "slips"
+    )
+    row(
+        "payload: mean error [m] / fall rate",
+        [f"{_fmt(g('payload', c, 'mean_error_m'))} / {_fmt(g('payload', c, 'fall_rate'), digits=2)}" for c in ctrls],
+        "2 kg carried",
+    )
     for e, label in (("0", "close"), ("1", "far")):
-        row(f"step response {label}: settling time to 0.05 m [s]",
-            [_fmt(((g("step_response", c, "by_target") or {}).get(e) or {}).get("settling_time_s"), digits=2) for c in ctrls], "–")
-    row("compute per call, median [µs]", [_fmt(g("close_range_tracking", c, "compute_us_median"), digits=0) for c in ctrls], "–")
+        row(
+            f"step response {label}: settling time to 0.05 m [s]",
+            [
+                _fmt(((g("step_response", c, "by_target") or {}).get(e) or {}).get("settling_time_s"), digits=2)
+                for c in ctrls
+            ],
+            "–",
+        )
+    row(
+        "compute per call, median [µs]",
+        [_fmt(g("close_range_tracking", c, "compute_us_median"), digits=0) for c in ctrls],
+        "–",
+    )
 
     st = s["stand_still"]["controllers"].get("stand", {})
     lines = [
@@ -123,7 +186,8 @@ def summary_markdown(out: Path, quick: bool, wall_s: float, timings: dict) -> st
         *["| " + " | ".join(r) + " |" for r in rows],
         "",
         f"stand_still (stand controller, flat + rough, 10 s): max base height change "
-        f"{_fmt(st.get('base_height_change_m_max'), ' m', 4)}, max stance-foot slip {_fmt(st.get('stance_foot_slip_m_max'), ' m', 4)}, "
+        f"{_fmt(st.get('base_height_change_m_max'), ' m', 4)}, "
+        f"max stance-foot slip {_fmt(st.get('stance_foot_slip_m_max'), ' m', 4)}, "
         f"fall rate {_fmt(st.get('fall_rate'), digits=2)}.",
         "",
         "Failed episodes (exceptions) per experiment: "

@@ -36,7 +36,7 @@ class RowKey:
         return {f: getattr(self, f) for f in KEY_FIELDS}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "RowKey":
+    def from_dict(cls, d: dict) -> RowKey:
         return cls(*(d[f] for f in KEY_FIELDS))
 
 
@@ -142,7 +142,10 @@ def provenance(config: dict) -> dict:
         dirty = bool(
             subprocess.run(
                 ["git", "status", "--porcelain", "--untracked-files=no"],
-                cwd=root, capture_output=True, text=True, timeout=5,
+                cwd=root,
+                capture_output=True,
+                text=True,
+                timeout=5,
             ).stdout.strip()
         )
     except (OSError, subprocess.SubprocessError):

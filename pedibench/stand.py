@@ -28,10 +28,7 @@ def static_stance_torques(robot: RobotModel, q_pin: np.ndarray, stance_feet: tup
     pin.computeJointJacobians(m, data, q_pin)
     pin.updateFramePlacements(m, data)
     J = np.vstack(
-        [
-            pin.getFrameJacobian(m, data, robot.foot_frame_ids[i], pin.LOCAL_WORLD_ALIGNED)[:3]
-            for i in stance_feet
-        ]
+        [pin.getFrameJacobian(m, data, robot.foot_frame_ids[i], pin.LOCAL_WORLD_ALIGNED)[:3] for i in stance_feet]
     )
     f = np.linalg.lstsq(J[:, :6].T, g[:6], rcond=None)[0]
     tau = g - J.T @ f

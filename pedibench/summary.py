@@ -63,7 +63,9 @@ def _max(v):
 def reached(row: dict, tol_m: float) -> bool:
     """The paper's workspace criterion: tracked within tol, every stance foot in contact, no fall."""
     m = row.get("metrics")
-    return bool(m and not m["fallen"] and m["stance_kept"] and m["final_error_m"] is not None and m["final_error_m"] <= tol_m)
+    return bool(
+        m and not m["fallen"] and m["stance_kept"] and m["final_error_m"] is not None and m["final_error_m"] <= tol_m
+    )
 
 
 def _box_volume(raw: dict) -> float | None:
@@ -87,7 +89,9 @@ def summarize(experiment: dict, rows: list[dict], oracles: dict | None) -> dict:
         s = _base(rs)
         if kind == "workspace":
             n_reached = sum(reached(r, tol) for r in rs)
-            s.update(n_samples=len(rs), n_reached=n_reached, volume_m3=vol * n_reached / len(rs) if vol and rs else None)
+            s.update(
+                n_samples=len(rs), n_reached=n_reached, volume_m3=vol * n_reached / len(rs) if vol and rs else None
+            )
         if "fixed_base_ik" in layers and kind in ("tracking", "workspace"):
             mask = layers["fixed_base_ik"]
             sub = [r for r in rs if r.get("target") is not None and mask[r["key"]["episode"]]]
@@ -111,15 +115,19 @@ def summarize(experiment: dict, rows: list[dict], oracles: dict | None) -> dict:
             s["by_param"] = _by_param(rs)
         if kind == "step_response":
             s["by_target"] = {
-                str(r["key"]["episode"]): {"final_error_m": r["metrics"]["final_error_m"] if r.get("metrics") else None,
-                                           "settling_time_s": _settling_time(r, tol)}
+                str(r["key"]["episode"]): {
+                    "final_error_m": r["metrics"]["final_error_m"] if r.get("metrics") else None,
+                    "settling_time_s": _settling_time(r, tol),
+                }
                 for r in rs
             }
         out["controllers"][ctrl] = s
     if kind == "workspace" and layers:
         n = len(next(iter(layers.values())))
-        out["oracles"] = {k: {"n_samples": n, "n_reached": int(sum(v)), "volume_m3": vol * sum(v) / n if vol else None}
-                          for k, v in layers.items()}
+        out["oracles"] = {
+            k: {"n_samples": n, "n_reached": int(sum(v)), "volume_m3": vol * sum(v) / n if vol else None}
+            for k, v in layers.items()
+        }
     return out
 
 
@@ -141,10 +149,22 @@ def _by_param(rs: list[dict]) -> dict:
     for r in rs:
         label = ",".join(f"{k}={v}" for k, v in sorted((r.get("params") or {}).items())) or "-"
         groups[label].append(r)
-    return {k: {kk: v for kk, v in _base(g).items() if kk in ("n_episodes", "mean_error_m", "fall_rate",
-                                                                "stance_kept_rate", "base_displacement_m_mean",
-                                                                "stance_foot_slip_m_max")}
-            for k, g in sorted(groups.items())}
+    return {
+        k: {
+            kk: v
+            for kk, v in _base(g).items()
+            if kk
+            in (
+                "n_episodes",
+                "mean_error_m",
+                "fall_rate",
+                "stance_kept_rate",
+                "base_displacement_m_mean",
+                "stance_foot_slip_m_max",
+            )
+        }
+        for k, g in sorted(groups.items())
+    }
 
 
 def _disturbance(rs: list[dict]) -> dict:

@@ -51,8 +51,13 @@ def _run_one(job) -> tuple[RowKey, dict]:
                 "base_xy_m": np.round(rec.base_pos_world[::step, :2] - rec.base_pos_world[0, :2], 5).tolist(),
             }
     except Exception as exc:  # noqa: BLE001 - a failing episode is a result, not a crash
-        values = {"metrics": None, "target": target, "params": params,
-                  "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=5)}
+        values = {
+            "metrics": None,
+            "target": target,
+            "params": params,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(limit=5),
+        }
     return key, values
 
 
@@ -85,12 +90,25 @@ def run_experiment(
             steps_per_period(exp.physics_dt_s, period)
     run_dir = Path(out_dir) / exp.name
     table = ResultsTable(run_dir / "results.jsonl")
-    atomic_write_json(run_dir / "provenance.json", provenance({
-        "experiment": exp.raw, "path": exp.path, "controllers": controllers, "seed": seed, "quick": quick,
-        "footprint_control": _footprint_control(robot),
-        "resolved": {"duration_s": exp.duration_s, "n_scenarios": len(exp.scenarios),
-                     "n_targets": len(exp.target_points(robot, seed)), "physics_dt_s": exp.physics_dt_s},
-    }))
+    atomic_write_json(
+        run_dir / "provenance.json",
+        provenance(
+            {
+                "experiment": exp.raw,
+                "path": exp.path,
+                "controllers": controllers,
+                "seed": seed,
+                "quick": quick,
+                "footprint_control": _footprint_control(robot),
+                "resolved": {
+                    "duration_s": exp.duration_s,
+                    "n_scenarios": len(exp.scenarios),
+                    "n_targets": len(exp.target_points(robot, seed)),
+                    "physics_dt_s": exp.physics_dt_s,
+                },
+            }
+        ),
+    )
     todo = [j for j in jobs_for(exp, controllers, seed) if not table.has(j[0])]
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(todo), desc=exp.name, disable=not progress, unit="ep")

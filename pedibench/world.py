@@ -113,7 +113,9 @@ class Simulator:
     def _index(self) -> None:
         m, spec = self.model, self.robot.spec
         jn = self.robot.joint_names
-        if [m.joint(i + 1).name for i in range(len(jn))] != list(jn) or list(m.jnt_dofadr[1:]) != list(range(6, 6 + len(jn))):
+        if [m.joint(i + 1).name for i in range(len(jn))] != list(jn) or list(m.jnt_dofadr[1:]) != list(
+            range(6, 6 + len(jn))
+        ):
             raise PedibenchError("MuJoCo joint order does not match the robot spec")
         self.base_body = m.body("base").id
         self.foot_sites = np.array([m.site(f).id for f in spec.foot_frames])
@@ -126,7 +128,7 @@ class Simulator:
         # geom category: -1 not robot, 0..3 foot sphere of that leg, 10 base, 11 other leg link
         cat = np.full(m.ngeom, -1)
         foot_geom_names = {}
-        for i, fg in enumerate(self.robot.foot_geoms):
+        for i, _fg in enumerate(self.robot.foot_geoms):
             for gi in range(m.ngeom):
                 if m.geom_bodyid[gi] == self.foot_bodies[i] and m.geom_type[gi] == mujoco.mjtGeom.mjGEOM_SPHERE:
                     foot_geom_names[gi] = i
@@ -176,7 +178,10 @@ class Simulator:
         i, j = int(v), int(u)  # rows run along y
         a, b = v - i, u - j
         return float(
-            (1 - a) * (1 - b) * h[i, j] + (1 - a) * b * h[i, j + 1] + a * (1 - b) * h[i + 1, j] + a * b * h[i + 1, j + 1]
+            (1 - a) * (1 - b) * h[i, j]
+            + (1 - a) * b * h[i, j + 1]
+            + a * (1 - b) * h[i + 1, j]
+            + a * b * h[i + 1, j + 1]
         )
 
     # ---------------------------------------------------------------- stepping
@@ -338,7 +343,9 @@ def build_world_spec(robot: RobotModel, cfg: WorldConfig) -> mujoco.MjSpec:
         body.ipos = [0, 0, 0]
         body.inertia = [1e-5, 1e-5, 1e-5]
         body.explicitinertial = True
-        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.03, 0, 0], contype=0, conaffinity=0, rgba=[0.2, 0.2, 0.9, 1])
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.03, 0, 0], contype=0, conaffinity=0, rgba=[0.2, 0.2, 0.9, 1]
+        )
     return spec
 
 

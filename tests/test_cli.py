@@ -42,20 +42,29 @@ def test_malformed_experiment_file(capsys, tmp_path):
 
 def test_timing_that_does_not_divide(capsys, tmp_path):
     f = tmp_path / "t.toml"
-    f.write_text('name = "t"\nkind = "tracking"\n[episode]\nduration_s = 2.0\nphysics_dt_s = 0.003\n'
-                 '[targets]\nsampler = "none"\n[[scenario]]\nname = "flat"\n')
+    f.write_text(
+        'name = "t"\nkind = "tracking"\n[episode]\nduration_s = 2.0\nphysics_dt_s = 0.003\n'
+        '[targets]\nsampler = "none"\n[[scenario]]\nname = "flat"\n'
+    )
     code, _, err = _run(capsys, "run", str(f), "--out", str(tmp_path / "o"), "--workers", "1")
     assert code == 2 and "not a whole multiple of the physics step" in err
     assert not (tmp_path / "o").exists()
 
 
 def test_run_writes_summary_and_list(capsys, tmp_path):
-    code, out, _ = _run(capsys, "run", "stand_still", "-c", "stand", "--out", str(tmp_path), "--workers", "1",
-                        "--no-progress", "--plot")
+    code, out, _ = _run(
+        capsys, "run", "stand_still", "-c", "stand", "--out", str(tmp_path), "--workers", "1", "--no-progress", "--plot"
+    )
     assert code == 0
     s = json.loads((tmp_path / "stand_still" / "summary.json").read_text())
-    assert set(s["controllers"]["stand"]) >= {"n_episodes", "mean_error_m", "median_error_m", "p90_error_m",
-                                              "fall_rate", "stance_kept_rate"}
+    assert set(s["controllers"]["stand"]) >= {
+        "n_episodes",
+        "mean_error_m",
+        "median_error_m",
+        "p90_error_m",
+        "fall_rate",
+        "stance_kept_rate",
+    }
     assert s["controllers"]["stand"]["fall_rate"] == 0.0
     assert (tmp_path / "stand_still" / "stand_still.png").stat().st_size > 1000
     code, out, _ = _run(capsys, "plot", str(tmp_path))
@@ -74,11 +83,17 @@ def test_export_model_loads_in_mujoco(capsys, tmp_path):
 
 
 def test_bench_json_has_the_core_figures():
-    p = subprocess.run([sys.executable, "-m", "pedibench.cli", "bench", "--json", "--only", "core"],
-                       capture_output=True, text=True, check=True)
+    p = subprocess.run(
+        [sys.executable, "-m", "pedibench.cli", "bench", "--json", "--only", "core"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     figures = json.loads(p.stdout)
     assert set(figures) == {"mj_step_per_s_raw", "harness_steps_per_s_stand", "harness_overhead_ratio"}
-    assert figures["harness_overhead_ratio"] == pytest.approx(figures["mj_step_per_s_raw"] / figures["harness_steps_per_s_stand"])
+    assert figures["harness_overhead_ratio"] == pytest.approx(
+        figures["mj_step_per_s_raw"] / figures["harness_steps_per_s_stand"]
+    )
 
 
 def test_help_reads_like_documentation(capsys):

@@ -54,7 +54,14 @@ def test_per_physics_step_controller_is_recorded_at_50_hz(sim):
 def test_metrics_row(sim):
     spec = EpisodeSpec(duration_s=1.0)
     m = episode_metrics(run_episode(sim, Recorder(), spec), spec, (0, 2, 3))
-    assert set(m) >= {"final_error_m", "fallen", "stance_kept", "base_displacement_m", "compute_us_median", "info_counts"}
+    assert set(m) >= {
+        "final_error_m",
+        "fallen",
+        "stance_kept",
+        "base_displacement_m",
+        "compute_us_median",
+        "info_counts",
+    }
     assert not m["fallen"] and m["stance_kept"] and m["final_error_m"] < 0.03
 
 

@@ -8,8 +8,16 @@ from pedibench.errors import ExperimentFileError, UnknownNameError
 from pedibench.experiment import EXPERIMENTS_DIR, list_experiments, load_experiment, parse_experiment
 from pedibench.robot_model import load_robot
 
-PAPER_EXPERIMENTS = {"stand_still", "close_range_workspace", "close_range_tracking", "far_range_tracking",
-                     "step_response", "base_disturbance", "slippery", "payload"}
+PAPER_EXPERIMENTS = {
+    "stand_still",
+    "close_range_workspace",
+    "close_range_tracking",
+    "far_range_tracking",
+    "step_response",
+    "base_disturbance",
+    "slippery",
+    "payload",
+}
 
 
 def test_all_experiments_listed():
@@ -22,7 +30,7 @@ def test_each_file_loads_and_expands(name, quick):
     exp = load_experiment(name, quick=quick)
     eps = exp.episodes(load_robot("anymal_c"), seed=0)
     assert eps and exp.name == name
-    for sc, i, spec, target in eps:
+    for _sc, _i, spec, _target in eps:
         assert spec.duration_s == exp.duration_s and 0 <= spec.settle_s < spec.duration_s
 
 

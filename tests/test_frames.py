@@ -11,10 +11,18 @@ def _state(pos, yaw, pitch=0.0):
     q_pitch = np.array([np.cos(pitch / 2), 0, np.sin(pitch / 2), 0])
     w1, x1, y1, z1 = q_yaw
     w2, x2, y2, z2 = q_pitch
-    quat = np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    quat = np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
     z = np.zeros(12)
-    return RobotState(0.0, np.array(pos, float), quat, np.zeros(3), np.zeros(3), z, z, z, np.zeros((4, 3)), np.ones(4, bool))
+    return RobotState(
+        0.0, np.array(pos, float), quat, np.zeros(3), np.zeros(3), z, z, z, np.zeros((4, 3)), np.ones(4, bool)
+    )
 
 
 def test_quaternion_rotation_matches_yaw():

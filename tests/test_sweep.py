@@ -54,8 +54,20 @@ def test_sigkill_and_resume_gives_the_uninterrupted_table(tmp_path):
     assert len(reference) == 24
 
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "pedibench.cli", "run", str(exp_path), "-c", "stand", "--out", str(out),
-           "--workers", "2", "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pedibench.cli",
+        "run",
+        str(exp_path),
+        "-c",
+        "stand",
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+        "--no-progress",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     results = out / "kill_test" / "results.jsonl"
     deadline = time.time() + 60
@@ -70,7 +82,9 @@ def test_sigkill_and_resume_gives_the_uninterrupted_table(tmp_path):
 
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     resumed = _table(results)
-    assert sorted(json.dumps(r, sort_keys=True) for r in resumed) == sorted(json.dumps(r, sort_keys=True) for r in reference)
+    assert sorted(json.dumps(r, sort_keys=True) for r in resumed) == sorted(
+        json.dumps(r, sort_keys=True) for r in reference
+    )
 
 
 def test_failed_episode_is_a_row_not_a_crash(tmp_path, monkeypatch):

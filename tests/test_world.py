@@ -65,7 +65,9 @@ def test_friction_and_payload_reach_the_model():
 
 
 def test_base_force_pushes_along_its_direction():
-    spec = EpisodeSpec(duration_s=2.0, disturbances=(ForceDisturbance("base", (150.0, 0, 0), start_s=0.5),), settle_s=0.4)
+    spec = EpisodeSpec(
+        duration_s=2.0, disturbances=(ForceDisturbance("base", (150.0, 0, 0), start_s=0.5),), settle_s=0.4
+    )
     sim = Simulator(spec.world, spec.disturbances)
     rec = run_episode(sim, make_stand(sim.robot), spec)
     dx = rec.base_pos_world[-1, 0] - rec.base_pos_world[0, 0]
@@ -89,12 +91,18 @@ def test_force_profiles():
     assert d.scale(0.5) == 0 and d.scale(2.0) == pytest.approx(1.0) and d.scale(3.5) == 0
     r = ForceDisturbance("base", (1, 0, 0), start_s=0.0, duration_s=2.0, profile="ramp")
     assert r.scale(1.0) == pytest.approx(0.5)
-    assert ForceDisturbance("base", (1, 0, 0)).scale(1e6) == 1.0 and math.isinf(ForceDisturbance("base", (1, 0, 0)).duration_s)
+    assert ForceDisturbance("base", (1, 0, 0)).scale(1e6) == 1.0 and math.isinf(
+        ForceDisturbance("base", (1, 0, 0)).duration_s
+    )
 
 
 def _trajectory(seed):
-    spec = EpisodeSpec(world=WorldConfig(terrain=TerrainConfig(kind="rough")), duration_s=3.5,
-                       disturbances=(TwistPushes(interval_s=1.0, seed=0),), seed=seed)
+    spec = EpisodeSpec(
+        world=WorldConfig(terrain=TerrainConfig(kind="rough")),
+        duration_s=3.5,
+        disturbances=(TwistPushes(interval_s=1.0, seed=0),),
+        seed=seed,
+    )
     sim = Simulator(spec.world, spec.disturbances)
     return run_episode(sim, make_stand(sim.robot), spec).base_pos_world
 
