@@ -14,9 +14,12 @@ placo's ``KinematicsSolver`` on the same URDF (floating base free):
 The IK integrates its own planned configuration (``solve(True)`` once per
 50 Hz control step); the planned joint angles and their rate go to the PD,
 plus the static gravity feed-forward of the planned posture on the three
-stance feet. Before that, ``pedibench.stance.stance_transition`` shifts the
-CoM onto three legs and lifts RF (1 s), ending at the posture the IK starts
-from.
+stance feet. Two small closed-loop additions (both off in ``placo_wbik:pure``):
+extra joint damping in the feed-forward (the PD alone lets a three-leg stance
+rock by ~2 cm) and an integral of the measured foot error added to the IK
+target once the reference has settled (removes the PD's static sag).
+Before that, ``pedibench.stance.stance_transition`` shifts the CoM onto three
+legs and lifts RF (1 s), ending at the posture the IK starts from.
 
 The IK works in a "nominal" frame: the control frame with its origin moved
 down by the nominal base height, so the stance feet sit at their nominal
@@ -55,6 +58,13 @@ class PlacoWbikConfig:
     joint_vel_limit_rad_s: float = 3.0  # IK step limit (placo velocity limits over dt)
     swing_ref_omega_rad_s: float = 6.0  # bandwidth of the swing reference filter
     gravity_ff: bool = True
+    # Extra joint damping (Nm s/rad) in the feed-forward, on top of the PD's kd: a PD-held
+    # three-leg stance rocks by ~2 cm at kd = 10 (measured, even with a fixed posture).
+    extra_damping_nm_s_per_rad: float = 8.0
+    # Outer loop on the measured foot: the IK target is offset by the integral of the measured
+    # error (1/s), once the reference has settled, to remove the PD's static sag. 0 = pure IK.
+    foot_integral_gain_per_s: float = 2.0
+    foot_integral_max_m: float = 0.08
     unreachable_tol_m: float = 0.02  # planned foot farther than this from a settled target: "unreachable"
     control_dt_s: float = 0.02
 
@@ -188,6 +198,7 @@ class PlacoWbikController:
         self.swing_p = self.ik.swing_start.copy()
         self.swing_v = np.zeros(3)
         self.q_prev = None
+        self.bias = np.zeros(3)
         self.nominal_offset = np.array([0.0, 0.0, self.robot.nominal_base_height_m])
         self._reset_done = True
 
@@ -206,14 +217,24 @@ class PlacoWbikController:
             acc = w * w * (target_nominal - self.swing_p) - 2 * w * self.swing_v
             self.swing_v = self.swing_v + dt / 4 * acc
             self.swing_p = self.swing_p + dt / 4 * self.swing_v
+        ki = self.cfg.foot_integral_gain_per_s
+        if ki and np.linalg.norm(self.swing_p - target_nominal) < 0.02:
+            foot = self.frame.from_world(state.foot_pos_world[self.ik.swing]) + self.nominal_offset
+            self.bias = self.bias + ki * dt * (target_nominal - foot)
+            n = np.linalg.norm(self.bias)
+            if n > self.cfg.foot_integral_max_m:
+                self.bias *= self.cfg.foot_integral_max_m / n
         t_start = time.perf_counter()
-        self.ik.step(self.swing_p)
+        self.ik.step(self.swing_p + self.bias)
         q_plan = self.ik.joints()
         self.solve_times_s.append(time.perf_counter() - t_start)
         qd = np.zeros(12) if self.q_prev is None else (q_plan - self.q_prev) / dt
         self.q_prev = q_plan
         tau = static_stance_torques(self.robot, self.ik.pin_q(), self.ik.stance) if self.cfg.gravity_ff else None
-        residual = float(np.linalg.norm(self.ik.frame_pos(self.ik.swing) - target_nominal))
+        if self.cfg.extra_damping_nm_s_per_rad:
+            damp = -self.cfg.extra_damping_nm_s_per_rad * (state.joint_vel_rad_s - qd)
+            tau = damp if tau is None else tau + damp
+        residual = float(np.linalg.norm(self.ik.frame_pos(self.ik.swing) - (target_nominal + self.bias)))
         settled = np.linalg.norm(self.swing_p - target_nominal) < 1e-3
         return JointCommand(
             joint_pos_target_rad=q_plan,
@@ -228,10 +249,15 @@ class PlacoWbikController:
 
 
 def make_placo_wbik(robot: RobotModel, arg: str | None = None) -> PlacoWbikController:
-    """Factory for ``placo_wbik`` (no argument)."""
-    if arg:
-        raise PedibenchError(f"placo_wbik takes no argument, got {arg!r}")
-    return PlacoWbikController(robot)
+    """Factory: ``placo_wbik`` (IK + foot-error integral + extra damping) or ``placo_wbik:pure`` (IK only)."""
+    if arg is None:
+        return PlacoWbikController(robot)
+    if arg == "pure":
+        cfg = PlacoWbikConfig(extra_damping_nm_s_per_rad=0.0, foot_integral_gain_per_s=0.0)
+        ctrl = PlacoWbikController(robot, cfg)
+        ctrl.name = "placo_wbik:pure"
+        return ctrl
+    raise PedibenchError(f"placo_wbik argument {arg!r}; valid: pure")
 
 
 def _greedy_order(points: np.ndarray) -> np.ndarray:
