@@ -289,7 +289,7 @@ class PedipulationEnv:
     def _reset_envs(self, ids: np.ndarray) -> None:
         if len(ids) == 0:
             return
-        cfg, rng, st, m = self.cfg, self.rng, self.stance, self.model
+        cfg, rng, st = self.cfg, self.rng, self.stance
         n = len(ids)
         yaw = rng.uniform(-math.pi, math.pi, n)
         xy = rng.uniform(-cfg.spawn_half_extent_m, cfg.spawn_half_extent_m, (n, 2))

@@ -164,6 +164,12 @@ def main(argv: list[str] | None = None) -> int:
     venv = TorchVecEnv(env)
     cfg = ppo_config(num_steps_per_env=8 if args.quick else 24)
     alg = PPO.construct_algorithm(venv.get_observations(), venv, cfg, "cpu")
+    # Near-zero initial action mean: the untrained policy then holds the start stance instead of
+    # kicking every joint by up to ~0.3 rad (an exploration aid; see README).
+    with torch.no_grad():
+        last = alg.get_policy().mlp[-1]
+        last.weight.mul_(0.01)
+        last.bias.zero_()
     start_it, total_steps, wall0 = 0, 0, 0.0
     if args.resume:
         ck = torch.load(args.resume, weights_only=False, map_location="cpu")

@@ -1,0 +1,96 @@
+"""``learned``: the shipped PPO policy as a pedibench controller, numpy only (no torch).
+
+Frames: the controller declares ``target_frame = Frame.WORLD``. At every call
+it turns the world target into the *current* base frame with the state, as
+the training env does each policy step (the paper's command is also fixed in
+the world/control frame and re-expressed in B for the observation).
+
+Start: the policy was trained from the three-leg stance
+(``pedibench.stance.three_leg_stance``), while benchmark episodes start in
+the nominal four-leg stance. So for the first ``duration_s`` (1.0 s) after
+``reset`` the controller plays the scripted ``StanceTransition`` (CoM shift,
+then RF lift, with gravity feed-forward) and only then hands over to the
+policy. This prelude is part of the controller; see learned/README.md.
+
+Command: ``q_target = default + scale * clip(a)``, with a constant stance
+gravity feed-forward torque, PD gains from the robot spec, at 50 Hz.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pedibench.errors import PolicyFileError
+from pedibench.frames import Frame
+from pedibench.robot_model import RobotModel
+from pedibench.state import JointCommand, RobotState
+
+from .observations import observation_from_state
+from .policy import DEFAULT_POLICY_PATH, NumpyPolicy
+
+
+class PolicyController:
+    """Runs any ``policy(obs (48,)) -> action (12,)`` under the pedibench policy contract.
+
+    Args:
+        policy: callable on a (48,) observation.
+        meta: ``PolicyMeta`` of the policy (joint order, default pose, scales, start posture).
+        name: registry name.
+        robot: the robot; its joint names must equal the policy's.
+    """
+
+    target_frame = Frame.WORLD
+
+    def __init__(self, policy, meta, name: str, robot: RobotModel):
+        if tuple(meta.joint_names) != tuple(robot.joint_names):
+            raise PolicyFileError(
+                name, f"joint order {meta.joint_names} does not match the robot's {robot.joint_names}"
+            )
+        self.name = name
+        self.policy = policy
+        self.meta = meta
+        self.control_dt_s: float | None = meta.policy_dt_s
+        self._default = meta.default_joint_pos_rad
+        self._ff = meta.torque_ff_nm
+        self._scale = meta.action_scale
+        self._clip = meta.action_clip
+        self._transition = None
+        start = meta.raw.get("start", {})
+        if start.get("posture") == "three_leg_stance":
+            from pedibench.stance import stance_transition
+
+            self._transition = stance_transition(
+                robot,
+                start["lift_m"],
+                start["margin_m"],
+                shift_s=start.get("transition_shift_s", 0.6),
+                lift_s=start.get("transition_lift_s", 0.4),
+            )
+        self._t0 = 0.0
+        self._last_action = np.zeros(len(self._default))
+
+    def reset(self, robot: RobotModel, state: RobotState) -> None:
+        self._t0 = float(state.time_s)
+        self._last_action = np.zeros(len(self._default))
+
+    def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
+        """``target`` (3,) m, world frame -> joint targets + feed-forward."""
+        t = float(state.time_s) - self._t0
+        if self._transition is not None and t < self._transition.duration_s - 1e-9:
+            q, tau = self._transition.at(t)
+            return JointCommand(joint_pos_target_rad=q, torque_ff_nm=tau, info={"phase": "stance_transition"})
+        obs = observation_from_state(state, target, self._last_action, self._default)
+        a = np.clip(np.asarray(self.policy(obs), float).reshape(-1), -self._clip, self._clip)
+        self._last_action = a
+        return JointCommand(
+            joint_pos_target_rad=self._default + self._scale * a, torque_ff_nm=self._ff, info={"phase": "policy"}
+        )
+
+
+def make_learned(robot: RobotModel, arg: str | None = None) -> PolicyController:
+    """Controller ``learned`` (the shipped ``learned/policy.npz``) or ``learned:PATH`` (another .npz)."""
+    path = Path(arg) if arg else DEFAULT_POLICY_PATH
+    pol = NumpyPolicy.load(path, robot.joint_names)
+    return PolicyController(pol, pol.meta, "learned" if arg is None else f"learned:{arg}", robot)

@@ -1,0 +1,99 @@
+"""Training env (learned/env.py): determinism, read-outs, curriculum, bench keys."""
+
+import numpy as np
+import pytest
+from pedibench.learned.env import CurriculumConfig, EnvConfig, PedipulationEnv
+
+
+@pytest.fixture(scope="module")
+def small_cfg():
+    return EnvConfig(num_envs=6)
+
+
+def _run(cfg, seed, n=6):
+    env = PedipulationEnv(cfg, seed=seed)
+    rng = np.random.default_rng(123)
+    out = [env.obs.copy()]
+    rews = []
+    for _ in range(n):
+        o, r, te, to, info = env.step(rng.normal(0, 0.3, (cfg.num_envs, 12)))
+        out.append(o.copy())
+        rews.append(r.copy())
+    env.close()
+    return np.array(out), np.array(rews)
+
+
+def test_same_seed_same_trajectory_different_seed_differs(small_cfg):
+    o1, r1 = _run(small_cfg, 7)
+    o2, r2 = _run(small_cfg, 7)
+    o3, _ = _run(small_cfg, 8)
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(r1, r2)
+    assert np.abs(o1 - o3).max() > 1e-3
+
+
+def test_reset_stands_in_the_stance_and_obs_match_sensors():
+    cfg = EnvConfig(num_envs=4, obs_noise=False, init_joint_noise_rad=0.0, foot_force_max_n=0.0)
+    env = PedipulationEnv(cfg, seed=0)
+    env.terrain_scale = 0.0
+    obs = env.reset(0)
+    assert obs.shape == (4, 48)
+    np.testing.assert_allclose(obs[:, 9:21], 0.0, atol=1e-9)  # joints at the default (stance) pose
+    np.testing.assert_allclose(obs[:, 6:9], [[0, 0, -1]] * 4, atol=1e-9)  # level base
+    for _ in range(25):  # 0.5 s of zero actions: the stance holds
+        obs, r, te, to, info = env.step(np.zeros((4, 12)))
+    assert not te.any()
+    base_z = env.sens[:, env.s_base_pos][:, 2]
+    np.testing.assert_allclose(base_z, env.stance.base_pos_world[2], atol=0.03)
+    # The swing foot stays lifted (its frame ~8 cm above the flat ground).
+    assert np.all(env.sens[:, env.s_foot][:, 2] > 0.04)
+    # The command block is the target in the base frame.
+    from pedibench.learned.observations import quat_to_rotation_batch
+
+    R = quat_to_rotation_batch(env.sens[:, env.s_base_quat])
+    cmd = np.einsum("nji,nj->ni", R, env.target_world - env.sens[:, env.s_base_pos])
+    np.testing.assert_allclose(obs[:, 33:36], cmd, atol=1e-9)
+    env.close()
+
+
+def test_base_on_the_ground_terminates():
+    cfg = EnvConfig(num_envs=2, obs_noise=False)
+    env = PedipulationEnv(cfg, seed=0)
+    env.state[0, 3] = 0.12  # drop env 0's base to the ground
+    _, r, te, to, info = env.step(np.zeros((2, 12)))
+    assert te[0] and not te[1]
+    assert info["terms"]["termination"][0] == 1.0
+    assert r[0] < -1.0  # -80 * dt = -1.6 dominates
+    env.close()
+
+
+def test_curriculum_boxes_grow_and_stop_at_the_final_box():
+    c = CurriculumConfig()
+    b0, b1 = c.box(0), c.box(1)
+    assert b1.hi[0] == pytest.approx(b0.hi[0] + 0.2)
+    assert b1.lo[1] == pytest.approx(b0.lo[1] - 0.2) and b1.hi[1] == pytest.approx(b0.hi[1] + 0.2)
+    top = c.box(c.max_level)
+    assert top == c.final and c.box(c.max_level + 3) == c.final
+    assert 0 < c.max_level < 20
+    # Level 0 contains the benchmark's close-range box seen from the stance base (shift ~(-0.035, 0.056)).
+    assert b0.lo[0] <= 0.45 + 0.035 and b0.hi[0] >= 0.75 + 0.035
+    assert b0.lo[1] <= -0.45 - 0.056 and b0.hi[1] >= -0.05 - 0.056
+
+
+def test_bench_returns_documented_keys():
+    from pedibench.learned import bench as B
+
+    # Inference timing needs the shipped policy; measure only the env part here.
+    out_keys = {
+        "train_env_steps_per_s",
+        "raw_rollout_steps_per_s",
+        "train_env_vs_raw_ratio",
+        "learned_inference_us_median",
+    }
+    import pedibench.learned.policy as P
+
+    if not P.DEFAULT_POLICY_PATH.exists():
+        pytest.skip("no shipped policy yet")
+    res = B.bench(quick=True)
+    assert set(res) == out_keys
+    assert all(np.isfinite(v) and v > 0 for v in res.values())

@@ -1,0 +1,43 @@
+"""Reward terms vs hand-computed values (learned/rewards.py)."""
+
+import math
+
+import numpy as np
+from pedibench.learned import rewards as R
+
+
+def test_terms_match_hand_computed_values():
+    qd = np.array([[1.0, 2.0] + [0.0] * 10])
+    qd_prev = np.array([[0.0, 1.0] + [0.0] * 10])
+    tau = np.array([[3.0, -4.0] + [0.0] * 10])
+    a = np.array([[0.5] + [0.0] * 11])
+    a_prev = np.array([[-0.5] + [0.0] * 11])
+    t = R.reward_terms(np.array([0.4]), qd, qd_prev, tau, a, a_prev, np.array([2]), np.array([False]), dt_s=0.02)
+    assert math.isclose(t["foot_tracking"][0], math.exp(-0.5), rel_tol=1e-12)
+    assert math.isclose(t["foot_tracking_sharp"][0], math.exp(-((0.4 / 0.15) ** 2)), rel_tol=1e-12)
+    assert t["joint_vel"][0] == 5.0
+    assert math.isclose(t["joint_acc"][0], (1 / 0.02) ** 2 * 2, rel_tol=1e-12)
+    assert t["torque"][0] == 25.0
+    assert t["action_rate"][0] == 1.0
+    assert t["collisions"][0] == 2.0
+    assert t["termination"][0] == 0.0
+
+
+def test_total_is_weighted_sum_times_dt():
+    terms = {k: np.array([1.0, 2.0]) for k in R.REWARD_WEIGHTS}
+    tot = R.total_reward(terms, R.REWARD_WEIGHTS, 0.02)
+    expected = 0.02 * sum(R.REWARD_WEIGHTS.values())
+    np.testing.assert_allclose(tot, [expected, 2 * expected], rtol=1e-12)
+
+
+def test_paper_weights():
+    w = R.REWARD_WEIGHTS
+    assert (w["foot_tracking"], w["joint_vel"], w["joint_acc"], w["torque"]) == (15.0, -5e-2, -5e-6, -2e-5)
+    assert (w["action_rate"], w["collisions"], w["termination"]) == (-1e-2, -2.0, -80.0)
+
+
+def test_tracking_kernels_decrease_with_error():
+    e = np.linspace(0, 1, 11)
+    assert np.all(np.diff(R.foot_tracking(e)) < 0)
+    assert np.all(np.diff(R.foot_tracking_sharp(e)) < 0)
+    assert R.foot_tracking(np.array([0.0]))[0] == 1.0
