@@ -11,10 +11,13 @@ import json
 import time
 from pathlib import Path
 
-from pedibench.controller import available_controllers
+from pedibench.controller import available_controllers, make_controller, registry
+from pedibench.errors import PedibenchError
 from pedibench.experiment import list_experiments, load_experiment
 from pedibench.plots import plot_run
 from pedibench.results import atomic_write_text
+from pedibench.robot_model import load_robot
+from pedibench.robot_spec import DEFAULT_ROBOT
 from pedibench.summary import write_summary
 from pedibench.sweep import run_experiment
 
@@ -44,7 +47,21 @@ def reproduce(
     seed: int = 0,
     experiments: list[str] | None = None,
 ) -> Path:
-    ctrls = controllers or available_controllers()
+    skipped: dict[str, str] = {}
+    if controllers:
+        ctrls = list(controllers)  # asked for by name: a controller that cannot be built is an error
+    else:
+        ctrls = []
+        robot = load_robot(DEFAULT_ROBOT)
+        for c in available_controllers():
+            if getattr(registry()[c].factory, "requires_arg", False):
+                continue  # e.g. onnx:PATH has nothing to run without a path
+            try:
+                make_controller(c, robot)
+                ctrls.append(c)
+            except PedibenchError as exc:  # e.g. no policy file yet: report it, run the others
+                skipped[c] = str(exc)
+                print(f"skipping controller {c}: {exc}", flush=True)
     if "stand" not in ctrls:
         ctrls = ["stand", *ctrls]
     exps = experiments or list_experiments()
@@ -61,7 +78,7 @@ def reproduce(
         plot_run(run_dir)
         timings[exp.name] = time.time() - t0
         print(f"{exp.name}: {timings[exp.name]:.0f} s ({', '.join(run_ctrls)})", flush=True)
-    md = summary_markdown(out, quick=quick, wall_s=time.time() - t_start, timings=timings)
+    md = summary_markdown(out, quick=quick, wall_s=time.time() - t_start, timings=timings, skipped=skipped)
     atomic_write_text(out / "SUMMARY.md", md)
     print(f"wrote {out / 'SUMMARY.md'} in {time.time() - t_start:.0f} s total")
     return out / "SUMMARY.md"
@@ -80,7 +97,7 @@ def _load(out: Path, name: str) -> dict:
     return json.loads(p.read_text()) if p.exists() else {"controllers": {}}
 
 
-def summary_markdown(out: Path, quick: bool, wall_s: float, timings: dict) -> str:
+def summary_markdown(out: Path, quick: bool, wall_s: float, timings: dict, skipped: dict | None = None) -> str:
     s = {name: _load(out, name) for name in list_experiments()}
     ctrls = sorted({c for v in s.values() for c in v["controllers"]} - {"stand"})
     g = lambda exp, c, k: s[exp]["controllers"].get(c, {}).get(k)  # noqa: E731
@@ -192,6 +209,8 @@ def summary_markdown(out: Path, quick: bool, wall_s: float, timings: dict) -> st
         "",
         "Failed episodes (exceptions) per experiment: "
         + ", ".join(f"{k}: {sum(v.get('n_failed_episodes', 0) for v in s[k]['controllers'].values())}" for k in s),
+        "",
+        *(f"Controller `{c}` was not run: {why}" for c, why in (skipped or {}).items()),
         "",
         "Run time per experiment [s]: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items()),
         "",
