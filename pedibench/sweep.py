@@ -9,6 +9,7 @@ row (with the error text) and counted in the summary, never dropped.
 from __future__ import annotations
 
 import importlib.metadata
+import json
 import multiprocessing as mp
 import os
 import traceback
@@ -19,6 +20,7 @@ from tqdm import tqdm
 
 from pedibench.controller import make_controller
 from pedibench.episode import RECORD_DT_S, EpisodeSpec, episode_metrics, run_episode
+from pedibench.errors import PedibenchError
 from pedibench.experiment import Experiment, Scenario
 from pedibench.results import ResultsTable, RowKey, atomic_write_json, provenance
 from pedibench.robot_model import load_robot
@@ -90,25 +92,34 @@ def run_experiment(
             steps_per_period(exp.physics_dt_s, period)
     run_dir = Path(out_dir) / exp.name
     table = ResultsTable(run_dir / "results.jsonl")
-    atomic_write_json(
-        run_dir / "provenance.json",
-        provenance(
-            {
-                "experiment": exp.raw,
-                "path": exp.path,
-                "controllers": controllers,
-                "seed": seed,
-                "quick": quick,
-                "footprint_control": _footprint_control(robot),
-                "resolved": {
-                    "duration_s": exp.duration_s,
-                    "n_scenarios": len(exp.scenarios),
-                    "n_targets": len(exp.target_points(robot, seed)),
-                    "physics_dt_s": exp.physics_dt_s,
-                },
-            }
-        ),
+    prov_path = run_dir / "provenance.json"
+    old = json.loads(prov_path.read_text()) if prov_path.exists() else {}
+    if old and (old["config"].get("quick"), old["config"].get("seed")) != (quick, seed):
+        # Quick and full runs share row keys but not episode specs: never mix them in one table.
+        raise PedibenchError(
+            f"{run_dir} holds a run with quick={old['config'].get('quick')}, seed={old['config'].get('seed')}; "
+            f"this one has quick={quick}, seed={seed}: choose another --out"
+        )
+    history = old.get("history", [])
+    prov = provenance(
+        {
+            "experiment": exp.raw,
+            "path": exp.path,
+            "controllers": controllers,
+            "seed": seed,
+            "quick": quick,
+            "footprint_control": _footprint_control(robot),
+            "resolved": {
+                "duration_s": exp.duration_s,
+                "n_scenarios": len(exp.scenarios),
+                "n_targets": len(exp.target_points(robot, seed)),
+                "physics_dt_s": exp.physics_dt_s,
+            },
+        }
     )
+    # Every run that added rows to this table leaves its commit, time and command line here.
+    prov["history"] = [*history, {k: prov[k] for k in ("git_commit", "git_dirty", "time_utc", "argv")}]
+    atomic_write_json(prov_path, prov)
     todo = [j for j in jobs_for(exp, controllers, seed) if not table.has(j[0])]
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(todo), desc=exp.name, disable=not progress, unit="ep")

@@ -108,3 +108,16 @@ def test_unknown_controller_writes_nothing(tmp_path):
     with pytest.raises(UnknownNameError, match="valid controllers:.*stand"):
         run_experiment(load_experiment("stand_still"), ["nope"], tmp_path, progress=False)
     assert not any(tmp_path.iterdir())
+
+
+def test_quick_and_full_runs_never_share_a_table(tmp_path):
+    from pedibench.errors import PedibenchError
+
+    exp = load_experiment("stand_still", quick=True)
+    run_experiment(exp, ["stand"], tmp_path, workers=1, progress=False, quick=True)
+    with pytest.raises(PedibenchError, match="choose another --out"):
+        run_experiment(load_experiment("stand_still"), ["stand"], tmp_path, workers=1, progress=False, quick=False)
+    prov = json.loads((tmp_path / "stand_still" / "provenance.json").read_text())
+    run_experiment(exp, ["stand"], tmp_path, workers=1, progress=False, quick=True)
+    assert len(json.loads((tmp_path / "stand_still" / "provenance.json").read_text())["history"]) == 2
+    assert len(prov["history"]) == 1
