@@ -69,10 +69,19 @@ class WbcConfig:
     torque_limit_nm: float = 80.0
     joint_limit_horizon_s: float = 0.1  # joint limits become qdd bounds over this horizon
     qdd_max_rad_s2: float = 1000.0
+    knee_min_bend_rad: float = 0.05
+    # hard CoM constraint in the swing phase: the CoM, extrapolated over the horizon, stays this
+    # far inside the LF-LH-RH triangle, whatever the foot task asks (the soft CoM task aims deeper)
+    com_hard_margin_m: float = 0.03
+    com_hard_horizon_s: float = 0.25
+    com_hard_acc_max_m_s2: float = 5.0
     # timing
     shift_duration_s: float = 1.0  # four-foot phase: CoM shift, then RF unloading
     unload_start_s: float = 0.5
     swing_ref_omega_rad_s: float = 6.0  # bandwidth of the swing reference filter
+    reach_radius_m: float = 0.65  # swing goal kept within this distance of the starting hip (HFE)
+    swing_min_height_m: float = 0.03  # swing goal at least this far above the stance feet
+    unreachable_tol_m: float = 0.02  # settled foot farther than this from the target: "unreachable"
     # task gains
     foot_kp: float = 400.0
     foot_kd: float = 40.0
@@ -118,6 +127,7 @@ class TaskRefs:
     swing_vel: np.ndarray | None = None  # (3,) m/s
     swing_acc: np.ndarray | None = None  # (3,) m/s^2
     fz_max_n: dict | None = None  # {leg index: max normal force} overrides (RF unloading)
+    support_xy: np.ndarray | None = None  # (3, 2) m, stance triangle for the hard CoM constraint
     ext_wrench_base: np.ndarray | None = None  # (6,) estimated external generalized force on the base coordinates
 
 
@@ -202,6 +212,15 @@ class WholeBodyQP:
         qi = self.model.lowerPositionLimit
         self.q_lo = np.asarray(qi[7:]).copy()  # Pinocchio q order of joints == v order minus 1 offset
         self.q_hi = np.asarray(self.model.upperPositionLimit[7:]).copy()
+        # Knees keep their nominal bend direction: a straight knee is singular, a flipped one is
+        # a different leg. The KFE range is +-9.42 rad in the URDF, so this is the limit that acts.
+        for i, name in enumerate(robot.joint_names):
+            if name.endswith("KFE"):
+                k = robot.pin_v_index[i] - 6
+                if robot.nominal_joint_pos_rad[i] < 0:
+                    self.q_hi[k] = min(self.q_hi[k], -cfg.knee_min_bend_rad)
+                else:
+                    self.q_lo[k] = max(self.q_lo[k], cfg.knee_min_bend_rad)
         self.tau_max = np.minimum(np.asarray(self.model.effortLimit[6:]), cfg.torque_limit_nm)
         self._a0 = np.zeros(self.nv)
         self._osqp = _OsqpBackend(cfg.osqp_eps) if cfg.solver == "osqp" else None
@@ -256,6 +275,27 @@ class WholeBodyQP:
         self._templates[nc] = tpl
         return tpl
 
+    def _com_rows(self, G: np.ndarray, hh: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Append ``n_i . cdd >= 2/T^2 (m - g_i - n_i . cd T)`` per edge (g_i: CoM distance inside edge i)."""
+        cfg, d, nv = self.cfg, self.data, self.nv
+        T = cfg.com_hard_horizon_s
+        c, cd, drift = d.com[0][:2], d.vcom[0][:2], d.acom[0][:2]
+        J = d.Jcom[:2]
+        centre = tri.mean(axis=0)
+        rows = np.zeros((3, G.shape[1]))
+        rhs = np.zeros(3)
+        for i in range(3):
+            a, b = tri[i], tri[(i + 1) % 3]
+            n = np.array([a[1] - b[1], b[0] - a[0]])
+            n /= np.linalg.norm(n)
+            if n @ (centre - a) < 0:
+                n = -n  # inward
+            need = 2.0 / T**2 * (cfg.com_hard_margin_m - n @ (c - a) - (n @ cd) * T)
+            need = min(need, cfg.com_hard_acc_max_m_s2)  # far outside already: ask a bounded recovery
+            rows[i, :nv] = -(n @ J)
+            rhs[i] = n @ drift - need
+        return np.vstack([G, rows]), np.concatenate([hh, rhs])
+
     def build(self, q: np.ndarray, v: np.ndarray, refs: TaskRefs, contacts: tuple[int, ...]) -> dict:
         """Dense QP ``min 1/2 x'Px + q'x  s.t.  Gx <= h, Ax = b`` for state (q, v) in Pinocchio order.
 
@@ -304,6 +344,8 @@ class WholeBodyQP:
         lb = np.clip(2 * (self.q_lo - qj - vj * T) / T**2, -cfg.qdd_max_rad_s2, cfg.qdd_max_rad_s2)
         hh[r + 24 : r + 36] = ub
         hh[r + 36 : r + 48] = -np.minimum(lb, ub)  # past a limit: keep the box non-empty
+        if refs.support_xy is not None:
+            G, hh = self._com_rows(G, hh, refs.support_xy)
         # ---- cost: sum_i w_i |J_i qdd + drift_i - a_des_i|^2
         P = tpl["pdiag"].copy()
         qv = np.zeros(nx)
@@ -457,10 +499,14 @@ class WbcQPController:
         self.com_ref_xy = _incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
         self.base_z_ref = float(state.base_pos_world[2])
         self.ground_z = float(state.foot_pos_world[stance, 2].mean())
+        hfe = r.pin_model.getJointId(f"{r.spec.swing_leg}_HFE")
+        pin.forwardKinematics(r.pin_model, data, q)
+        self.hip_world = data.oMi[hfe].translation.copy()
         self.rotation_ref = ControlFrame.lock(state).rotation_control_to_world
         self.posture0 = state.joint_pos_rad.copy()
         self.swing_p = None
         self.swing_v = np.zeros(3)
+        self.goal_world = None
         self.last_tau = None
         self.fail_streak = 0
         self.hold_joint_pos = None
@@ -514,14 +560,37 @@ class WbcQPController:
             self.swing_p = state.foot_pos_world[r.spec.swing_index].copy()
             self.swing_v = np.zeros(3)
         w = cfg.swing_ref_omega_rad_s
-        acc = w * w * (target_world - self.swing_p) - 2 * w * self.swing_v
+        goal = self.clamp_target(target_world)
+        self.goal_world = goal
+        acc = w * w * (goal - self.swing_p) - 2 * w * self.swing_v
         self.swing_v = self.swing_v + dt * acc
         self.swing_p = self.swing_p + dt * self.swing_v
         return (
-            TaskRefs(**common, swing_pos=self.swing_p.copy(), swing_vel=self.swing_v.copy(), swing_acc=acc),
+            TaskRefs(
+                **common,
+                swing_pos=self.swing_p.copy(),
+                swing_vel=self.swing_v.copy(),
+                swing_acc=acc,
+                support_xy=self.triangle_xy if cfg.com_hard_margin_m is not None else None,
+            ),
             self.stance,
             "swing",
         )
+
+    def clamp_target(self, target_world: np.ndarray) -> np.ndarray:
+        """The swing goal: the target, kept above the ground and within a reach ball around RF's hip.
+
+        The ball (``reach_radius_m`` around the HFE joint of the starting stance) holds every
+        target the leg can reach with a modest base motion; beyond it the foot task would only
+        drag the base along. Targets under the ground would push the foot into it.
+        """
+        p = np.array(target_world, float)
+        p[2] = max(p[2], self.ground_z + self.cfg.swing_min_height_m)
+        d = p - self.hip_world
+        n = np.linalg.norm(d)
+        if n > self.cfg.reach_radius_m:
+            p = self.hip_world + d * (self.cfg.reach_radius_m / n)
+        return p
 
     def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
         from pedibench.errors import check_target
@@ -546,9 +615,14 @@ class WbcQPController:
         self.hold_joint_pos = None
         tau = np.clip(sol.tau_nm, -self.cfg.torque_limit_nm, self.cfg.torque_limit_nm)
         self.last_tau = tau
-        return JointCommand(
-            torque_ff_nm=tau, info={"qp_failed": False, "phase": phase, "com_margin_m": self._com_margin()}
-        )
+        info = {"qp_failed": False, "phase": phase, "com_margin_m": self._com_margin(), "unreachable": False}
+        if phase == "swing":
+            # unreachable: the goal had to be clamped, or the settled reference is not met
+            clamped = np.linalg.norm(self.goal_world - target_world) > 1e-3
+            settled = np.linalg.norm(self.swing_p - target_world) < 1e-3 and np.linalg.norm(self.swing_v) < 1e-3
+            err = np.linalg.norm(state.foot_pos_world[self.robot.spec.swing_index] - target_world)
+            info["unreachable"] = bool(clamped or (settled and err > self.cfg.unreachable_tol_m))
+        return JointCommand(torque_ff_nm=tau, info=info)
 
     def _com_margin(self) -> float:
         d = self.qp.data

@@ -40,6 +40,7 @@ def _random_problem(rng: np.random.Generator, contacts: tuple[int, ...]):
         swing_pos=swing,
         swing_vel=None if swing is None else np.zeros(3),
         swing_acc=None if swing is None else np.zeros(3),
+        support_xy=None if swing is None else r.foot_positions(r.nominal_pin_q())[[0, 2, 3], :2],
     )
     return q, v, refs
 
@@ -121,6 +122,7 @@ def test_short_simulation_reaches_target():
     assert e(3.0) < 0.01  # m, final
     assert not sim.fallen()
     assert not any(i["qp_failed"] for i in infos)
+    assert not any(i["unreachable"] for i in infos)
     assert sim.state().foot_contact[[0, 2, 3]].all()
     # the CoM stays inside the LF-LH-RH triangle with margin during the swing
     margins = [i["com_margin_m"] for i in infos[int(1.0 / 0.0025) :]]
@@ -141,6 +143,18 @@ def test_infeasible_qp_falls_back_to_safe_hold(solver):
     assert len(held) == 40  # no torques to repeat before the first success: PD hold from the start
     assert all(np.all(np.isfinite(c.torque_ff_nm)) for c in cmds)
     assert abs(sim.state().base_pos_world[2] - ROBOT.nominal_base_height_m) < 0.03  # stands
+
+
+def test_far_target_is_clamped_reported_and_survived():
+    solver = "daqp" if "daqp" in SOLVERS else "osqp"
+    ctrl = make_controller(f"wbc_qp:{solver}", ROBOT)
+    # 1.3 m ahead and up: far outside the leg's reach
+    sim, errs, infos, _ = _run(ctrl, [1.2, -0.3, 0.4], 2.5)
+    assert not sim.fallen()
+    assert infos[-1]["unreachable"]
+    goal = ctrl.goal_world
+    assert np.linalg.norm(goal - ctrl.hip_world) == pytest.approx(ctrl.cfg.reach_radius_m, abs=1e-9)
+    assert sim.state().foot_contact[[0, 2, 3]].all()
 
 
 def test_factory_and_errors():
