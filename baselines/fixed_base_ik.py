@@ -497,8 +497,14 @@ def kinematic_workspace(
 
 # ----------------------------------------------------------------------------- benchmark
 def close_range_box_control() -> tuple[np.ndarray, np.ndarray]:
-    """The benchmark's close-range box (lower (3,), upper (3,)) m in the control frame."""
-    return np.array([0.45, -0.45, -0.35]), np.array([0.75, -0.05, -0.15])
+    """The benchmark's close-range box (lower (3,), upper (3,)) m in the control frame.
+
+    Read from ``experiments/close_range_tracking.toml``, the one place it is defined.
+    """
+    from pedibench.experiment import load_experiment
+
+    t = load_experiment("close_range_tracking").targets
+    return np.array(t.low), np.array(t.high)
 
 
 def bench(quick: bool = True) -> dict[str, float]:
