@@ -112,6 +112,10 @@ class EnvConfig:
         return int(round(self.episode_s / self.policy_dt_s))
 
 
+# Penalties that exploration noise drives up; train.py ramps their weight from 10 % to 100 %.
+SMOOTHNESS_TERMS = ("joint_vel", "joint_acc", "torque", "action_rate")
+
+
 def _add_training_sensors(spec: mujoco.MjSpec, robot: RobotModel) -> dict[str, list[str]]:
     """Contact sensors (count of ground contacts) and the RF shank CoM frame sensor; returns groups."""
     S, O = mujoco.mjtSensor, mujoco.mjtObj
@@ -246,6 +250,7 @@ class PedipulationEnv:
         self.foot_force_world = np.zeros((N, 3))
         self.level = 0
         self.push_scale = 1.0  # multiplies the push size; train.py ramps it up (see README)
+        self.penalty_scale = 1.0  # multiplies the smoothness penalties (SMOOTHNESS_TERMS); ramped likewise
         self.terrain_scale = 1.0  # multiplies the terrain heights at each env's next reset; ramped likewise
         self.env_terrain_scale = np.ones(N)
         self.hfield_id = m.hfield("terrain").id if m.nhfield else -1
@@ -406,9 +411,10 @@ class PedipulationEnv:
         terms = reward_terms(
             err, qd, self.prev_joint_vel, tau, a, self.last_action, n_coll, terminated, cfg.policy_dt_s
         )
-        reward = total_reward(terms, self.weights, cfg.policy_dt_s)
+        weights = self.effective_weights()
+        reward = total_reward(terms, weights, cfg.policy_dt_s)
         for k, v in terms.items():
-            self.episode_sums[k] += self.weights[k] * cfg.policy_dt_s * v
+            self.episode_sums[k] += weights[k] * cfg.policy_dt_s * v
         self.prev_joint_vel = qd.copy()
         self.last_action = a
 
@@ -428,6 +434,10 @@ class PedipulationEnv:
         self._update_curriculum(info)
         self.obs = self._observe()
         return self.obs, reward, terminated, timed_out, info
+
+    def effective_weights(self) -> dict[str, float]:
+        """Reward weights with the smoothness penalties multiplied by ``penalty_scale``."""
+        return {k: w * (self.penalty_scale if k in SMOOTHNESS_TERMS else 1.0) for k, w in self.weights.items()}
 
     def _apply_pushes(self) -> None:
         """The paper's pushes: every ``push_interval_s`` set a random base twist (world frame)."""

@@ -140,6 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=800,
         help="iterations over which pushes (from 1/4) and terrain roughness (from 0) grow to full size",
     )
+    p.add_argument(
+        "--penalty-ramp-iters",
+        type=int,
+        default=1000,
+        help="iterations over which the smoothness penalties grow from 10%% to the paper's weights",
+    )
     p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 2 iterations, 8 steps each")
     return p
 
@@ -196,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
             ramp = min(1.0, it / max(1, args.push_ramp_iters))
             env.push_scale = 0.25 + 0.75 * ramp
             env.terrain_scale = ramp
+            env.penalty_scale = 0.1 + 0.9 * min(1.0, it / max(1, args.penalty_ramp_iters))
             t0 = time.time()
             ep_terms: dict[str, list] = {}
             ep_len, errs, falls, dones_n, cmd_err = [], [], 0, 0, []
@@ -229,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                 "level": env.level,
                 "push_scale": round(env.push_scale, 3),
                 "terrain_scale": round(env.terrain_scale, 3),
+                "penalty_scale": round(env.penalty_scale, 3),
                 "err_mean_m": round(float(np.mean(errs)), 4),
                 "command_end_err_m": round(cmd_err[-1], 4) if cmd_err else "",
                 "falls_per_step": falls / n_steps,

@@ -1,0 +1,99 @@
+"""Evaluate a policy (.npz, or a training checkpoint .pt) in the core simulator.
+
+Close-range box of the benchmark (control frame, m): x [0.45, 0.75],
+y [-0.45, -0.05], z [-0.35, -0.15]; flat ground, 400 Hz physics, 50 Hz policy,
+6 s episodes (the first 1 s is the controller's scripted stance prelude);
+error = RF FOOT to target distance averaged over the last 0.2 s.
+
+    python -m pedibench.learned.evaluate [--policy learned/policy.npz | --checkpoint X.pt] [--n 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+CLOSE_RANGE_LOW = (0.45, -0.45, -0.35)
+CLOSE_RANGE_HIGH = (0.75, -0.05, -0.15)
+
+
+def evaluate(
+    policy_path: str | Path,
+    n: int = 30,
+    seed: int = 0,
+    duration_s: float = 6.0,
+    low=CLOSE_RANGE_LOW,
+    high=CLOSE_RANGE_HIGH,
+    terrain: str = "flat",
+) -> dict:
+    """Summary dict: mean/median/p90 final error (m) over non-fallen episodes, falls, per-episode rows."""
+    from pedibench.episode import EpisodeSpec, episode_metrics, run_episode
+    from pedibench.world import Simulator, TerrainConfig, WorldConfig
+
+    from .controller import make_learned
+
+    world = WorldConfig(terrain=TerrainConfig(kind=terrain))
+    sim = Simulator(world)
+    robot = sim.robot
+    ctrl = make_learned(robot, str(policy_path))
+    targets = np.random.default_rng(seed).uniform(low, high, (n, 3))
+    stance = tuple(i for i in range(len(robot.spec.legs)) if i != robot.spec.swing_index)
+    rows = []
+    for i, tgt in enumerate(targets):
+        spec = EpisodeSpec(
+            world=world,
+            duration_s=duration_s,
+            targets=((0.0, tuple(float(x) for x in tgt)),),
+            target_frame="control",
+            seed=seed + i,
+            settle_s=2.0,
+        )
+        rec = run_episode(sim, ctrl, spec)
+        m = episode_metrics(rec, spec, stance)
+        rows.append({"target_control_m": tgt.tolist(), **{k: m[k] for k in ("final_error_m", "fallen", "stance_kept")}})
+    errs = np.array([r["final_error_m"] for r in rows if not r["fallen"]])
+    falls = sum(r["fallen"] for r in rows)
+    return {
+        "n": n,
+        "falls": int(falls),
+        "fall_rate": falls / n,
+        "mean_error_m": float(errs.mean()) if len(errs) else float("nan"),
+        "median_error_m": float(np.median(errs)) if len(errs) else float("nan"),
+        "p90_error_m": float(np.percentile(errs, 90)) if len(errs) else float("nan"),
+        "within_0.05_m": float(np.mean(errs <= 0.05)) if len(errs) else 0.0,
+        "stance_kept_rate": float(np.mean([r["stance_kept"] for r in rows])),
+        "rows": rows,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pedibench.learned.evaluate", description=__doc__.split("\n\n")[0])
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--policy", default=None, help="policy .npz (default: the shipped learned/policy.npz)")
+    g.add_argument("--checkpoint", default=None, help="training checkpoint .pt (exported to a temporary .npz)")
+    p.add_argument("--n", type=int, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=6.0)
+    p.add_argument("--terrain", default="flat", choices=["flat", "rough"])
+    p.add_argument("--json", default=None, help="write the summary here")
+    a = p.parse_args(argv)
+    from .policy import DEFAULT_POLICY_PATH, export_checkpoint
+
+    path = a.policy or DEFAULT_POLICY_PATH
+    if a.checkpoint:
+        path = Path(tempfile.mkdtemp()) / "policy.npz"
+        export_checkpoint(a.checkpoint, path)
+    res = evaluate(path, a.n, a.seed, a.duration, terrain=a.terrain)
+    short = {k: v for k, v in res.items() if k != "rows"}
+    print(json.dumps(short, indent=1))
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
