@@ -20,31 +20,34 @@ import numpy as np
 def bench(quick: bool = True) -> dict[str, float]:
     from .env import EnvConfig, PedipulationEnv
 
-    n_envs, n_steps = (128, 20) if quick else (512, 100)
+    n_envs, n_steps, rounds = (128, 10, 3) if quick else (512, 25, 5)
     env = PedipulationEnv(EnvConfig(num_envs=n_envs), seed=0)
     rng = np.random.default_rng(0)
-    actions = rng.normal(0.0, 0.3, (n_steps, n_envs, 12))
-    env.step(actions[0])  # warm-up
-    t0 = time.perf_counter()
-    for k in range(n_steps):
-        env.step(actions[k])
-    t_env = time.perf_counter() - t0
-    state0 = env.state.copy()
-    t0 = time.perf_counter()
-    for _ in range(n_steps):
-        env.pool.rollout_.rollout(
-            env.models,
-            env.datas,
-            env.cfg.decimation,
-            env.control_spec,
-            state0,
-            None,
-            env.control,
-            env.state_out,
-            env.sens_out,
-            None,
-        )
-    t_raw = time.perf_counter() - t0
+    env.step(rng.normal(0.0, 0.3, (n_envs, 12)))  # warm-up
+    # Interleaved rounds, best of each: robust to other processes sharing the cores.
+    t_env, t_raw = np.inf, np.inf
+    for _ in range(rounds):
+        actions = rng.normal(0.0, 0.3, (n_steps, n_envs, 12))
+        t0 = time.perf_counter()
+        for k in range(n_steps):
+            env.step(actions[k])
+        t_env = min(t_env, time.perf_counter() - t0)
+        state0 = env.state.copy()
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            env.pool.rollout_.rollout(
+                env.models,
+                env.datas,
+                env.cfg.decimation,
+                env.control_spec,
+                state0,
+                None,
+                env.control,
+                env.state_out,
+                env.sens_out,
+                None,
+            )
+        t_raw = min(t_raw, time.perf_counter() - t0)
     env.close()
     out = {
         "train_env_steps_per_s": n_envs * n_steps / t_env,
