@@ -10,16 +10,26 @@ world-frame contact forces of the ``n_c`` stance feet.
   and zero stance-foot acceleration ``J_c qdd + Jdot_c v = 0``.
 - Inequalities: inner friction pyramids (``|f_t| <= mu/sqrt(2) f_z`` per axis),
   ``f_min <= f_z <= f_max``, torque limits on ``tau = M_j qdd + h_j - J_cj^T f``,
-  joint limits as acceleration bounds over a short horizon.
+  joint limits as acceleration bounds over a short horizon (knees never
+  straighten), and in the swing phase the CoM, extrapolated over 0.25 s, kept
+  3 cm inside the support triangle whatever the foot task asks.
 - Weighted tasks (least squares on accelerations): RF foot position PD with a
   saturated error, CoM ground projection toward a point inside the LF-LH-RH
   triangle, base height, base orientation (level, heading held), posture
   toward the three-leg stance posture, and small regularisation.
 
 Phases: for ``shift_duration_s`` all four feet are stance feet while the CoM
-moves into the triangle and RF's normal force is bounded down to zero (a
-smooth unloading, not a jump); then RF becomes the swing foot and tracks a
-reference that follows the target through a critically damped filter.
+moves to the triangle's incenter and RF's normal force is bounded down to zero
+(a smooth unloading, not a jump); then RF becomes the swing foot and tracks a
+reference that follows the target through a critically damped filter. The
+goal is clamped to a reach ball around RF's hip and above the ground, so a far
+target stretches the leg toward it without dragging the robot over (reported
+as ``info["unreachable"]``).
+
+A base-wrench observer (``BaseWrenchObserver``) estimates what the model
+misses on the base (a sustained push, mostly) from the last step's measured
+motion and applied torques; the estimate enters the base dynamics and the CoM
+target leans against it.
 
 Output: joint torques only (``JointCommand(torque_ff_nm=tau)``, PD off). The
 MuJoCo model is generated from the same Pinocchio model, so inverse dynamics
@@ -30,10 +40,11 @@ gravity feed-forward) and reports ``info["qp_failed"] = True``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -86,6 +97,10 @@ class WbcConfig:
     foot_kp: float = 400.0
     foot_kd: float = 40.0
     foot_err_max_m: float = 0.1  # saturates the position error so far targets don't explode
+    # Integral of the foot error (1/s^3): the legs are light, so the acceleration-level PD is a
+    # soft spring in force terms (a 2 kg payload would make it sag ~15 cm); the integral removes that.
+    foot_ki: float = 800.0
+    foot_int_max_m_s2: float = 50.0
     com_kp: float = 100.0
     com_kd: float = 20.0
     base_z_kp: float = 100.0
@@ -111,7 +126,6 @@ class WbcConfig:
     w_qdd: float = 1e-4
     w_force: float = 1e-5
     osqp_eps: float = 1e-6
-    extra: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -507,6 +521,7 @@ class WbcQPController:
         self.swing_p = None
         self.swing_v = np.zeros(3)
         self.goal_world = None
+        self.foot_int = np.zeros(3)  # m/s^2, integral term of the foot task
         self.last_tau = None
         self.fail_streak = 0
         self.hold_joint_pos = None
@@ -565,12 +580,17 @@ class WbcQPController:
         acc = w * w * (goal - self.swing_p) - 2 * w * self.swing_v
         self.swing_v = self.swing_v + dt * acc
         self.swing_p = self.swing_p + dt * self.swing_v
+        e = self.swing_p - state.foot_pos_world[r.spec.swing_index]
+        self.foot_int = self.foot_int + dt * cfg.foot_ki * e
+        n = np.linalg.norm(self.foot_int)
+        if n > cfg.foot_int_max_m_s2:
+            self.foot_int *= cfg.foot_int_max_m_s2 / n
         return (
             TaskRefs(
                 **common,
                 swing_pos=self.swing_p.copy(),
                 swing_vel=self.swing_v.copy(),
-                swing_acc=acc,
+                swing_acc=acc + self.foot_int,
                 support_xy=self.triangle_xy if cfg.com_hard_margin_m is not None else None,
             ),
             self.stance,
@@ -655,14 +675,45 @@ def _stance_posture(robot: RobotModel) -> np.ndarray:
     return np.asarray(three_leg_stance(robot).joint_pos_rad, float).copy()
 
 
+def parse_arg(arg: str | None, cfg: WbcConfig | None = None) -> WbcConfig:
+    """Config from a controller argument: comma-separated solver name and ``field=value`` overrides.
+
+    E.g. ``daqp``, ``mu=0.1`` or ``daqp,mu=0.1,lean_gain=0``; unknown solvers or fields raise
+    ``UnknownNameError`` with the valid names.
+    """
+    cfg = cfg or WbcConfig()
+    if not arg:
+        return cfg
+    fields = {f.name: f for f in dataclasses.fields(WbcConfig)}
+    changes: dict = {}
+    for tok in (t.strip() for t in arg.split(",") if t.strip()):
+        if "=" not in tok:
+            if tok not in qpsolvers.available_solvers:
+                raise UnknownNameError("QP solver", tok, installed_solvers())
+            changes["solver"] = tok
+            continue
+        key, _, val = tok.partition("=")
+        if key not in fields or key == "solver":
+            raise UnknownNameError("wbc_qp setting", key, [k for k in fields if k != "solver"])
+        default = getattr(cfg, key)
+        try:
+            if isinstance(default, bool):
+                if val.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(val)
+                changes[key] = val.lower() in ("true", "1")
+            else:
+                changes[key] = type(default)(val)
+        except ValueError:
+            raise PedibenchError(f"wbc_qp setting {key}={val!r}: expected {type(default).__name__}") from None
+    return replace(cfg, **changes)
+
+
 def make_wbc_qp(robot: RobotModel, arg: str | None = None) -> WbcQPController:
-    """Factory: ``wbc_qp`` (OSQP) or ``wbc_qp:<solver>`` (daqp, quadprog, proxqp, clarabel...)."""
-    cfg = WbcConfig()
+    """Factory: ``wbc_qp`` (OSQP), ``wbc_qp:<solver>`` and/or settings, e.g. ``wbc_qp:daqp,mu=0.1``."""
+    ctrl = WbcQPController(robot, parse_arg(arg))
     if arg:
-        if arg not in qpsolvers.available_solvers:
-            raise UnknownNameError("QP solver", arg, installed_solvers())
-        cfg = replace(cfg, solver=arg)
-    return WbcQPController(robot, cfg)
+        ctrl.name = f"wbc_qp:{arg}"
+    return ctrl
 
 
 def bench(quick: bool = True, n_states: int | None = None) -> dict[str, float]:

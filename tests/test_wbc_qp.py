@@ -12,7 +12,7 @@ from pedibench.baselines import wbc_qp
 from pedibench.baselines.wbc_qp import TaskRefs, WbcConfig, WbcQPController, WholeBodyQP, make_wbc_qp
 
 from pedibench.controller import make_controller
-from pedibench.errors import QPFailure, UnknownNameError
+from pedibench.errors import PedibenchError, QPFailure, UnknownNameError
 from pedibench.robot_model import load_robot
 from pedibench.world import Simulator, WorldConfig
 
@@ -161,6 +161,13 @@ def test_factory_and_errors():
     assert make_wbc_qp(ROBOT).cfg.solver == "osqp"
     with pytest.raises(UnknownNameError):
         make_wbc_qp(ROBOT, "no_such_solver")
+    cfg = wbc_qp.parse_arg("mu=0.1,observer=false" + (",daqp" if "daqp" in SOLVERS else ""))
+    assert cfg.mu == 0.1 and cfg.observer is False
+    assert cfg.solver == ("daqp" if "daqp" in SOLVERS else "osqp")
+    with pytest.raises(UnknownNameError, match="mu"):
+        wbc_qp.parse_arg("no_such_field=1")
+    with pytest.raises(PedibenchError):
+        wbc_qp.parse_arg("mu=abc")
     ctrl = make_wbc_qp(ROBOT)
     with pytest.raises(Exception, match="reset"):
         ctrl.compute(Simulator(WorldConfig()).state(), np.zeros(3))
