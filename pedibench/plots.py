@@ -22,6 +22,7 @@ from pedibench.summary import reached  # noqa: E402
 # One colour per controller, everywhere.
 _PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#17becf"]
 _KNOWN = ["learned", "fixed_base_ik", "wbc_qp", "placo_wbik", "stand"]
+# Oracle layers (no simulation) are drawn as open circles, controllers as filled dots.
 ORACLE_STYLE = {
     "fixed_base_ik": ("#ff7f0e", "fixed-base IK (kinematic)"),
     "placo_wbik": ("#bcbd22", "stance workspace (placo, static)"),
@@ -131,11 +132,12 @@ def plot_workspace(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
                 ax.scatter(
                     targets[m, i],
                     targets[m, j],
-                    s=14,
-                    c=c,
-                    alpha=0.35,
+                    s=24,
+                    facecolors="none",
+                    edgecolors=c,
+                    alpha=0.7,
                     marker="o",
-                    lw=0,
+                    lw=0.8,
                     label=f"{label}: {int(m.sum())}/{len(m)}" + (f", {vol:.3f} m³" if vol is not None else ""),
                 )
         for n, rs in by.items():
@@ -145,11 +147,11 @@ def plot_workspace(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
             ax.scatter(
                 pts[:, i],
                 pts[:, j],
-                s=6,
+                s=8,
                 c=color(n),
                 alpha=0.9,
                 lw=0,
-                label=f"{n}: {s.get('n_reached')}/{s.get('n_samples')}"
+                label=f"{n} (simulated): {s.get('n_reached')}/{s.get('n_samples')}"
                 + (f", {vol:.3f} m³" if vol is not None else ""),
             )
         _footprint(ax, prov, view)
