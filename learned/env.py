@@ -57,6 +57,7 @@ class CurriculumConfig:
     final: CommandBox = CommandBox((0.0, -1.5, -0.47), (2.2, 1.5, 0.83))
     advance_below_m: float = 0.06  # mean end-of-command error that moves one level up (paper)
     min_commands: int = 256  # finished commands averaged before a level decision
+    start_box_share: float = 0.3  # share of commands always drawn from the level-0 box (not in the paper)
 
     def box(self, level: int) -> CommandBox:
         lo = np.maximum(np.add(self.start.lo, np.multiply(level, self.grow_lo)), self.final.lo)
@@ -245,6 +246,7 @@ class PedipulationEnv:
         self.last_action = np.zeros((N, 12))
         self.prev_joint_vel = np.zeros((N, 12))
         self.target_world = np.zeros((N, 3))
+        self.command_level = np.zeros(N, dtype=np.int64)  # level a command was drawn at; -1: start-box replay
         self.frame_origin = np.zeros((N, 3))
         self.frame_yaw = np.zeros(N)
         self.foot_force_world = np.zeros((N, 3))
@@ -353,8 +355,13 @@ class PedipulationEnv:
                 self.env_terrain_scale[i] = self.terrain_scale
 
     def _sample_commands(self, ids: np.ndarray) -> None:
-        box = self.cfg.curriculum.box(self.level)
+        c = self.cfg.curriculum
+        box, start = c.box(self.level), c.box(0)
         p_c = self.rng.uniform(box.lo, box.hi, (len(ids), 3))
+        # Replay: a fixed share of the commands keeps coming from the level-0 box (see README).
+        replay = self.rng.random(len(ids)) < c.start_box_share
+        p_c[replay] = self.rng.uniform(start.lo, start.hi, (int(replay.sum()), 3))
+        self.command_level[ids] = np.where(replay, -1, self.level)
         self.target_world[ids] = self.frame_origin[ids] + np.einsum("nij,nj->ni", _yaw_rot(self.frame_yaw[ids]), p_c)
 
     # ---------------------------------------------------------------- stepping
@@ -421,7 +428,9 @@ class PedipulationEnv:
         # --- command bookkeeping: errors at the end of each command period feed the curriculum
         period = int(round(cfg.command_resample_s / cfg.policy_dt_s))
         resample = (self.episode_step % period == 0) & ~terminated
-        self._finished_errors.extend(err[resample].tolist())
+        # Only commands drawn from the current level's box count toward the next level.
+        counted = resample & (self.command_level == self.level)
+        self._finished_errors.extend(err[counted].tolist())
         info: dict = {"err_m": err, "terms": terms, "base_pos": base_pos}
         done = terminated | timed_out
         done_ids = np.flatnonzero(done)
@@ -463,6 +472,7 @@ class PedipulationEnv:
         info["command_end_err_m"] = mean_err
         if mean_err < c.advance_below_m and self.level < c.max_level:
             self.level += 1
+            self._finished_errors = []
 
     def _observe(self) -> np.ndarray:
         sens = self.sens

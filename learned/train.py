@@ -146,6 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=1000,
         help="iterations over which the smoothness penalties grow from 10%% to the paper's weights",
     )
+    p.add_argument("--curriculum-level", type=int, default=None, help="override the curriculum level (e.g. on resume)")
     p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 2 iterations, 8 steps each")
     return p
 
@@ -185,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
         total_steps = int(ck.get("total_steps", 0))
         wall0 = float(ck.get("wall_s", 0.0))
         print(f"resumed {args.resume}: iteration {start_it}, level {env.level}, {total_steps} steps", flush=True)
+    if args.curriculum_level is not None:
+        env.level = args.curriculum_level
     args_dict = vars(args)
     (log_dir / "config.json").write_text(
         json.dumps({"args": args_dict, "ppo": cfg, "env": dataclasses.asdict(env.cfg)}, indent=1, default=str)
