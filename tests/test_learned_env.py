@@ -97,3 +97,22 @@ def test_bench_returns_documented_keys():
     res = B.bench(quick=True)
     assert set(res) == out_keys
     assert all(np.isfinite(v) and v > 0 for v in res.values())
+
+
+def test_commands_come_from_the_current_box_with_start_box_replay():
+    cfg = EnvConfig(num_envs=300, obs_noise=False)
+    env = PedipulationEnv(cfg, seed=3)
+    env.level = 3
+    ids = np.arange(cfg.num_envs)
+    env._sample_commands(ids)
+    # Back into each env's control frame (origin and yaw at reset).
+    c, s = np.cos(env.frame_yaw), np.sin(env.frame_yaw)
+    d = env.target_world - env.frame_origin
+    p = np.c_[c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]]
+    box, start = cfg.curriculum.box(3), cfg.curriculum.box(0)
+    assert np.all((p >= np.array(box.lo) - 1e-9) & (p <= np.array(box.hi) + 1e-9))
+    replay = env.command_level == -1
+    assert 0.2 < replay.mean() < 0.4
+    assert np.all((p[replay] >= np.array(start.lo) - 1e-9) & (p[replay] <= np.array(start.hi) + 1e-9))
+    assert np.all(env.command_level[~replay] == 3)
+    env.close()
