@@ -39,6 +39,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from pedibench.errors import PedibenchError, check_target
 from pedibench.frames import ControlFrame, Frame
@@ -64,9 +65,15 @@ class PlacoWbikConfig:
     # Outer loop on the measured foot: the IK target is offset by the integral of the measured
     # error (1/s), once the reference has settled, to remove the PD's static sag. 0 = pure IK.
     foot_integral_gain_per_s: float = 2.0
-    foot_integral_max_m: float = 0.08
+    foot_integral_max_m: float = 0.05
+    integral_plan_tol_m: float = 0.01  # integrate only while the plan itself is this close to its goal
     unreachable_tol_m: float = 0.02  # planned foot farther than this from a settled target: "unreachable"
     control_dt_s: float = 0.02
+    base_height_weight: float = 0.0  # soft: base height at the three-leg stance's (0: off)
+    knee_min_bend_rad: float = 0.05  # knees keep their bend direction (never straight or flipped)
+    swing_knee_min_bend_rad: float = 0.05
+    reach_radius_m: float = 0.65  # swing goal kept within this distance of the nominal hip (HFE)
+    swing_min_height_m: float = 0.03  # swing goal at least this far above the ground
 
 
 @functools.cache
@@ -118,6 +125,22 @@ class _Ik:
         polygon = tri if area2 < 0 else tri[::-1]  # placo wants the polygon clockwise
         self.com = s.add_com_polygon_constraint(polygon, cfg.com_margin_m)
         self.com.configure("com", "hard")
+        if cfg.base_height_weight > 0:
+            base_z = s.add_position_task("base", st.base_pos_world.copy())
+            base_z.mask.set_axises("z")
+            base_z.configure("base_height", "soft", cfg.base_height_weight)
+        for i, name in enumerate(robot.joint_names):
+            if name.endswith("KFE"):
+                bend = (
+                    cfg.swing_knee_min_bend_rad
+                    if i in spec.leg_joint_indices(spec.swing_leg)
+                    else cfg.knee_min_bend_rad
+                )
+                lo, hi = robot.joint_lower_rad[i], robot.joint_upper_rad[i]
+                if robot.nominal_joint_pos_rad[i] < 0:
+                    self.rw.set_joint_limits(name, lo, min(hi, -bend))
+                else:
+                    self.rw.set_joint_limits(name, max(lo, bend), hi)
         ori = s.add_orientation_task("base", np.eye(3))
         ori.configure("base_orientation", "soft", cfg.base_orientation_weight)
         posture = s.add_joints_task()
@@ -173,7 +196,8 @@ class _Ik:
         if support_margin(com[:2], self.triangle_xy) < self.cfg.com_margin_m - 1e-3:
             return False
         j = self.joints()
-        return bool(np.all(j >= self.robot.joint_lower_rad - 1e-6) and np.all(j <= self.robot.joint_upper_rad + 1e-6))
+        lo, hi = self.rw.model.lowerPositionLimit[self.q_index], self.rw.model.upperPositionLimit[self.q_index]
+        return bool(np.all(j >= lo - 1e-6) and np.all(j <= hi + 1e-6))
 
 
 class PlacoWbikController:
@@ -200,7 +224,25 @@ class PlacoWbikController:
         self.q_prev = None
         self.bias = np.zeros(3)
         self.nominal_offset = np.array([0.0, 0.0, self.robot.nominal_base_height_m])
+        r = self.robot
+        data = r.pin_model.createData()
+        pin.forwardKinematics(r.pin_model, data, r.nominal_pin_q())
+        self.hip_nominal = data.oMi[r.pin_model.getJointId(f"{r.spec.swing_leg}_HFE")].translation.copy()
         self._reset_done = True
+
+    def clamp_target(self, target_nominal: np.ndarray) -> np.ndarray:
+        """The swing goal (IK frame): above the ground and within a reach ball around the nominal hip.
+
+        Without it a far target drives the plan to a stretched leg and a base shifted far
+        forward, kinematically valid but not something the PD-held robot can follow.
+        """
+        p = np.array(target_nominal, float)
+        p[2] = max(p[2], self.cfg.swing_min_height_m)
+        d = p - self.hip_nominal
+        n = np.linalg.norm(d)
+        if n > self.cfg.reach_radius_m:
+            p = self.hip_nominal + d * (self.cfg.reach_radius_m / n)
+        return p
 
     def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
         if not self._reset_done:
@@ -213,14 +255,18 @@ class PlacoWbikController:
             return JointCommand(joint_pos_target_rad=q, torque_ff_nm=tau, info={"phase": "shift", "unreachable": False})
         dt = self.cfg.control_dt_s
         w = self.cfg.swing_ref_omega_rad_s
+        goal = self.clamp_target(target_nominal)
         for _ in range(4):  # the reference filter, in sub-steps for accuracy
-            acc = w * w * (target_nominal - self.swing_p) - 2 * w * self.swing_v
+            acc = w * w * (goal - self.swing_p) - 2 * w * self.swing_v
             self.swing_v = self.swing_v + dt / 4 * acc
             self.swing_p = self.swing_p + dt / 4 * self.swing_v
         ki = self.cfg.foot_integral_gain_per_s
-        if ki and np.linalg.norm(self.swing_p - target_nominal) < 0.02:
+        plan_residual = np.linalg.norm(self.ik.frame_pos(self.ik.swing) - (self.swing_p + self.bias))
+        # integrate only what the plan achieves but the robot does not: with an unreachable
+        # target the plan itself falls short, and a growing bias would drive it to extremes
+        if ki and np.linalg.norm(self.swing_p - goal) < 0.02 and plan_residual < self.cfg.integral_plan_tol_m:
             foot = self.frame.from_world(state.foot_pos_world[self.ik.swing]) + self.nominal_offset
-            self.bias = self.bias + ki * dt * (target_nominal - foot)
+            self.bias = self.bias + ki * dt * (goal - foot)
             n = np.linalg.norm(self.bias)
             if n > self.cfg.foot_integral_max_m:
                 self.bias *= self.cfg.foot_integral_max_m / n
@@ -234,8 +280,9 @@ class PlacoWbikController:
         if self.cfg.extra_damping_nm_s_per_rad:
             damp = -self.cfg.extra_damping_nm_s_per_rad * (state.joint_vel_rad_s - qd)
             tau = damp if tau is None else tau + damp
-        residual = float(np.linalg.norm(self.ik.frame_pos(self.ik.swing) - (target_nominal + self.bias)))
-        settled = np.linalg.norm(self.swing_p - target_nominal) < 1e-3
+        residual = float(np.linalg.norm(self.ik.frame_pos(self.ik.swing) - (goal + self.bias)))
+        settled = np.linalg.norm(self.swing_p - goal) < 1e-3
+        clamped = np.linalg.norm(goal - target_nominal) > 1e-3
         return JointCommand(
             joint_pos_target_rad=q_plan,
             joint_vel_target_rad_s=qd,
@@ -243,7 +290,7 @@ class PlacoWbikController:
             info={
                 "phase": "swing",
                 "ik_residual_m": residual,
-                "unreachable": bool(settled and residual > self.cfg.unreachable_tol_m),
+                "unreachable": bool(clamped or (settled and residual > self.cfg.unreachable_tol_m)),
             },
         )
 
