@@ -92,11 +92,14 @@ class WbcConfig:
     swing_ref_omega_rad_s: float = 6.0  # bandwidth of the swing reference filter
     reach_radius_m: float = 0.65  # swing goal kept within this distance of the starting hip (HFE)
     swing_min_height_m: float = 0.03  # swing goal at least this far above the stance feet
+    swing_max_above_hip_m: float = 0.2  # ... at most this far above the hip (higher: leg over the back)
+    swing_max_inward_m: float = 0.2  # ... at most this far past the hip toward the midline
     unreachable_tol_m: float = 0.02  # settled foot farther than this from the target: "unreachable"
     # task gains
     foot_kp: float = 400.0
     foot_kd: float = 40.0
     foot_err_max_m: float = 0.1  # saturates the position error so far targets don't explode
+    foot_fade_m: float = 0.05  # beyond this error the foot weight fades as (fade / error)^2
     # Integral of the foot error (1/s^3): the legs are light, so the acceleration-level PD is a
     # soft spring in force terms (a 2 kg payload would make it sag ~15 cm); the integral removes that.
     foot_ki: float = 800.0
@@ -372,8 +375,11 @@ class WholeBodyQP:
             if n > cfg.foot_err_max_m:
                 e *= cfg.foot_err_max_m / n
             a_des = refs.swing_acc + cfg.foot_kp * e + cfg.foot_kd * (refs.swing_vel - Js @ v)
-            Pq += cfg.w_foot * (Js.T @ Js)
-            qv[:nv] -= cfg.w_foot * (Js.T @ (a_des - self.foot_drift(self.swing)))
+            # A foot far from its reference is chasing something it cannot reach: fade the task
+            # so the balance tasks win instead of the foot dragging the base over.
+            w_foot = cfg.w_foot * min(1.0, (cfg.foot_fade_m / n) ** 2) if n > 0 else cfg.w_foot
+            Pq += w_foot * (Js.T @ Js)
+            qv[:nv] -= w_foot * (Js.T @ (a_des - self.foot_drift(self.swing)))
         Jcom = d.Jcom[:2]
         a_com = cfg.com_kp * (refs.com_xy - d.com[0][:2]) + cfg.com_kd * (refs.com_vel_xy - d.vcom[0][:2])
         Pq += cfg.w_com * (Jcom.T @ Jcom)
@@ -516,6 +522,7 @@ class WbcQPController:
         hfe = r.pin_model.getJointId(f"{r.spec.swing_leg}_HFE")
         pin.forwardKinematics(r.pin_model, data, q)
         self.hip_world = data.oMi[hfe].translation.copy()
+        self.hip_in_control = self.frame.from_world(self.hip_world)
         self.rotation_ref = ControlFrame.lock(state).rotation_control_to_world
         self.posture0 = state.joint_pos_rad.copy()
         self.swing_p = None
@@ -581,7 +588,8 @@ class WbcQPController:
         self.swing_v = self.swing_v + dt * acc
         self.swing_p = self.swing_p + dt * self.swing_v
         e = self.swing_p - state.foot_pos_world[r.spec.swing_index]
-        self.foot_int = self.foot_int + dt * cfg.foot_ki * e
+        if np.linalg.norm(e) < cfg.foot_fade_m:  # no wind-up while the foot cannot follow
+            self.foot_int = self.foot_int + dt * cfg.foot_ki * e
         n = np.linalg.norm(self.foot_int)
         if n > cfg.foot_int_max_m_s2:
             self.foot_int *= cfg.foot_int_max_m_s2 / n
@@ -598,14 +606,23 @@ class WbcQPController:
         )
 
     def clamp_target(self, target_world: np.ndarray) -> np.ndarray:
-        """The swing goal: the target, kept above the ground and within a reach ball around RF's hip.
+        """The swing goal: the target, clamped to where RF can go without tipping the robot.
 
-        The ball (``reach_radius_m`` around the HFE joint of the starting stance) holds every
-        target the leg can reach with a modest base motion; beyond it the foot task would only
-        drag the base along. Targets under the ground would push the foot into it.
+        Above the ground, at most ``swing_max_above_hip_m`` above and ``swing_max_inward_m``
+        inward of RF's hip (HFE at the start; beyond, the leg would swing over the back and roll
+        the base), and within ``reach_radius_m`` of it (every target the leg reaches with a
+        modest base motion; beyond, the foot task would only drag the base along).
         """
+        cfg = self.cfg
         p = np.array(target_world, float)
-        p[2] = max(p[2], self.ground_z + self.cfg.swing_min_height_m)
+        p[2] = min(max(p[2], self.ground_z + cfg.swing_min_height_m), self.hip_world[2] + cfg.swing_max_above_hip_m)
+        # inward (toward the body's midline) at most this far past the hip, in the heading frame
+        side = np.sign(self.hip_in_control[1]) or -1.0
+        p_c = self.frame.from_world(p)
+        lateral = -side * (p_c[1] - self.hip_in_control[1])
+        if lateral > cfg.swing_max_inward_m:
+            p_c[1] = self.hip_in_control[1] - side * cfg.swing_max_inward_m
+            p = self.frame.to_world(p_c)
         d = p - self.hip_world
         n = np.linalg.norm(d)
         if n > self.cfg.reach_radius_m:
