@@ -101,3 +101,31 @@ def test_help_reads_like_documentation(capsys):
         main(["run", "--help"])
     out = capsys.readouterr().out
     assert "resume" in out and "--controller" in out and "--quick" in out
+
+
+@pytest.mark.parametrize("prefix", ["learned", "onnx"])
+def test_corrupt_policy_file(capsys, tmp_path, prefix):
+    from pedibench.controller import available_controllers
+
+    if prefix not in available_controllers():
+        pytest.skip(f"{prefix} not installed")
+    bad = tmp_path / "policy.bin"
+    bad.write_bytes(b"\x00garbage")
+    code, _, err = _run(capsys, "run", "close_range_tracking", "-c", f"{prefix}:{bad}", "--out", str(tmp_path / "o"))
+    assert code == 2 and err.startswith(f"pedibench: error: policy file {bad}")
+    assert not (tmp_path / "o").exists()
+
+
+def test_grid_sampler(tmp_path):
+    from pedibench.experiment import parse_experiment
+    from pedibench.robot_model import load_robot
+
+    raw = {
+        "name": "g",
+        "kind": "workspace",
+        "episode": {"duration_s": 1.0, "settle_s": 0.1},
+        "targets": {"sampler": "grid", "low": [0, 0, 0], "high": [0.2, 0.1, 0.1], "spacing_m": 0.1},
+        "scenario": [{"name": "flat"}],
+    }
+    pts = parse_experiment(raw, "g.toml").target_points(load_robot("anymal_c"), 0)
+    assert pts.shape == (3 * 2 * 2, 3) and pts.max(0).tolist() == pytest.approx([0.2, 0.1, 0.1])
