@@ -223,6 +223,7 @@ class PlacoWbikController:
         self.swing_v = np.zeros(3)
         self.q_prev = None
         self.bias = np.zeros(3)
+        self.solve_times_s = []  # per episode
         self.nominal_offset = np.array([0.0, 0.0, self.robot.nominal_base_height_m])
         r = self.robot
         data = r.pin_model.createData()

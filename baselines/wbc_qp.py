@@ -534,6 +534,7 @@ class WbcQPController:
         self.hold_joint_pos = None
         self.n_qp_failures = 0
         self.mass_g = r.total_mass_kg * 9.81
+        self.solve_times_s = []  # per episode
         self.observer = BaseWrenchObserver(r, self.cfg)
         self._reset_done = True
 
