@@ -70,6 +70,50 @@ def evaluate(
     }
 
 
+def evaluate_in_training_env(policy_path: str | Path, n: int = 30, seed: int = 0, duration_s: float = 5.0) -> dict:
+    """Same targets, but in the *training* env (its solver settings, start in the stance, no prelude).
+
+    Flat ground (terrain scale 0), no pushes, no foot force, no observation noise, deterministic
+    policy. The targets are the close-range box in the benchmark's control frame (nominal base),
+    converted to the training frame (stance base at reset). Comparing with ``evaluate`` separates
+    the policy's own error from the sim-to-sim and prelude effects.
+    """
+    from .env import EnvConfig, PedipulationEnv
+    from .policy import NumpyPolicy
+
+    pol = NumpyPolicy.load(policy_path)
+    env = PedipulationEnv(
+        EnvConfig(num_envs=n, obs_noise=False, foot_force_max_n=0.0, init_joint_noise_rad=0.0), seed=seed
+    )
+    env.terrain_scale, env.push_scale = 0.0, 0.0
+    obs = env.reset(seed)
+    targets = np.random.default_rng(seed).uniform(CLOSE_RANGE_LOW, CLOSE_RANGE_HIGH, (n, 3))
+    from pedibench.world import Simulator, WorldConfig
+
+    nominal_base = Simulator(WorldConfig()).reset().base_pos_world  # the benchmark's control-frame origin
+    offset = nominal_base - env.stance.base_pos_world  # control-frame origin relative to the stance base
+    c, s_ = np.cos(env.frame_yaw), np.sin(env.frame_yaw)
+    p = targets + offset
+    env.target_world = env.frame_origin + np.c_[c * p[:, 0] - s_ * p[:, 1], s_ * p[:, 0] + c * p[:, 1], p[:, 2]]
+    obs = env._observe()
+    errs, fell = [], np.zeros(n, bool)
+    steps = int(round(duration_s / env.cfg.policy_dt_s))
+    for k in range(steps):
+        obs, _, term, _, info = env.step(pol(obs))
+        fell |= term
+        if k >= steps - 10:
+            errs.append(info["err_m"])
+    env.close()
+    e = np.mean(errs, axis=0)[~fell]
+    return {
+        "n": n,
+        "falls": int(fell.sum()),
+        "mean_error_m": float(e.mean()) if len(e) else float("nan"),
+        "median_error_m": float(np.median(e)) if len(e) else float("nan"),
+        "p90_error_m": float(np.percentile(e, 90)) if len(e) else float("nan"),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pedibench.learned.evaluate", description=__doc__.split("\n\n")[0])
     g = p.add_mutually_exclusive_group()
@@ -80,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=6.0)
     p.add_argument("--terrain", default="flat", choices=["flat", "rough"])
     p.add_argument("--json", default=None, help="write the summary here")
+    p.add_argument("--train-env", action="store_true", help="evaluate in the training env instead (see docstring)")
     a = p.parse_args(argv)
     from .policy import DEFAULT_POLICY_PATH, export_checkpoint
 
@@ -87,7 +132,10 @@ def main(argv: list[str] | None = None) -> int:
     if a.checkpoint:
         path = Path(tempfile.mkdtemp()) / "policy.npz"
         export_checkpoint(a.checkpoint, path)
-    res = evaluate(path, a.n, a.seed, a.duration, terrain=a.terrain)
+    if a.train_env:
+        res = evaluate_in_training_env(path, a.n, a.seed, a.duration - 1.0)
+    else:
+        res = evaluate(path, a.n, a.seed, a.duration, terrain=a.terrain)
     short = {k: v for k, v in res.items() if k != "rows"}
     print(json.dumps(short, indent=1))
     if a.json:
