@@ -92,8 +92,7 @@ class WbcConfig:
     swing_ref_omega_rad_s: float = 6.0  # bandwidth of the swing reference filter
     reach_radius_m: float = 0.65  # swing goal kept within this distance of the starting hip (HFE)
     swing_min_height_m: float = 0.03  # swing goal at least this far above the stance feet
-    swing_max_above_hip_m: float = 0.2  # ... at most this far above the hip (higher: leg over the back)
-    swing_max_inward_m: float = 0.2  # ... at most this far past the hip toward the midline
+    over_back_m: float = 0.1  # goals this far inward of / behind the hip are at most this far above it
     unreachable_tol_m: float = 0.02  # settled foot farther than this from the target: "unreachable"
     # task gains
     foot_kp: float = 400.0
@@ -609,21 +608,20 @@ class WbcQPController:
     def clamp_target(self, target_world: np.ndarray) -> np.ndarray:
         """The swing goal: the target, clamped to where RF can go without tipping the robot.
 
-        Above the ground, at most ``swing_max_above_hip_m`` above and ``swing_max_inward_m``
-        inward of RF's hip (HFE at the start; beyond, the leg would swing over the back and roll
-        the base), and within ``reach_radius_m`` of it (every target the leg reaches with a
+        Above the ground, not over the back (inward of or behind RF's hip and high), and within
+        ``reach_radius_m`` of the hip (HFE at the start: every target the leg reaches with a
         modest base motion; beyond, the foot task would only drag the base along).
         """
         cfg = self.cfg
         p = np.array(target_world, float)
-        p[2] = min(max(p[2], self.ground_z + cfg.swing_min_height_m), self.hip_world[2] + cfg.swing_max_above_hip_m)
-        # inward (toward the body's midline) at most this far past the hip, in the heading frame
+        p[2] = max(p[2], self.ground_z + cfg.swing_min_height_m)
+        # Over the back (inward past the hip, or behind it, and high) the leg would swing over
+        # the top and roll the base: such goals are lowered to the hip height + a little.
+        p_c = self.frame.from_world(p) - self.hip_in_control
         side = np.sign(self.hip_in_control[1]) or -1.0
-        p_c = self.frame.from_world(p)
-        lateral = -side * (p_c[1] - self.hip_in_control[1])
-        if lateral > cfg.swing_max_inward_m:
-            p_c[1] = self.hip_in_control[1] - side * cfg.swing_max_inward_m
-            p = self.frame.to_world(p_c)
+        inward, behind = -side * p_c[1], -p_c[0]
+        if (inward > cfg.over_back_m or behind > cfg.over_back_m) and p_c[2] > cfg.over_back_m:
+            p[2] = self.hip_world[2] + cfg.over_back_m
         d = p - self.hip_world
         n = np.linalg.norm(d)
         if n > self.cfg.reach_radius_m:
