@@ -241,19 +241,19 @@ class Simulator:
     # ---------------------------------------------------------------- read-out
     def state(self) -> RobotState:
         d = self.data
-        feet = self.contacts()[0].copy()
-        quat = d.qpos[3:7].copy()
+        # One copy per MuJoCo buffer; the state's fields are views into these copies.
+        qpos, qvel = d.qpos.copy(), d.qvel.copy()
         return RobotState(
             time_s=float(d.time),
-            base_pos_world=d.qpos[:3].copy(),
-            base_quat_wxyz=quat,
-            base_linvel_world=d.qvel[:3].copy(),
-            base_angvel_base=d.qvel[3:6].copy(),
-            joint_pos_rad=d.qpos[7:].copy(),
-            joint_vel_rad_s=d.qvel[6:].copy(),
+            base_pos_world=qpos[:3],
+            base_quat_wxyz=qpos[3:7],
+            base_linvel_world=qvel[:3],
+            base_angvel_base=qvel[3:6],
+            joint_pos_rad=qpos[7:],
+            joint_vel_rad_s=qvel[6:],
             joint_torque_nm=d.qfrc_actuator[6:].copy(),  # joint dofs follow the 6 free-joint dofs
             foot_pos_world=d.site_xpos[self.foot_sites],
-            foot_contact=feet,
+            foot_contact=self.contacts()[0].copy(),
             base_rotation=d.xmat[self.base_body].reshape(3, 3).copy(),
         )
 
