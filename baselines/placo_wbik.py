@@ -74,6 +74,10 @@ class PlacoWbikConfig:
     swing_knee_min_bend_rad: float = 0.05
     reach_radius_m: float = 0.65  # swing goal kept within this distance of the nominal hip (HFE)
     swing_min_height_m: float = 0.03  # swing goal at least this far above the ground
+    # ... and at most this far above the hip: higher plans tip the PD-held robot (measured: most
+    # falls in a dense workspace sweep were targets > 0.2 m above the base)
+    swing_max_above_hip_m: float = 0.1
+    torque_margin: float = 0.8  # plan steps whose static torques exceed this fraction of the limit are refused
 
 
 @functools.cache
@@ -188,7 +192,7 @@ class _Ik:
         return np.asarray(self.rw.get_T_world_frame(self.robot.spec.foot_frames[leg]))[:3, 3].copy()
 
     def stance_ok(self, tol_foot_m: float = 1e-3) -> bool:
-        """Stance feet where they stand, CoM inside with the margin, joints within limits."""
+        """Stance feet where they stand, CoM inside with the margin, joints and static torques within limits."""
         feet = np.array([self.frame_pos(leg) for leg in self.stance])
         if np.abs(feet - self.stance_feet).max() > tol_foot_m:
             return False
@@ -197,7 +201,10 @@ class _Ik:
             return False
         j = self.joints()
         lo, hi = self.rw.model.lowerPositionLimit[self.q_index], self.rw.model.upperPositionLimit[self.q_index]
-        return bool(np.all(j >= lo - 1e-6) and np.all(j <= hi + 1e-6))
+        if not (np.all(j >= lo - 1e-6) and np.all(j <= hi + 1e-6)):
+            return False
+        tau = static_stance_torques(self.robot, self.pin_q(), self.stance)
+        return bool(np.all(np.abs(tau) <= self.robot.effort_limit_nm))
 
 
 class PlacoWbikController:
@@ -238,7 +245,7 @@ class PlacoWbikController:
         forward, kinematically valid but not something the PD-held robot can follow.
         """
         p = np.array(target_nominal, float)
-        p[2] = max(p[2], self.cfg.swing_min_height_m)
+        p[2] = min(max(p[2], self.cfg.swing_min_height_m), self.hip_nominal[2] + self.cfg.swing_max_above_hip_m)
         d = p - self.hip_nominal
         n = np.linalg.norm(d)
         if n > self.cfg.reach_radius_m:
@@ -272,12 +279,20 @@ class PlacoWbikController:
             if n > self.cfg.foot_integral_max_m:
                 self.bias *= self.cfg.foot_integral_max_m / n
         t_start = time.perf_counter()
+        q_before = self.ik.q
         self.ik.step(self.swing_p + self.bias)
-        q_plan = self.ik.joints()
         self.solve_times_s.append(time.perf_counter() - t_start)
+        # placo's IK knows no torques: a plan step into a posture whose static torques exceed the
+        # limit (crouched, or a leg held out overhead) is refused and the previous plan kept
+        tau_static = static_stance_torques(self.robot, self.ik.pin_q(), self.ik.stance)
+        torque_limited = bool(np.any(np.abs(tau_static) > self.cfg.torque_margin * self.robot.effort_limit_nm))
+        if torque_limited:
+            self.ik.set_q(q_before)
+            tau_static = static_stance_torques(self.robot, self.ik.pin_q(), self.ik.stance)
+        q_plan = self.ik.joints()
         qd = np.zeros(12) if self.q_prev is None else (q_plan - self.q_prev) / dt
         self.q_prev = q_plan
-        tau = static_stance_torques(self.robot, self.ik.pin_q(), self.ik.stance) if self.cfg.gravity_ff else None
+        tau = tau_static if self.cfg.gravity_ff else None
         if self.cfg.extra_damping_nm_s_per_rad:
             damp = -self.cfg.extra_damping_nm_s_per_rad * (state.joint_vel_rad_s - qd)
             tau = damp if tau is None else tau + damp
@@ -291,7 +306,8 @@ class PlacoWbikController:
             info={
                 "phase": "swing",
                 "ik_residual_m": residual,
-                "unreachable": bool(clamped or (settled and residual > self.cfg.unreachable_tol_m)),
+                "unreachable": bool(clamped or torque_limited or (settled and residual > self.cfg.unreachable_tol_m)),
+                "torque_limited": torque_limited,
             },
         )
 
