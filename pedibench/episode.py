@@ -87,17 +87,10 @@ def run_episode(sim: Simulator, controller: Controller, spec: EpisodeSpec) -> Ep
     n_calls = int(round(spec.duration_s / (n_ctrl * dt)))
     ctrl_frame = controller.target_frame
 
-    K = n_calls // n_rec + 1
-    t_rec = np.empty(K)
-    foot_rec = np.empty((K, 3))
-    tgt_rec = np.empty((K, 3))
-    base_rec = np.empty((K, 3))
-    feet_rec = np.empty((K, len(robot.spec.legs), 3))
-    contact_rec = np.empty((K, len(robot.spec.legs)), dtype=bool)
+    rec = _Samples(n_calls // n_rec + 1, len(robot.spec.legs), swing)
     compute_s = np.empty(n_calls)
     info_counts: dict[str, int] = {}
     fallen, fall_time = False, None
-    k_rec = 0
     i_sched = 0
     target_world = schedule[0][1]
     perf = time.perf_counter
@@ -107,13 +100,7 @@ def run_episode(sim: Simulator, controller: Controller, spec: EpisodeSpec) -> Ep
             i_sched += 1
             target_world = schedule[i_sched][1]
         if call % n_rec == 0:
-            t_rec[k_rec] = state.time_s
-            foot_rec[k_rec] = state.foot_pos_world[swing]
-            tgt_rec[k_rec] = target_world
-            base_rec[k_rec] = state.base_pos_world
-            feet_rec[k_rec] = state.foot_pos_world
-            contact_rec[k_rec] = state.foot_contact
-            k_rec += 1
+            rec.add(state, target_world)
             if sim.fallen():
                 fallen, fall_time = True, state.time_s
                 break
@@ -131,29 +118,46 @@ def run_episode(sim: Simulator, controller: Controller, spec: EpisodeSpec) -> Ep
         call = n_calls
     if not fallen:  # one last sample at the end time
         state = sim.state()
-        t_rec[k_rec] = state.time_s
-        foot_rec[k_rec] = state.foot_pos_world[swing]
-        tgt_rec[k_rec] = target_world
-        base_rec[k_rec] = state.base_pos_world
-        feet_rec[k_rec] = state.foot_pos_world
-        contact_rec[k_rec] = state.foot_contact
-        k_rec += 1
+        rec.add(state, target_world)
         if sim.fallen():
             fallen, fall_time = True, state.time_s
-    s = slice(0, k_rec)
+    s = slice(0, rec.k)
     return EpisodeRecord(
-        t_rec[s],
-        foot_rec[s],
-        tgt_rec[s],
-        base_rec[s],
-        feet_rec[s],
-        contact_rec[s],
+        rec.t[s],
+        rec.foot[s],
+        rec.target[s],
+        rec.base[s],
+        rec.feet[s],
+        rec.contact[s],
         compute_s[: max(call, 0)],
         fallen,
         fall_time,
         info_counts,
         call,
     )
+
+
+class _Samples:
+    """Preallocated record buffers, filled one sample at a time."""
+
+    def __init__(self, n: int, n_legs: int, swing: int):
+        self.t = np.empty(n)
+        self.foot = np.empty((n, 3))
+        self.target = np.empty((n, 3))
+        self.base = np.empty((n, 3))
+        self.feet = np.empty((n, n_legs, 3))
+        self.contact = np.empty((n, n_legs), dtype=bool)
+        self.swing, self.k = swing, 0
+
+    def add(self, state, target_world: np.ndarray) -> None:
+        k = self.k
+        self.t[k] = state.time_s
+        self.foot[k] = state.foot_pos_world[self.swing]
+        self.target[k] = target_world
+        self.base[k] = state.base_pos_world
+        self.feet[k] = state.foot_pos_world
+        self.contact[k] = state.foot_contact
+        self.k = k + 1
 
 
 def episode_metrics(record: EpisodeRecord, spec: EpisodeSpec, stance: tuple[int, ...]) -> dict:
