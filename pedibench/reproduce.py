@@ -84,7 +84,7 @@ def reproduce(
     return out / "SUMMARY.md"
 
 
-def _fmt(v, unit: str = "", digits: int = 3) -> str:
+def _fmt(v, unit: str = "", digits: int = 4) -> str:
     if v is None:
         return "–"
     if isinstance(v, float):
