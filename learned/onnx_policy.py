@@ -152,3 +152,6 @@ def make_onnx(robot: RobotModel, arg: str | None = None) -> PolicyController:
         raise PolicyFileError("onnx", "give the file: onnx:PATH")
     pol = OnnxPolicy(arg, robot)
     return PolicyController(pol, pol.meta, f"onnx:{arg}", robot)
+
+
+make_onnx.requires_arg = True  # type: ignore[attr-defined]  # nothing to run without a path (reproduce skips it)

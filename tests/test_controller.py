@@ -11,7 +11,12 @@ from pedibench.state import JointCommand
 from pedibench.world import Simulator, WorldConfig
 
 # Factories that need an argument (e.g. onnx:PATH) are covered by their own tests.
-PARAMETRIC = {"onnx"}
+PARAMETRIC = {n for n, e in registry().items() if getattr(e.factory, "requires_arg", False)}
+
+
+def test_onnx_declares_that_it_needs_a_path():
+    if "onnx" in available_controllers():
+        assert "onnx" in PARAMETRIC
 
 
 def test_unknown_name_lists_valid_ones():
