@@ -87,7 +87,7 @@ def run_episode(sim: Simulator, controller: Controller, spec: EpisodeSpec) -> Ep
     n_calls = int(round(spec.duration_s / (n_ctrl * dt)))
     ctrl_frame = controller.target_frame
 
-    rec = _Samples(n_calls // n_rec + 1, len(robot.spec.legs), swing)
+    rec = _Samples(-(-n_calls // n_rec) + 1, len(robot.spec.legs), swing)  # ceil(calls / n_rec) + the end sample
     compute_s = np.empty(n_calls)
     info_counts: dict[str, int] = {}
     fallen, fall_time = False, None

@@ -49,7 +49,7 @@ def _save(fig, run_dir: Path, name: str) -> list[Path]:
 
 def _load(run_dir: Path):
     summary = json.loads((run_dir / "summary.json").read_text())
-    rows = list(ResultsTable(run_dir / "results.jsonl").rows())
+    rows = list(ResultsTable(run_dir / "results.jsonl", read_only=True).rows())
     o = run_dir / "oracles.json"
     oracles = json.loads(o.read_text()) if o.exists() else None
     prov = json.loads((run_dir / "provenance.json").read_text())

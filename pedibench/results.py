@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
+from pedibench.errors import PedibenchError
+
 KEY_FIELDS = ("experiment", "controller", "scenario", "episode", "seed")
 
 
@@ -68,9 +70,11 @@ def dumps(obj) -> str:
 class ResultsTable:
     """Rows of one experiment run directory (``results.jsonl``)."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, read_only: bool = False):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.read_only = read_only
+        if not read_only:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
         self._rows: dict[RowKey, dict] = {}
         self._load()
 
@@ -91,7 +95,9 @@ class ResultsTable:
                 break
             self._rows[key] = row
             good_end = pos
-        if good_end != len(raw):
+        if good_end != len(raw) and not self.read_only:
+            if raw[good_end:].count(b"\n") > 1:  # damage before the last line is not a torn write
+                raise PedibenchError(f"{self.path}: unreadable row at byte {good_end} followed by more rows")
             with open(self.path, "r+b") as f:
                 f.truncate(good_end)
 
@@ -99,6 +105,8 @@ class ResultsTable:
         return key in self._rows
 
     def append(self, key: RowKey, values: dict) -> None:
+        if self.read_only:
+            raise PedibenchError(f"{self.path} was opened read-only")
         if key in self._rows:
             raise ValueError(f"duplicate row {key}")
         row = {"key": key.as_dict(), **values}

@@ -79,6 +79,7 @@ def summarize(experiment: dict, rows: list[dict], oracles: dict | None) -> dict:
     """``experiment``: the resolved definition (``provenance.json['config']['experiment']``)."""
     name, kind = experiment["name"], experiment["kind"]
     tol = experiment.get("reach_tol_m", 0.05)
+    step_time = float(experiment.get("targets", {}).get("step_time_s", 0.0))
     by_ctrl: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
         by_ctrl[r["key"]["controller"]].append(r)
@@ -117,7 +118,7 @@ def summarize(experiment: dict, rows: list[dict], oracles: dict | None) -> dict:
             s["by_target"] = {
                 str(r["key"]["episode"]): {
                     "final_error_m": r["metrics"]["final_error_m"] if r.get("metrics") else None,
-                    "settling_time_s": _settling_time(r, tol),
+                    "settling_time_s": _settling_time(r, tol, step_time),
                 }
                 for r in rs
             }
@@ -131,17 +132,22 @@ def summarize(experiment: dict, rows: list[dict], oracles: dict | None) -> dict:
     return out
 
 
-def _settling_time(row: dict, tol: float) -> float | None:
+def _settling_time(row: dict, tol: float, step_time_s: float = 0.0) -> float | None:
+    """Time (s) after the target step until the error stays within ``tol``; None if it never does."""
     s = row.get("series")
     if not s:
         return None
     t, e = np.array(s["t_s"]), np.array(s["error_m"])
+    after = t >= step_time_s - 1e-9
+    t, e = t[after], e[after]
+    if len(t) == 0:
+        return None
     outside = np.nonzero(e > tol)[0]
     if len(outside) == 0:
-        return float(t[0])
+        return float(t[0] - step_time_s)
     if outside[-1] == len(e) - 1:
         return None  # never settled
-    return float(t[outside[-1] + 1])
+    return float(t[outside[-1] + 1] - step_time_s)
 
 
 def _by_param(rs: list[dict]) -> dict:
@@ -194,7 +200,7 @@ def _disturbance(rs: list[dict]) -> dict:
 def write_summary(run_dir: str | Path) -> dict:
     run_dir = Path(run_dir)
     prov = json.loads((run_dir / "provenance.json").read_text())
-    rows = list(ResultsTable(run_dir / "results.jsonl").rows())
+    rows = list(ResultsTable(run_dir / "results.jsonl", read_only=True).rows())
     oracles_path = run_dir / "oracles.json"
     oracles = json.loads(oracles_path.read_text()) if oracles_path.exists() else None
     summary = summarize(prov["config"]["experiment"], rows, oracles)

@@ -22,7 +22,7 @@ from pedibench.controller import make_controller
 from pedibench.episode import RECORD_DT_S, EpisodeSpec, episode_metrics, run_episode
 from pedibench.errors import PedibenchError
 from pedibench.experiment import Experiment, Scenario
-from pedibench.results import ResultsTable, RowKey, atomic_write_json, provenance
+from pedibench.results import ResultsTable, RowKey, atomic_write_json, dumps, provenance
 from pedibench.robot_model import load_robot
 from pedibench.world import Simulator, steps_per_period
 
@@ -100,6 +100,9 @@ def run_experiment(
             f"{run_dir} holds a run with quick={old['config'].get('quick')}, seed={old['config'].get('seed')}; "
             f"this one has quick={quick}, seed={seed}: choose another --out"
         )
+    if old and old["config"].get("experiment") != json.loads(dumps(exp.raw)):
+        # Same keys, edited definition: resuming would pass old rows off as the new experiment.
+        raise PedibenchError(f"{run_dir} was made from a different definition of {exp.name}: choose another --out")
     history = old.get("history", [])
     prov = provenance(
         {

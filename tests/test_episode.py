@@ -69,3 +69,8 @@ def test_metrics_row(sim):
 def test_bad_targets_are_rejected(bad):
     with pytest.raises(InvalidTargetError):
         EpisodeSpec(targets=((0.0, bad),))
+
+
+def test_record_buffer_fits_any_duration(sim):
+    rec = run_episode(sim, Recorder(Frame.WORLD, dt=None), EpisodeSpec(duration_s=0.51))
+    assert rec.t_s[-1] == pytest.approx(0.51) and len(rec.t_s) == 27

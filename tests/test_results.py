@@ -42,3 +42,21 @@ def test_atomic_json_and_provenance(tmp_path):
     assert not list(p.parent.glob(".*tmp*"))
     prov = provenance({"a": 1})
     assert prov["config"] == {"a": 1} and prov["versions"]["mujoco"] and len(prov["git_commit"]) >= 7
+
+
+def test_read_only_never_truncates_and_mid_file_damage_is_an_error(tmp_path):
+    from pedibench.errors import PedibenchError
+
+    p = tmp_path / "r.jsonl"
+    t = ResultsTable(p)
+    t.append(_key(0), {"metrics": {}})
+    with open(p, "ab") as f:
+        f.write(b'{"torn')
+    before = p.read_bytes()
+    assert len(ResultsTable(p, read_only=True)) == 1 and p.read_bytes() == before
+    with pytest.raises(PedibenchError, match="read-only"):
+        ResultsTable(p, read_only=True).append(_key(1), {})
+    with open(p, "ab") as f:
+        f.write(b"\n" + (p.read_bytes().splitlines(keepends=True)[0]))
+    with pytest.raises(PedibenchError, match="followed by more rows"):
+        ResultsTable(p)

@@ -121,3 +121,22 @@ def test_quick_and_full_runs_never_share_a_table(tmp_path):
     run_experiment(exp, ["stand"], tmp_path, workers=1, progress=False, quick=True)
     assert len(json.loads((tmp_path / "stand_still" / "provenance.json").read_text())["history"]) == 2
     assert len(prov["history"]) == 1
+
+
+def test_edited_definition_refuses_to_resume(tmp_path):
+    from pedibench.errors import PedibenchError
+
+    exp_path = tmp_path / "e.toml"
+    exp_path.write_text(EXP.replace("n = 12", "n = 1"))
+    run_experiment(load_experiment(str(exp_path)), ["stand"], tmp_path / "o", workers=1, progress=False)
+    exp_path.write_text(EXP.replace("n = 12", "n = 1").replace("duration_s = 1.5", "duration_s = 1.0"))
+    with pytest.raises(PedibenchError, match="different definition"):
+        run_experiment(load_experiment(str(exp_path)), ["stand"], tmp_path / "o", workers=1, progress=False)
+
+
+def test_settling_time_counts_from_the_step():
+    from pedibench.summary import _settling_time
+
+    row = {"series": {"t_s": [0.0, 0.5, 1.0, 1.2, 1.4, 1.6], "error_m": [0.0, 0.0, 0.4, 0.2, 0.04, 0.01]}}
+    assert _settling_time(row, 0.05, step_time_s=1.0) == pytest.approx(0.4)
+    assert _settling_time({"series": {"t_s": [0.0, 1.0], "error_m": [0.0, 0.3]}}, 0.05, 0.5) is None
