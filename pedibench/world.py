@@ -324,6 +324,7 @@ def build_world_spec(robot: RobotModel, cfg: WorldConfig) -> mujoco.MjSpec:
         n = h.shape[0]
         # MuJoCo rescales height-field data to [0, 1]; hand it exactly that, so heights match h.
         lo, hi = float(h.min()), float(h.max())
+        hi = max(hi, lo + 1e-6)  # a zero-amplitude field would divide by zero
         spec.add_hfield(
             name="terrain",
             size=[t.size_m / 2, t.size_m / 2, hi - lo, 0.1],
