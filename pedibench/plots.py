@@ -252,25 +252,11 @@ def plot_by_param(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
             err = np.array([np.nan if f else mm["final_error_m"] for mm, f in zip(m, fell, strict=True)], float)
             slip = np.array([np.nan if f else mm["stance_foot_slip_m"] for mm, f in zip(m, fell, strict=True)], float)
             ux = np.unique(xs)
-            axes[0].plot(
-                ux,
-                [np.nanmean(err[xs == u]) if np.any(~np.isnan(err[xs == u])) else np.nan for u in ux],
-                "o-",
-                color=color(n),
-                ms=3,
-                label=f"{n} {label}".strip(),
-            )
-            axes[1].plot(
-                ux, [fell[xs == u].mean() for u in ux], "o-", color=color(n), ms=3, label=f"{n} {label}".strip()
-            )
-            axes[2].plot(
-                ux,
-                [np.nanmax(slip[xs == u]) if np.any(~np.isnan(slip[xs == u])) else np.nan for u in ux],
-                "o-",
-                color=color(n),
-                ms=3,
-                label=f"{n} {label}".strip(),
-            )
+            # One panel per (values, per-x aggregate): mean error, fall rate, max slip.
+            panels = ((err, np.nanmean), (fell.astype(float), np.mean), (slip, np.nanmax))
+            for ax, (vals, agg) in zip(axes, panels, strict=True):
+                ys = [agg(vals[xs == u]) if np.any(~np.isnan(vals[xs == u])) else np.nan for u in ux]
+                ax.plot(ux, ys, "o-", color=color(n), ms=3, label=f"{n} {label}".strip())
     xl = "payload at the foot [kg]" if kind == "payload" else "force on the foot [N]"
     for ax, yl in zip(axes, ("mean final error [m]", "fall rate", "max stance-foot slip [m]"), strict=True):
         ax.set_xlabel(xl)

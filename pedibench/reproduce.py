@@ -53,8 +53,9 @@ def reproduce(
     else:
         ctrls = []
         robot = load_robot(DEFAULT_ROBOT)
+        entries = registry()  # entry points are loaded once, not per controller
         for c in available_controllers():
-            if getattr(registry()[c].factory, "requires_arg", False):
+            if getattr(entries[c].factory, "requires_arg", False):
                 continue  # e.g. onnx:PATH has nothing to run without a path
             try:
                 make_controller(c, robot)

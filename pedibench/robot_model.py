@@ -90,7 +90,7 @@ class RobotModel:
         self.joint_upper_rad = m.upperPositionLimit[self.pin_q_index].copy()
         self.nominal_joint_pos_rad = self._nominal_joint_pos()
         self.foot_geoms = self._foot_geoms()
-        self.nominal_base_height_m = self._standing_base_height(self.nominal_joint_pos_rad)
+        self.nominal_base_height_m = self.standing_base_height(self.nominal_joint_pos_rad)
 
     # ----------------------------------------------------------------- pinocchio
     def pin_q(self, base_pos_world, base_quat_wxyz, joint_pos) -> np.ndarray:
@@ -153,7 +153,7 @@ class RobotModel:
             out.append(best)
         return out
 
-    def _standing_base_height(self, joint_pos: np.ndarray) -> float:
+    def standing_base_height(self, joint_pos: np.ndarray) -> float:
         """Base height at which the lowest foot sphere just touches z = 0."""
         q = self.pin_q([0, 0, 0], [1, 0, 0, 0], joint_pos)
         data = self.pin_model.createData()

@@ -156,7 +156,7 @@ class Simulator:
         d.qpos[3:7] = (1, 0, 0, 0)
         feet_xy = r.foot_positions(r.pin_q([0, 0, 0], [1, 0, 0, 0], q))[:, :2]
         ground = max(self.ground_height(x, y) for x, y in feet_xy)
-        d.qpos[:3] = (0.0, 0.0, r._standing_base_height(q) + ground + 0.002)
+        d.qpos[:3] = (0.0, 0.0, r.standing_base_height(q) + ground + 0.002)
         d.ctrl[self.pd_ids] = q
         d.ctrl[self.ff_ids] = 0.0
         self._set_pd(True)
