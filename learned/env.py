@@ -339,20 +339,57 @@ class PedipulationEnv:
             mujoco.mj_forward(self.models[i], data)
             self.sens[i] = data.sensordata
 
-    def _set_terrain_scale(self, ids: np.ndarray) -> None:
-        """Scale each reset env's height field to ``terrain_scale`` times the paper's roughness."""
+    def _set_terrain_scale(self, ids: np.ndarray, scales: np.ndarray | None = None) -> None:
+        """Scale each env's height field to ``terrain_scale`` (or ``scales``) times the paper's roughness."""
         if self.hfield_id < 0:
             return
         t = self.cfg.terrain
         h = terrain_heights(t).ravel()
-        for i in ids:
-            if self.env_terrain_scale[i] != self.terrain_scale:
+        for k, i in enumerate(ids):
+            scale = self.terrain_scale if scales is None else float(scales[k])
+            if self.env_terrain_scale[i] != scale:
                 # Same normalisation as build_world_spec: height = -A + 2A * data.
-                data = (self.terrain_scale * h + t.amplitude_m) / (2 * t.amplitude_m)
+                data = (scale * h + t.amplitude_m) / (2 * t.amplitude_m)
                 m = self.models[i]
                 adr = m.hfield_adr[self.hfield_id]
                 m.hfield_data[adr : adr + h.size] = data
-                self.env_terrain_scale[i] = self.terrain_scale
+                self.env_terrain_scale[i] = scale
+
+    # Everything that evolves between resets; with the RNG state it makes a resume bit-exact.
+    _SNAPSHOT_ARRAYS = (
+        "state", "sens", "obs", "episode_step", "last_action", "prev_joint_vel", "target_world",
+        "command_level", "frame_origin", "frame_yaw", "foot_force_world",
+    )  # fmt: skip
+
+    def snapshot(self) -> dict:
+        """Plain-data copy of the env's evolving state (see ``restore``)."""
+        return {
+            "num_envs": self.num_envs,
+            "arrays": {k: getattr(self, k).copy() for k in self._SNAPSHOT_ARRAYS},
+            "episode_sums": {k: v.copy() for k, v in self.episode_sums.items()},
+            "finished_errors": list(self._finished_errors),
+            "level": self.level,
+            "scales": (self.push_scale, self.penalty_scale, self.terrain_scale),
+            "env_terrain_scale": self.env_terrain_scale.copy(),
+            "friction": np.array([m.geom_friction[self.ground_geom, 0] for m in self.models]),
+            "rng": self.rng.bit_generator.state,
+        }
+
+    def restore(self, snap: dict) -> None:
+        """Continue exactly where ``snapshot`` was taken (same config and env count)."""
+        if snap["num_envs"] != self.num_envs:
+            raise ValueError(f"snapshot holds {snap['num_envs']} envs, this env has {self.num_envs}")
+        for k in self._SNAPSHOT_ARRAYS:
+            getattr(self, k)[...] = snap["arrays"][k]
+        for k, v in snap["episode_sums"].items():
+            self.episode_sums[k][:] = v
+        self._finished_errors = list(snap["finished_errors"])
+        self.level = int(snap["level"])
+        self.push_scale, self.penalty_scale, self.terrain_scale = snap["scales"]
+        self._set_terrain_scale(np.arange(self.num_envs), snap["env_terrain_scale"])
+        for m, mu in zip(self.models, snap["friction"], strict=True):
+            m.geom_friction[self.ground_geom, 0] = mu
+        self.rng.bit_generator.state = snap["rng"]
 
     def _sample_commands(self, ids: np.ndarray) -> None:
         c = self.cfg.curriculum

@@ -6,6 +6,10 @@ y [-0.45, -0.05], z [-0.35, -0.15]; flat ground, 400 Hz physics, 50 Hz policy,
 error = RF FOOT to target distance averaged over the last 0.2 s.
 
     python -m pedibench.learned.evaluate [--policy learned/policy.npz | --checkpoint X.pt] [--n 30]
+    python -m pedibench.learned.evaluate --select 'learned/runs/scratch/model_*.pt' --seed 100
+
+``--select`` scores every matching checkpoint on the same targets; use a seed other than the
+benchmark's (0) so that choosing the checkpoint does not peek at the reported numbers.
 """
 
 from __future__ import annotations
@@ -114,11 +118,37 @@ def evaluate_in_training_env(policy_path: str | Path, n: int = 30, seed: int = 0
     }
 
 
+def select_checkpoints(paths: list[Path], n: int = 30, seed: int = 100, duration_s: float = 6.0) -> list[dict]:
+    """Close-range score of each checkpoint on one validation target set, in iteration order.
+
+    Scores of neighbouring checkpoints differ by several centimetres (PPO noise), so the shipped
+    policy is chosen on these validation targets, never on the benchmark's own (seed 0).
+    """
+    from .policy import export_checkpoint
+
+    tmp = Path(tempfile.mkdtemp())
+    rows = []
+    for path in paths:
+        pol = export_checkpoint(path, tmp / "policy.npz")
+        res = evaluate(tmp / "policy.npz", n, seed, duration_s)
+        prov = pol.meta.raw["provenance"]
+        rows.append(
+            {
+                "checkpoint": str(path),
+                "iteration": prov["iteration"],
+                "curriculum_level": prov["curriculum_level"],
+                **{k: res[k] for k in ("mean_error_m", "median_error_m", "p90_error_m", "falls")},
+            }
+        )
+    return sorted(rows, key=lambda r: r["iteration"])
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pedibench.learned.evaluate", description=__doc__.split("\n\n")[0])
     g = p.add_mutually_exclusive_group()
     g.add_argument("--policy", default=None, help="policy .npz (default: the shipped learned/policy.npz)")
     g.add_argument("--checkpoint", default=None, help="training checkpoint .pt (exported to a temporary .npz)")
+    g.add_argument("--select", default=None, metavar="GLOB", help="score every checkpoint matching GLOB")
     p.add_argument("--n", type=int, default=30)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=6.0)
@@ -128,6 +158,21 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     from .policy import DEFAULT_POLICY_PATH, export_checkpoint
 
+    if a.select:
+        import glob
+
+        paths = [Path(p) for p in glob.glob(a.select)]
+        if not paths:
+            raise SystemExit(f"--select: no checkpoint matches {a.select!r}")
+        rows = select_checkpoints(paths, a.n, a.seed, a.duration)
+        for r in rows:
+            print(
+                f"it {r['iteration']:5d} level {r['curriculum_level']} mean {r['mean_error_m']:.4f} "
+                f"median {r['median_error_m']:.4f} p90 {r['p90_error_m']:.4f} falls {r['falls']}"
+            )
+        if a.json:
+            Path(a.json).write_text(json.dumps(rows, indent=1))
+        return 0
     path = a.policy or DEFAULT_POLICY_PATH
     if a.checkpoint:
         path = Path(tempfile.mkdtemp()) / "policy.npz"

@@ -5,9 +5,11 @@ Lab port's hyperparameters; the loop around them is ours so that the CSV log
 carries every reward term, the tracking error, the curriculum level and the
 throughput, and so that checkpoints also hold the curriculum state.
 
-Checkpoints (``<log-dir>/model_<it>.pt`` and ``<log-dir>/latest.pt``) are
-resumable with ``--resume PATH``; the CSV (``<log-dir>/progress.csv``) is
-appended to. Export to the shipped policy with ``python -m
+Checkpoints (``<log-dir>/model_<it>.pt`` every ``--save-interval`` iterations,
+``<log-dir>/latest.pt`` after every iteration) are resumable with ``--resume
+PATH``; the CSV (``<log-dir>/progress.csv``) is appended to. A checkpoint holds
+the envs' state and every RNG state, so a resumed run with the same
+``--num-envs`` continues bit-for-bit as if it had never stopped. Export to the shipped policy with ``python -m
 pedibench.learned.policy export CHECKPOINT``.
 """
 
@@ -108,6 +110,8 @@ def _save(path: Path, alg, it: int, env, args_dict: dict, total_steps: int, wall
             "wall_s": wall_s,
             "args": args_dict,
             "env_cfg": json.loads(json.dumps(dataclasses.asdict(env.cfg), default=str)),
+            "env_snapshot": env.snapshot(),
+            "torch_rng_state": torch.get_rng_state(),
         }
     )
     tmp = path.with_suffix(".tmp")
@@ -121,7 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train the RF-foot tracking policy with PPO (rsl_rl) in MuJoCo on the CPU. "
         "Writes progress.csv and resumable checkpoints to --log-dir.",
     )
-    p.add_argument("--iterations", type=int, default=4000, help="PPO iterations to run (on top of a resumed run)")
+    p.add_argument(
+        "--iterations", type=int, default=None, help="PPO iterations to run, on top of a resumed run (default 4000)"
+    )
     p.add_argument("--num-envs", type=int, default=512, help="parallel MuJoCo worlds")
     p.add_argument("--resume", type=str, default=None, help="checkpoint (.pt) to continue from")
     p.add_argument("--log-dir", type=str, default=str(HERE / "runs" / "pedipulation"), help="output folder")
@@ -147,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="iterations over which the smoothness penalties grow from 10%% to the paper's weights",
     )
     p.add_argument("--curriculum-level", type=int, default=None, help="override the curriculum level (e.g. on resume)")
-    p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 2 iterations, 8 steps each")
+    p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 8 steps each, 2 iterations by default")
     return p
 
 
@@ -162,7 +168,9 @@ def main(argv: list[str] | None = None) -> int:
     from .env import EnvConfig, PedipulationEnv
 
     if args.quick:
-        args.num_envs, args.iterations, args.save_interval = 32, 2, 1
+        args.num_envs, args.save_interval = 32, 1
+    if args.iterations is None:
+        args.iterations = 2 if args.quick else 4000
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
     log_dir = Path(args.log_dir)
@@ -185,7 +193,12 @@ def main(argv: list[str] | None = None) -> int:
         env.level = int(ck.get("curriculum_level", 0))
         total_steps = int(ck.get("total_steps", 0))
         wall0 = float(ck.get("wall_s", 0.0))
-        print(f"resumed {args.resume}: iteration {start_it}, level {env.level}, {total_steps} steps", flush=True)
+        exact = "env_snapshot" in ck and ck["env_snapshot"]["num_envs"] == env.num_envs
+        if exact:
+            env.restore(ck["env_snapshot"])
+            torch.set_rng_state(ck["torch_rng_state"])
+        how = "exact (env state and RNGs restored)" if exact else "fresh episodes (no matching env snapshot)"
+        print(f"resumed {args.resume}: iteration {start_it}, level {env.level}, {total_steps} steps, {how}", flush=True)
     if args.curriculum_level is not None:
         env.level = args.curriculum_level
     args_dict = vars(args)
@@ -266,15 +279,14 @@ def main(argv: list[str] | None = None) -> int:
                 f"std {row['action_std']} lr {alg.learning_rate:.2e}",
                 flush=True,
             )
+            # latest.pt after every iteration: a crash or SIGTERM loses at most the iteration in progress.
+            wall = wall0 + time.time() - t_start
+            _save(log_dir / "latest.pt", alg, it, env, args_dict, total_steps, wall)
             if it % args.save_interval == 0:
-                wall = wall0 + time.time() - t_start
                 _save(log_dir / f"model_{it}.pt", alg, it, env, args_dict, total_steps, wall)
-                _save(log_dir / "latest.pt", alg, it, env, args_dict, total_steps, wall)
             if stop["flag"]:
                 break
     finally:
-        if it >= start_it:
-            _save(log_dir / "latest.pt", alg, it, env, args_dict, total_steps, wall0 + time.time() - t_start)
         env.close()
     return 0
 

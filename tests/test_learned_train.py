@@ -22,3 +22,39 @@ def test_quick_training_writes_resumable_checkpoints(tmp_path):
     assert int(rows[-1]["total_steps"]) == 4 * 32 * 8
     pol = export_checkpoint(log / "latest.pt", tmp_path / "p.npz")
     assert isinstance(pol, NumpyPolicy) and pol.meta.raw["provenance"]["iteration"] == 3
+
+
+def _quick_actor(log_dir, seed: int) -> dict:
+    import torch
+    from pedibench.learned.train import main
+
+    assert main(["--quick", "--log-dir", str(log_dir), "--seed", str(seed)]) == 0
+    return torch.load(log_dir / "latest.pt", weights_only=False, map_location="cpu")["actor_state_dict"]
+
+
+def test_training_from_scratch_is_deterministic_under_a_seed(tmp_path):
+    """The shipped policy is documented as ``train --iterations K --seed 0``: that claim needs this."""
+    torch = pytest.importorskip("torch")
+    a = _quick_actor(tmp_path / "a", 3)
+    b = _quick_actor(tmp_path / "b", 3)
+    c = _quick_actor(tmp_path / "c", 4)
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not torch.equal(a["mlp.0.weight"], c["mlp.0.weight"])
+
+
+def test_a_resumed_run_continues_bit_for_bit(tmp_path):
+    """Stopping and resuming (e.g. across sessions) must not change what a seed trains."""
+    torch = pytest.importorskip("torch")
+    from pedibench.learned.train import main
+
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    assert main(["--quick", "--iterations", "4", "--log-dir", str(straight)]) == 0
+    assert main(["--quick", "--log-dir", str(split)]) == 0
+    assert main(["--quick", "--log-dir", str(split), "--resume", str(split / "latest.pt")]) == 0
+    a = torch.load(straight / "latest.pt", weights_only=False)
+    b = torch.load(split / "latest.pt", weights_only=False)
+    assert a["iter"] == b["iter"] == 3
+    assert all(torch.equal(a["actor_state_dict"][k], b["actor_state_dict"][k]) for k in a["actor_state_dict"])
+    rows = [list(csv.DictReader(open(d / "progress.csv"))) for d in (straight, split)]
+    assert [r["err_mean_m"] for r in rows[0]] == [r["err_mean_m"] for r in rows[1]]
