@@ -8,6 +8,10 @@ error = RF FOOT to target distance averaged over the last 0.2 s.
     python -m pedibench.learned.evaluate [--policy learned/policy.npz | --checkpoint X.pt] [--n 30]
     python -m pedibench.learned.evaluate --select 'learned/runs/scratch/model_*.pt' --seed 100
 
+    python -m pedibench.learned.evaluate --trained-box-split results/far_range_tracking/results.jsonl
+
+``--trained-box-split`` splits a harness results table of the ``learned`` controller into the targets
+inside the curriculum box the policy was trained at and those outside it.
 ``--select`` scores every matching checkpoint on the same targets; use a seed other than the
 benchmark's (0) so that choosing the checkpoint does not peek at the reported numbers.
 """
@@ -143,12 +147,55 @@ def select_checkpoints(paths: list[Path], n: int = 30, seed: int = 100, duration
     return sorted(rows, key=lambda r: r["iteration"])
 
 
+def trained_box_split(results_path: str | Path, policy_path: str | Path, controller: str = "learned") -> dict:
+    """Final errors of ``controller``'s rows, split by whether the target lies in the policy's trained box.
+
+    Harness targets are in the control frame (nominal four-leg base); the curriculum boxes are in
+    the training frame (three-leg stance base). Both are z-up with the same heading, so the target
+    moves by the difference of the two base positions.
+    """
+    from pedibench.results import ResultsTable
+    from pedibench.robot_model import load_robot
+    from pedibench.stance import three_leg_stance
+    from pedibench.world import Simulator, WorldConfig
+
+    from .env import CurriculumConfig
+    from .policy import NumpyPolicy
+
+    meta = NumpyPolicy.load(policy_path).meta.raw
+    level = int(meta["provenance"]["curriculum_level"])
+    box = CurriculumConfig().box(level)
+    robot = load_robot("anymal_c")
+    st = three_leg_stance(robot, meta["start"]["lift_m"], meta["start"]["margin_m"])
+    offset = Simulator(WorldConfig()).reset().base_pos_world - st.base_pos_world
+    groups: dict[str, list[dict]] = {"inside": [], "outside": []}
+    for row in ResultsTable(results_path, read_only=True).rows():
+        if row["key"]["controller"] != controller or row.get("error"):
+            continue
+        p = np.asarray(row["target"]) + offset
+        inside = bool(np.all(p >= box.lo) and np.all(p <= box.hi))
+        groups["inside" if inside else "outside"].append(row["metrics"])
+    out: dict = {"curriculum_level": level, "trained_box_lo": box.lo, "trained_box_hi": box.hi}
+    for name, ms in groups.items():
+        errs = [m["final_error_m"] for m in ms if not m["fallen"]]
+        out[name] = {
+            "n": len(ms),
+            "fall_rate": float(np.mean([m["fallen"] for m in ms])) if ms else float("nan"),
+            "mean_error_m": float(np.mean(errs)) if errs else float("nan"),
+            "median_error_m": float(np.median(errs)) if errs else float("nan"),
+        }
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pedibench.learned.evaluate", description=__doc__.split("\n\n")[0])
     g = p.add_mutually_exclusive_group()
     g.add_argument("--policy", default=None, help="policy .npz (default: the shipped learned/policy.npz)")
     g.add_argument("--checkpoint", default=None, help="training checkpoint .pt (exported to a temporary .npz)")
     g.add_argument("--select", default=None, metavar="GLOB", help="score every checkpoint matching GLOB")
+    p.add_argument(
+        "--trained-box-split", default=None, metavar="RESULTS", help="split a results.jsonl by the trained box"
+    )
     p.add_argument("--n", type=int, default=30)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=6.0)
@@ -158,6 +205,10 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     from .policy import DEFAULT_POLICY_PATH, export_checkpoint
 
+    if a.trained_box_split:
+        res = trained_box_split(a.trained_box_split, DEFAULT_POLICY_PATH if a.policy is None else a.policy)
+        print(json.dumps(res, indent=1))
+        return 0
     if a.select:
         import glob
 
