@@ -86,8 +86,10 @@ class EnvConfig:
     push_max_ang_rad_s: float = 0.6
     foot_force_max_n: float = 12.0
     friction_range: tuple[float, float] = (0.4, 1.25)
-    terrain: TerrainConfig = field(default_factory=lambda: TerrainConfig(kind="rough", size_m=8.0, seed=0))
-    spawn_half_extent_m: float = 3.0  # base spawn xy uniform in +-this (terrain is 8 m wide)
+    # 14 m: a robot spawned 3 m off-centre still has ground under every target of the final box
+    # (2.2 m ahead, 1.5 m aside) plus 1 m; the height field is the only ground there is.
+    terrain: TerrainConfig = field(default_factory=lambda: TerrainConfig(kind="rough", size_m=14.0, seed=0))
+    spawn_half_extent_m: float = 3.0  # base spawn xy uniform in +-this
     stance_lift_m: float = 0.08
     stance_margin_m: float = 0.06
     init_joint_noise_rad: float = 0.03
@@ -179,18 +181,13 @@ def build_training_model(robot: RobotModel, cfg: EnvConfig) -> tuple[mujoco.MjMo
     return spec.compile(), groups
 
 
-def ground_height_batch(terrain: TerrainConfig, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Terrain heights (m) under world points, bilinear like MuJoCo's height field (rows along y)."""
-    x, y = np.asarray(x, float), np.asarray(y, float)
-    if terrain.kind == "flat":
-        return np.zeros_like(x)
-    h = terrain_heights(terrain)
-    n = h.shape[0]
-    u = np.clip((x + terrain.size_m / 2) / terrain.grid_m, 0, n - 1.000001)
-    v = np.clip((y + terrain.size_m / 2) / terrain.grid_m, 0, n - 1.000001)
-    i, j = v.astype(int), u.astype(int)
-    a, b = v - i, u - j
-    return (1 - a) * (1 - b) * h[i, j] + (1 - a) * b * h[i, j + 1] + a * (1 - b) * h[i + 1, j] + a * b * h[i + 1, j + 1]
+# The spawn height probes the terrain this far around each FOOT frame: the 3 cm foot sphere plus
+# the ~2 cm offset of its centre from the URDF FOOT frame.
+FOOT_PROBE_RADIUS_M = 0.05
+_PROBE_OFFSETS = np.vstack(
+    [[0.0, 0.0]]
+    + [FOOT_PROBE_RADIUS_M * r * np.array([np.cos(a), np.sin(a)]) for r in (0.5, 1.0) for a in np.arange(8) * np.pi / 4]
+)
 
 
 def _yaw_rot(yaw: np.ndarray) -> np.ndarray:
@@ -225,6 +222,13 @@ class PedipulationEnv:
         self.ncontrol = mujoco.mj_stateSize(m, self.control_spec)
         self.swing_body = m.body(f"{self.robot.spec.swing_leg}_KFE_link").id
         self._index_sensors()
+        # Joint columns of the physics state (time, qpos, qvel), by name: observations are read from
+        # the state after the last sub-step; sensors are evaluated before it, one sub-step (5 ms) stale.
+        self.x_q = np.array([1 + m.jnt_qposadr[m.joint(n).id] for n in self.robot.joint_names])
+        self.x_qd = np.array([1 + m.nq + m.jnt_dofadr[m.joint(n).id] for n in self.robot.joint_names])
+        self.x_base_pos, self.x_base_quat = slice(1, 4), slice(4, 8)
+        self.x_linvel_world, self.x_angvel_base = slice(1 + m.nq, 4 + m.nq), slice(4 + m.nq, 7 + m.nq)
+        mujoco.mj_kinematics(m, self.datas[0])  # places the (static) ground geom for mj_rayHfield
         st = three_leg_stance(self.robot, cfg.stance_lift_m, cfg.stance_margin_m)
         self.stance = st
         self.default_joint_pos = st.joint_pos_rad.copy()
@@ -259,7 +263,7 @@ class PedipulationEnv:
         self._finished_errors: list[float] = []
         self.episode_sums: dict[str, np.ndarray] = {k: np.zeros(N) for k in self.weights}
         self.rng = np.random.default_rng(seed)
-        self.obs = self.reset(seed)
+        self.reset(seed)
 
     # ------------------------------------------------------------------ set-up
     def _index_sensors(self) -> None:
@@ -291,7 +295,8 @@ class PedipulationEnv:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self._reset_envs(np.arange(self.num_envs))
-        return self._observe()
+        self.obs = self._observe()
+        return self.obs
 
     def _reset_envs(self, ids: np.ndarray) -> None:
         if len(ids) == 0:
@@ -304,8 +309,7 @@ class PedipulationEnv:
         feet_rel = np.vstack([st.stance_feet_world, st.swing_foot_world[None]]) - st.base_pos_world  # (4, 3)
         feet_w = np.einsum("nij,kj->nki", Rz, feet_rel) + np.c_[xy, np.zeros(n)][:, None, :]
         self._set_terrain_scale(ids)
-        ground = ground_height_batch(cfg.terrain, feet_w[..., 0], feet_w[..., 1])  # (n, 4)
-        ground = ground * self.env_terrain_scale[ids, None]
+        ground = self._ground_under_feet(ids, feet_w[..., :2])  # (n, 4)
         # Each foot frame must stay at least as high above its ground as a stance foot above flat ground.
         foot_above_ground = st.stance_feet_world[0, 2]
         base_z = np.max(ground + foot_above_ground - feet_rel[:, 2], axis=1) + 0.005
@@ -339,17 +343,40 @@ class PedipulationEnv:
             mujoco.mj_forward(self.models[i], data)
             self.sens[i] = data.sensordata
 
+    def _ground_under_feet(self, ids: np.ndarray, feet_xy: np.ndarray) -> np.ndarray:
+        """(n, k) highest ground (m) within a foot radius of each (n, k, 2) point, on each env's own terrain.
+
+        Ray casts on MuJoCo's triangulated height field, not an interpolation of the grid: the two
+        differ by up to ~5 cm on this terrain (bilinear heights let stance feet spawn 2.5 cm deep).
+        """
+        if self.hfield_id < 0:
+            return np.zeros(feet_xy.shape[:2])
+        m0, d = self.models[0], self.datas[0]
+        top = float(m0.geom_pos[self.ground_geom, 2] + m0.hfield_size[self.hfield_id, 2] + 1.0)
+        down = np.array([0.0, 0.0, -1.0])
+        out = np.empty(feet_xy.shape[:2])
+        for k, i in enumerate(ids):
+            for f, xy in enumerate(feet_xy[k]):
+                heights = []
+                for off in _PROBE_OFFSETS:
+                    pnt = np.array([xy[0] + off[0], xy[1] + off[1], top])
+                    dist = mujoco.mj_rayHfield(self.models[i], d, self.ground_geom, pnt, down)
+                    heights.append(top - dist if dist >= 0 else -math.inf)
+                out[k, f] = max(heights)
+        return out
+
     def _set_terrain_scale(self, ids: np.ndarray, scales: np.ndarray | None = None) -> None:
         """Scale each env's height field to ``terrain_scale`` (or ``scales``) times the paper's roughness."""
         if self.hfield_id < 0:
             return
-        t = self.cfg.terrain
-        h = terrain_heights(t).ravel()
+        h = terrain_heights(self.cfg.terrain).ravel()
+        lo, hi = float(h.min()), float(h.max())
         for k, i in enumerate(ids):
             scale = self.terrain_scale if scales is None else float(scales[k])
             if self.env_terrain_scale[i] != scale:
-                # Same normalisation as build_world_spec: height = -A + 2A * data.
-                data = (scale * h + t.amplitude_m) / (2 * t.amplitude_m)
+                # build_world_spec's normalisation (geom at z = lo, data in [0, 1] spans hi - lo), so
+                # scale 1 rewrites exactly the compiled data and a restored run matches bit for bit.
+                data = (scale * h - lo) / (hi - lo)
                 m = self.models[i]
                 adr = m.hfield_adr[self.hfield_id]
                 m.hfield_data[adr : adr + h.size] = data
@@ -386,6 +413,7 @@ class PedipulationEnv:
         self._finished_errors = list(snap["finished_errors"])
         self.level = int(snap["level"])
         self.push_scale, self.penalty_scale, self.terrain_scale = snap["scales"]
+        self.env_terrain_scale[:] = np.nan  # rewrite every height field, whatever it holds now
         self._set_terrain_scale(np.arange(self.num_envs), snap["env_terrain_scale"])
         for m, mu in zip(self.models, snap["friction"], strict=True):
             m.geom_friction[self.ground_geom, 0] = mu
@@ -414,7 +442,7 @@ class PedipulationEnv:
         # Constant foot force at the RF foot point, as a force + moment at the shank CoM (xfrc_applied).
         foot = self.sens[:, self.s_foot]
         com = self.sens[:, self.s_swing_com]
-        off = 24 + 6 * self.swing_body
+        off = self.model.nu + 6 * self.swing_body  # control layout: ctrl (nu), then xfrc_applied per body
         ctrl[:, :, off : off + 3] = self.foot_force_world[:, None, :]
         ctrl[:, :, off + 3 : off + 6] = np.cross(foot - com, self.foot_force_world)[:, None, :]
         self._apply_pushes()
@@ -436,13 +464,12 @@ class PedipulationEnv:
         self.episode_step += 1
 
         # --- read-out
-        sens = self.sens
-        quat = sens[:, self.s_base_quat]
-        R = quat_to_rotation_batch(quat)
-        base_pos = sens[:, self.s_base_pos]
-        qd = sens[:, self.s_qd]
+        sens, x = self.sens, self.state
+        R = quat_to_rotation_batch(x[:, self.x_base_quat])
+        base_pos = x[:, self.x_base_pos]
+        qd = x[:, self.x_qd]
         tau = sens[:, self.s_tau]
-        foot = sens[:, self.s_foot]
+        foot = sens[:, self.s_foot]  # one sub-step (5 ms) stale, like contacts: used for rewards only
         err = np.linalg.norm(foot - self.target_world, axis=1)
         any_sub = self.sens_out.max(axis=1)  # a contact in any of the physics sub-steps counts
         base_hit = any_sub[:, self.s_base_contact].sum(axis=1) > 0
@@ -490,7 +517,7 @@ class PedipulationEnv:
         cfg = self.cfg
         every = int(round(cfg.push_interval_s / cfg.policy_dt_s))
         ids = np.flatnonzero((self.episode_step > 0) & (self.episode_step % every == 0))
-        if len(ids) == 0:
+        if len(ids) == 0 or self.push_scale == 0:  # a zero push would still reset the base twist
             return
         n = len(ids)
         lin = self.rng.uniform(-1, 1, (n, 3)) * cfg.push_max_lin_m_s * self.push_scale
@@ -512,15 +539,15 @@ class PedipulationEnv:
             self._finished_errors = []
 
     def _observe(self) -> np.ndarray:
-        sens = self.sens
-        R = quat_to_rotation_batch(sens[:, self.s_base_quat])
-        cmd_b = world_to_base_batch(self.target_world, sens[:, self.s_base_pos], R)
+        x = self.state
+        R = quat_to_rotation_batch(x[:, self.x_base_quat])
+        cmd_b = world_to_base_batch(self.target_world, x[:, self.x_base_pos], R)
         return build_observations(
-            sens[:, self.s_linvel],
-            sens[:, self.s_angvel],
+            np.einsum("nji,nj->ni", R, x[:, self.x_linvel_world]),
+            x[:, self.x_angvel_base],  # free-joint angular velocity is in the base frame
             -R[:, 2, :],  # R^T (0, 0, -1)
-            sens[:, self.s_q],
-            sens[:, self.s_qd],
+            x[:, self.x_q],
+            x[:, self.x_qd],
             cmd_b,
             self.last_action,
             self.default_joint_pos,

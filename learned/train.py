@@ -119,6 +119,14 @@ def _save(path: Path, alg, it: int, env, args_dict: dict, total_steps: int, wall
     os.replace(tmp, path)
 
 
+def _apply_ramps(env, it: int, args) -> None:
+    """Push size, terrain roughness and smoothness-penalty weights at iteration ``it`` (README, difference 6)."""
+    ramp = min(1.0, it / max(1, args.push_ramp_iters))
+    env.push_scale = 0.25 + 0.75 * ramp
+    env.terrain_scale = ramp
+    env.penalty_scale = 0.1 + 0.9 * min(1.0, it / max(1, args.penalty_ramp_iters))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pedibench train",
@@ -176,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     env = PedipulationEnv(EnvConfig(num_envs=args.num_envs, nthread=args.threads), seed=args.seed)
+    _apply_ramps(env, 0, args)
+    env.reset(args.seed)  # so the first episodes already see iteration 0's terrain and pushes
     venv = TorchVecEnv(env)
     cfg = ppo_config(num_steps_per_env=8 if args.quick else 24)
     alg = PPO.construct_algorithm(venv.get_observations(), venv, cfg, "cpu")
@@ -215,10 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     it = start_it - 1
     try:
         for it in range(start_it, start_it + args.iterations):
-            ramp = min(1.0, it / max(1, args.push_ramp_iters))
-            env.push_scale = 0.25 + 0.75 * ramp
-            env.terrain_scale = ramp
-            env.penalty_scale = 0.1 + 0.9 * min(1.0, it / max(1, args.penalty_ramp_iters))
+            _apply_ramps(env, it, args)
             t0 = time.time()
             ep_terms: dict[str, list] = {}
             ep_len, errs, falls, dones_n, cmd_err = [], [], 0, 0, []

@@ -47,12 +47,33 @@ def test_reset_stands_in_the_stance_and_obs_match_sensors():
     np.testing.assert_allclose(base_z, env.stance.base_pos_world[2], atol=0.03)
     # The swing foot stays lifted (its frame ~8 cm above the flat ground).
     assert np.all(env.sens[:, env.s_foot][:, 2] > 0.04)
-    # The command block is the target in the base frame.
-    from pedibench.learned.observations import quat_to_rotation_batch
+    env.close()
 
-    R = quat_to_rotation_batch(env.sens[:, env.s_base_quat])
-    cmd = np.einsum("nji,nj->ni", R, env.target_world - env.sens[:, env.s_base_pos])
-    np.testing.assert_allclose(obs[:, 33:36], cmd, atol=1e-9)
+
+def test_training_obs_equal_the_controller_obs_of_the_same_state():
+    """The env and the ``learned`` controller must see one observation for one physics state.
+
+    Sensors are evaluated before MuJoCo integrates, so obs built from them would lag the state
+    by a physics sub-step (velocities differ by tens of rad/s at impacts); obs come from the state.
+    """
+    import mujoco
+    from pedibench.learned.observations import observation_from_state
+
+    from pedibench.world import Simulator, WorldConfig
+
+    cfg = EnvConfig(num_envs=4, obs_noise=False, init_joint_noise_rad=0.0)
+    env = PedipulationEnv(cfg, seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(15):  # kicked joints: velocities and contacts change within each policy step
+        obs, *_ = env.step(rng.uniform(-1.0, 1.0, (4, 12)))
+    sim = Simulator(WorldConfig())
+    d = sim.data
+    for i in range(4):
+        d.qpos[:] = env.state[i, 1 : 1 + sim.model.nq]
+        d.qvel[:] = env.state[i, 1 + sim.model.nq : 1 + sim.model.nq + sim.model.nv]
+        mujoco.mj_forward(sim.model, d)
+        ref = observation_from_state(sim.state(), env.target_world[i], env.last_action[i], env.default_joint_pos)
+        np.testing.assert_allclose(obs[i], ref, atol=1e-9)
     env.close()
 
 

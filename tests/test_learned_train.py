@@ -49,9 +49,10 @@ def test_a_resumed_run_continues_bit_for_bit(tmp_path):
     from pedibench.learned.train import main
 
     straight, split = tmp_path / "straight", tmp_path / "split"
-    assert main(["--quick", "--iterations", "4", "--log-dir", str(straight)]) == 0
-    assert main(["--quick", "--log-dir", str(split)]) == 0
-    assert main(["--quick", "--log-dir", str(split), "--resume", str(split / "latest.pt")]) == 0
+    ramp = ["--push-ramp-iters", "1"]  # full terrain from iteration 1: the resume crosses the end of the ramp
+    assert main(["--quick", "--iterations", "4", "--log-dir", str(straight), *ramp]) == 0
+    assert main(["--quick", "--log-dir", str(split), *ramp]) == 0
+    assert main(["--quick", "--log-dir", str(split), "--resume", str(split / "latest.pt"), *ramp]) == 0
     a = torch.load(straight / "latest.pt", weights_only=False)
     b = torch.load(split / "latest.pt", weights_only=False)
     assert a["iter"] == b["iter"] == 3
