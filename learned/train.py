@@ -119,6 +119,30 @@ def _save(path: Path, alg, it: int, env, args_dict: dict, total_steps: int, wall
     os.replace(tmp, path)
 
 
+def _trim_log(csv_path: Path, start_it: int) -> list[str] | None:
+    """Existing log header (None if no log); drops rows of iterations >= ``start_it``.
+
+    Those rows come from a run that went on past the checkpoint being resumed (a crash after the
+    row was written, or an older checkpoint resumed into the same folder); the resume re-logs them.
+    """
+    if not csv_path.exists():
+        return None
+    with open(csv_path, newline="") as f:
+        reader = csv.DictReader(f)
+        fields, rows = reader.fieldnames, list(reader)
+    if not fields:
+        return None
+    kept = [r for r in rows if int(r["iter"]) < start_it]
+    if len(kept) != len(rows):
+        tmp = csv_path.with_suffix(".tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields)
+            w.writeheader()
+            w.writerows(kept)
+        os.replace(tmp, csv_path)
+    return list(fields)
+
+
 def _apply_ramps(env, it: int, args) -> None:
     """Push size, terrain roughness and smoothness-penalty weights at iteration ``it`` (README, difference 6)."""
     ramp = min(1.0, it / max(1, args.push_ramp_iters))
@@ -216,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
         json.dumps({"args": args_dict, "ppo": cfg, "env": dataclasses.asdict(env.cfg)}, indent=1, default=str)
     )
     csv_path = log_dir / "progress.csv"
-    fields = None
+    fields = _trim_log(csv_path, start_it)
+    writer = None
     stop = {"flag": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
     obs = venv.get_observations()
@@ -271,9 +296,11 @@ def main(argv: list[str] | None = None) -> int:
             row.update({f"loss_{k}": round(float(v), 5) for k, v in losses.items()})
             for k in env.weights:
                 row[f"ep_{k}"] = round(float(np.mean(ep_terms[k])), 4) if ep_terms.get(k) else ""
-            if fields is None:
-                fields = list(row)
-                new = not csv_path.exists()
+            if writer is None:
+                new = fields is None
+                fields = fields or list(row)
+                if set(row) - set(fields):
+                    print(f"progress.csv: its header lacks {sorted(set(row) - set(fields))}; not logged", flush=True)
                 fh = open(csv_path, "a", newline="")
                 writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
                 if new:

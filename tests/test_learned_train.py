@@ -59,3 +59,15 @@ def test_a_resumed_run_continues_bit_for_bit(tmp_path):
     assert all(torch.equal(a["actor_state_dict"][k], b["actor_state_dict"][k]) for k in a["actor_state_dict"])
     rows = [list(csv.DictReader(open(d / "progress.csv"))) for d in (straight, split)]
     assert [r["err_mean_m"] for r in rows[0]] == [r["err_mean_m"] for r in rows[1]]
+
+
+def test_resuming_an_older_checkpoint_relogs_its_later_iterations_once(tmp_path):
+    pytest.importorskip("torch")
+    from pedibench.learned.train import main
+
+    log = tmp_path / "run"
+    assert main(["--quick", "--iterations", "3", "--log-dir", str(log)]) == 0
+    assert main(["--quick", "--log-dir", str(log), "--resume", str(log / "model_0.pt")]) == 0
+    rows = list(csv.DictReader(open(log / "progress.csv")))
+    assert [int(r["iter"]) for r in rows] == [0, 1, 2]
+    assert all(r["ep_len_mean"] is not None for r in rows)  # columns still under their own headings
