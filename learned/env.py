@@ -26,7 +26,14 @@ from mujoco import rollout as mj_rollout
 from pedibench.robot_model import RobotModel, load_robot
 from pedibench.stance import three_leg_stance
 from pedibench.stand import static_stance_torques
-from pedibench.world import TerrainConfig, WorldConfig, build_world_spec, terrain_heights
+from pedibench.world import (
+    FOOT_PROBE_RADIUS_M,
+    TerrainConfig,
+    WorldConfig,
+    build_world_spec,
+    ground_height_near,
+    terrain_heights,
+)
 
 from .observations import OBS_DIM, build_observations, quat_to_rotation_batch, world_to_base_batch
 from .rewards import REWARD_WEIGHTS, reward_terms, total_reward
@@ -179,15 +186,6 @@ def build_training_model(robot: RobotModel, cfg: EnvConfig) -> tuple[mujoco.MjMo
     spec.option.ls_iterations = cfg.solver_iterations
     spec.option.noslip_iterations = cfg.noslip_iterations
     return spec.compile(), groups
-
-
-# The spawn height probes the terrain this far around each FOOT frame: the 3 cm foot sphere plus
-# the ~2 cm offset of its centre from the URDF FOOT frame.
-FOOT_PROBE_RADIUS_M = 0.05
-_PROBE_OFFSETS = np.vstack(
-    [[0.0, 0.0]]
-    + [FOOT_PROBE_RADIUS_M * r * np.array([np.cos(a), np.sin(a)]) for r in (0.5, 1.0) for a in np.arange(8) * np.pi / 4]
-)
 
 
 def _yaw_rot(yaw: np.ndarray) -> np.ndarray:
@@ -344,26 +342,16 @@ class PedipulationEnv:
             self.sens[i] = data.sensordata
 
     def _ground_under_feet(self, ids: np.ndarray, feet_xy: np.ndarray) -> np.ndarray:
-        """(n, k) highest ground (m) within a foot radius of each (n, k, 2) point, on each env's own terrain.
-
-        Ray casts on MuJoCo's triangulated height field, not an interpolation of the grid: the two
-        differ by up to ~5 cm on this terrain (bilinear heights let stance feet spawn 2.5 cm deep).
-        """
+        """(n, k) highest ground (m) near each (n, k, 2) foot point, on each env's own (scaled) terrain."""
         if self.hfield_id < 0:
             return np.zeros(feet_xy.shape[:2])
-        m0, d = self.models[0], self.datas[0]
-        top = float(m0.geom_pos[self.ground_geom, 2] + m0.hfield_size[self.hfield_id, 2] + 1.0)
-        down = np.array([0.0, 0.0, -1.0])
-        out = np.empty(feet_xy.shape[:2])
-        for k, i in enumerate(ids):
-            for f, xy in enumerate(feet_xy[k]):
-                heights = []
-                for off in _PROBE_OFFSETS:
-                    pnt = np.array([xy[0] + off[0], xy[1] + off[1], top])
-                    dist = mujoco.mj_rayHfield(self.models[i], d, self.ground_geom, pnt, down)
-                    heights.append(top - dist if dist >= 0 else -math.inf)
-                out[k, f] = max(heights)
-        return out
+        d = self.datas[0]
+        return np.array(
+            [
+                [ground_height_near(self.models[i], d, self.ground_geom, x, y, FOOT_PROBE_RADIUS_M) for x, y in xy]
+                for i, xy in zip(ids, feet_xy, strict=True)
+            ]
+        )
 
     def _set_terrain_scale(self, ids: np.ndarray, scales: np.ndarray | None = None) -> None:
         """Scale each env's height field to ``terrain_scale`` (or ``scales``) times the paper's roughness."""

@@ -155,7 +155,8 @@ class Simulator:
         d.qpos[7:] = q
         d.qpos[3:7] = (1, 0, 0, 0)
         feet_xy = r.foot_positions(r.pin_q([0, 0, 0], [1, 0, 0, 0], q))[:, :2]
-        ground = max(self.ground_height(x, y) for x, y in feet_xy)
+        mujoco.mj_kinematics(self.model, d)  # places the ground geom for the ray casts
+        ground = max(self.ground_height(x, y, FOOT_PROBE_RADIUS_M) for x, y in feet_xy)
         d.qpos[:3] = (0.0, 0.0, r.standing_base_height(q) + ground + 0.002)
         d.ctrl[self.pd_ids] = q
         d.ctrl[self.ff_ids] = 0.0
@@ -166,23 +167,11 @@ class Simulator:
         mujoco.mj_forward(self.model, d)
         return self.state()
 
-    def ground_height(self, x: float, y: float) -> float:
-        """Terrain height (m) under a world point, bilinear like MuJoCo's height field."""
-        t = self.cfg.terrain
-        if t.kind == "flat":
+    def ground_height(self, x: float, y: float, radius_m: float = 0.0) -> float:
+        """Highest ground (m) within ``radius_m`` of a world point (x, y), as MuJoCo collides with it."""
+        if self.cfg.terrain.kind == "flat":
             return 0.0
-        h = terrain_heights(t)
-        n = h.shape[0]
-        u = np.clip((x + t.size_m / 2) / t.grid_m, 0, n - 1.000001)
-        v = np.clip((y + t.size_m / 2) / t.grid_m, 0, n - 1.000001)
-        i, j = int(v), int(u)  # rows run along y
-        a, b = v - i, u - j
-        return float(
-            (1 - a) * (1 - b) * h[i, j]
-            + (1 - a) * b * h[i, j + 1]
-            + a * (1 - b) * h[i + 1, j]
-            + a * b * h[i + 1, j + 1]
-        )
+        return ground_height_near(self.model, self.data, self.model.geom("ground").id, x, y, radius_m)
 
     # ---------------------------------------------------------------- stepping
     def _set_pd(self, on: bool) -> None:
@@ -241,6 +230,10 @@ class Simulator:
     # ---------------------------------------------------------------- read-out
     def state(self) -> RobotState:
         d = self.data
+        # mj_step leaves xmat/site_xpos at the pre-step pose but qpos/qvel at the post-step one; re-run
+        # the kinematics (~2 us) so that every field describes one instant. Contacts stay those of the
+        # last step's collision pass.
+        mujoco.mj_kinematics(self.model, d)
         # One copy per MuJoCo buffer; the state's fields are views into these copies.
         qpos, qvel = d.qpos.copy(), d.qvel.copy()
         return RobotState(
@@ -283,6 +276,34 @@ class Simulator:
         _, base_hit, _ = self.contacts()
         zz = self.data.xmat[self.base_body][8]  # world z of the base z axis
         return base_hit or zz < 0.5
+
+
+# The spawn height probes the terrain this far around each FOOT frame: ANYmal C's 3 cm foot sphere
+# plus the ~2 cm offset of its centre from the URDF FOOT frame.
+FOOT_PROBE_RADIUS_M = 0.05
+_PROBE_DIRECTIONS = np.vstack(
+    [[0.0, 0.0]] + [r * np.array([np.cos(a), np.sin(a)]) for r in (0.5, 1.0) for a in np.arange(8) * np.pi / 4]
+)
+
+
+def ground_height_near(
+    model: mujoco.MjModel, data: mujoco.MjData, ground_geom: int, x: float, y: float, radius_m: float
+) -> float:
+    """Highest height-field point (m) found by vertical rays at (x, y) and on two rings of ``radius_m``.
+
+    Ray casts hit MuJoCo's triangulated height field itself; interpolating the grid instead is off by
+    up to ~5 cm on the paper's terrain, enough to spawn stance feet 2.5 cm deep. ``data`` must hold
+    the ground geom's pose (any ``mj_kinematics``: the geom is static).
+    """
+    hf = int(model.geom_dataid[ground_geom])
+    top = float(data.geom_xpos[ground_geom, 2] + model.hfield_size[hf, 2] + 1.0)
+    down = np.array([0.0, 0.0, -1.0])
+    best = -math.inf
+    for dx, dy in _PROBE_DIRECTIONS * radius_m:
+        dist = mujoco.mj_rayHfield(model, data, ground_geom, np.array([x + dx, y + dy, top]), down)
+        if dist >= 0:
+            best = max(best, top - dist)
+    return best
 
 
 # -------------------------------------------------------------------- building

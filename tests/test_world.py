@@ -50,9 +50,37 @@ def test_rough_terrain_heights_and_seed():
     sim = Simulator(WorldConfig(terrain=t))
     # The model's height field reproduces the heights at grid nodes (to float32 precision).
     x, y = -4.0 + 0.2 * 7, -4.0 + 0.2 * 11
-    assert sim.ground_height(x, y) == pytest.approx(h[11, 7], abs=1e-9)
+    assert sim.ground_height(x, y) == pytest.approx(h[11, 7], abs=1e-6)  # float32 height field
     hf = sim.model.hfield_data.reshape(41, 41) * sim.model.hfield_size[0, 2] + sim.model.geom("ground").pos[2]
     np.testing.assert_allclose(hf, h, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_rough_reset_puts_no_foot_into_the_ground(seed):
+    """Spawn heights come from ray casts on the triangulated field (a grid interpolation sank feet 2.5 cm)."""
+    sim = Simulator(WorldConfig(terrain=TerrainConfig(kind="rough", seed=seed)))
+    sim.reset()
+    mujoco.mj_forward(sim.model, sim.data)
+    depths = [c.dist for c in sim.data.contact[: sim.data.ncon]]
+    assert min(depths, default=0.0) > -1e-3
+
+
+def test_state_fields_describe_one_instant():
+    """After mj_step, MuJoCo's xmat/site_xpos are pre-step; the state must match its own qpos."""
+    sim = Simulator(WorldConfig())
+    sim.reset()
+    ctrl = make_stand(sim.robot)
+    ctrl.reset(sim.robot, sim.state())
+    sim.apply(ctrl.compute(sim.state(), np.zeros(3)))
+    sim.data.qvel[6:] = 3.0  # fast joints: a one-step lag would show as millimetres
+    sim.step()
+    st = sim.state()
+    r = sim.robot
+    feet = r.foot_positions(r.pin_q(st.base_pos_world, st.base_quat_wxyz, st.joint_pos_rad))
+    np.testing.assert_allclose(st.foot_pos_world, feet, atol=1e-9)
+    from pedibench.state import quat_to_rotation
+
+    np.testing.assert_allclose(st.rotation_base_to_world, quat_to_rotation(st.base_quat_wxyz), atol=1e-12)
 
 
 def test_friction_and_payload_reach_the_model():
