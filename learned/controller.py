@@ -14,6 +14,13 @@ policy. This prelude is part of the controller; see learned/README.md.
 
 Command: ``q_target = default + scale * clip(a)``, with a constant stance
 gravity feed-forward torque, PD gains from the robot spec, at 50 Hz.
+
+Non-finite values: a NaN/inf observation or policy output is never sent on.
+MuJoCo would treat a bad ``ctrl`` by zeroing *all* controls, so the robot
+would collapse and the episode would read as an ordinary fall. Instead the
+controller holds the last finite action (zeros after ``reset``, i.e. the
+default pose) and reports ``info["nonfinite"] = True`` (counted by the
+episode runner in ``info_counts``), like ``wbc_qp``'s ``qp_failed``.
 """
 
 from __future__ import annotations
@@ -27,8 +34,8 @@ from pedibench.frames import Frame
 from pedibench.robot_model import RobotModel
 from pedibench.state import JointCommand, RobotState
 
-from .observations import observation_from_state
-from .policy import DEFAULT_POLICY_PATH, NumpyPolicy
+from .observations import obs_slices, observation_from_state
+from .policy import DEFAULT_POLICY_PATH, NumpyPolicy, validate_meta
 
 
 class PolicyController:
@@ -44,6 +51,7 @@ class PolicyController:
     target_frame = Frame.WORLD
 
     def __init__(self, policy, meta, name: str, robot: RobotModel):
+        validate_meta(meta.raw, name)  # the loaders check too; this covers policies built in memory
         if tuple(meta.joint_names) != tuple(robot.joint_names):
             raise PolicyFileError(
                 name, f"joint order {meta.joint_names} does not match the robot's {robot.joint_names}"
@@ -57,8 +65,8 @@ class PolicyController:
         self._scale = meta.action_scale
         self._clip = meta.action_clip
         self._transition = None
-        start = meta.raw.get("start", {})
-        if start.get("posture") == "three_leg_stance":
+        start = meta.raw["start"]
+        if start["posture"] == "three_leg_stance":
             from pedibench.stance import stance_transition
 
             self._transition = stance_transition(
@@ -82,11 +90,18 @@ class PolicyController:
             q, tau = self._transition.at(t)
             return JointCommand(joint_pos_target_rad=q, torque_ff_nm=tau, info={"phase": "stance_transition"})
         obs = observation_from_state(state, target, self._last_action, self._default)
-        a = np.clip(np.asarray(self.policy(obs), float).reshape(-1), -self._clip, self._clip)
-        self._last_action = a
-        return JointCommand(
-            joint_pos_target_rad=self._default + self._scale * a, torque_ff_nm=self._ff, info={"phase": "policy"}
-        )
+        info: dict = {"phase": "policy", "nonfinite": False}
+        if not np.all(np.isfinite(obs)):
+            bad = [blk for blk, sl in obs_slices().items() if not np.all(np.isfinite(obs[sl]))]
+            info.update(nonfinite=True, nonfinite_in=f"observation {', '.join(bad)}")
+        else:
+            raw = np.asarray(self.policy(obs), float).reshape(-1)
+            if np.all(np.isfinite(raw)):  # checked before clipping: clip(inf) would look finite
+                self._last_action = np.clip(raw, -self._clip, self._clip)
+            else:
+                info.update(nonfinite=True, nonfinite_in="action")
+        a = self._last_action  # after a non-finite call: the last finite action, so the command is held
+        return JointCommand(joint_pos_target_rad=self._default + self._scale * a, torque_ff_nm=self._ff, info=info)
 
 
 def make_learned(robot: RobotModel, arg: str | None = None) -> PolicyController:

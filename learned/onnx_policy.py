@@ -12,7 +12,9 @@ may differ from pedibench's own conventions and are converted here, by name:
 - ``obs_scales``: per-block scales; blocks are rescaled from ours to theirs.
 
 The observation layout (block order and sizes), frames and the action formula
-must be as in the contract. onnxruntime is optional (``pedibench[onnx]``).
+must be as in the contract. The metadata is checked by ``validate_meta`` (as for
+``.npz``), the graph at load by its declared input and one inference on a zero
+observation. onnxruntime is optional (``pedibench[onnx]``).
 ``export_onnx`` writes our numpy policy as ONNX with the ``onnx`` package
 (Sub, Div, Gemm, Elu; no torch needed).
 """
@@ -28,8 +30,8 @@ from pedibench.errors import PolicyFileError
 from pedibench.robot_model import RobotModel
 
 from .controller import PolicyController
-from .observations import OBS_LAYOUT, OBS_SCALES, obs_slices
-from .policy import FORMAT, NumpyPolicy, PolicyMeta
+from .observations import OBS_DIM, OBS_SCALES, obs_slices
+from .policy import NumpyPolicy, PolicyMeta, validate_meta
 
 META_KEY = "pedibench_policy"
 JOINT_BLOCKS = ("joint_pos_rel", "joint_vel", "last_action")
@@ -101,29 +103,20 @@ class OnnxPolicy:
             meta = json.loads(raw)
         except json.JSONDecodeError as e:
             raise PolicyFileError(str(path), f"corrupt policy metadata ({e})") from None
-        if meta.get("format") != FORMAT:
-            raise PolicyFileError(str(path), f"metadata format {meta.get('format')!r}, expected {FORMAT!r}")
-        layout = [tuple(x) for x in meta.get("obs_layout", [])]
-        if layout != [tuple(x) for x in OBS_LAYOUT]:
-            raise PolicyFileError(
-                str(path), f"observation layout {layout} differs from the contract {list(OBS_LAYOUT)}"
-            )
-        names = list(meta.get("joint_names", []))
+        validate_meta(meta, str(path))
+        names = list(meta["joint_names"])
         robot_names = list(robot.joint_names)
         if sorted(names) != sorted(robot_names):
             raise PolicyFileError(str(path), f"joint names {names} are not a permutation of the robot's {robot_names}")
-        inp = self.session.get_inputs()[0]
-        if inp.shape[-1] not in (48, "N", None) and inp.shape[-1] != 48:
-            raise PolicyFileError(str(path), f"input shape {inp.shape}, expected (N, 48)")
-        self.input_name = inp.name
+        self.input_name = self._check_graph(str(path), len(names))
         # perm[i] = robot index of the policy's joint i
         self.perm = np.array([robot_names.index(n) for n in names])
         self.inv = np.argsort(self.perm)
         sl = obs_slices()
-        self.obs_index = np.arange(48)
+        self.obs_index = np.arange(OBS_DIM)
         for blk in JOINT_BLOCKS:
             self.obs_index[sl[blk]] = sl[blk].start + self.perm
-        self.obs_gain = np.ones(48)
+        self.obs_gain = np.ones(OBS_DIM)
         theirs = meta.get("obs_scales", OBS_SCALES)
         for blk, s in OBS_SCALES.items():
             self.obs_gain[sl[blk]] = float(theirs.get(blk, s)) / s
@@ -132,13 +125,49 @@ class OnnxPolicy:
         robot_meta["joint_names"] = robot_names
         for key in ("default_joint_pos_rad", "torque_ff_nm"):
             if key in meta:
-                v = np.asarray(meta[key], float)
-                if v.shape != (len(names),):
-                    raise PolicyFileError(str(path), f"{key} has shape {v.shape}, expected ({len(names)},)")
-                robot_meta[key] = v[self.inv].tolist()
-        if "default_joint_pos_rad" not in meta or "action" not in meta or "policy_dt_s" not in meta:
-            raise PolicyFileError(str(path), "metadata needs default_joint_pos_rad, action and policy_dt_s")
+                robot_meta[key] = np.asarray(meta[key], float)[self.inv].tolist()
         self.meta = PolicyMeta(robot_meta)
+
+    def _check_graph(self, where: str, n_act: int) -> str:
+        """The contract's graph: one float32 input (batch, 48); first output (1, n_act), finite on zeros.
+
+        Returns the input name. Shapes are read from the graph where they are
+        fixed (a symbolic batch dimension may have any name) and then checked
+        by one dummy inference, which also catches what the declared shapes
+        leave open (e.g. a 24-wide mean + std head behind a symbolic width).
+        """
+        inputs = self.session.get_inputs()
+        if len(inputs) != 1:
+            raise PolicyFileError(
+                where,
+                f"{len(inputs)} inputs {[i.name for i in inputs]}; the contract has one, obs (N, {OBS_DIM}) "
+                "(recurrent policies with state inputs are not supported)",
+            )
+        inp = inputs[0]
+        shape = list(inp.shape or [])
+
+        def fits(dim, n: int) -> bool:  # a symbolic dimension (any name, or None) fits any size
+            return dim == n if isinstance(dim, int) else True
+
+        if len(shape) != 2 or not (fits(shape[0], 1) and fits(shape[1], OBS_DIM)):
+            raise PolicyFileError(
+                where, f"input {inp.name!r} has shape {shape}, expected (N, {OBS_DIM}) or (1, {OBS_DIM})"
+            )
+        if inp.type != "tensor(float)":
+            raise PolicyFileError(where, f"input {inp.name!r} is {inp.type}, expected tensor(float) (float32)")
+        try:
+            y = self.session.run(None, {inp.name: np.zeros((1, OBS_DIM), np.float32)})[0]
+        except Exception as e:  # onnxruntime raises its own exception types
+            raise PolicyFileError(where, f"inference on a zero observation (1, {OBS_DIM}) failed ({e})") from None
+        if np.shape(y) != (1, n_act):
+            raise PolicyFileError(
+                where,
+                f"first output has shape {np.shape(y)} for a (1, {OBS_DIM}) input, expected (1, {n_act}): "
+                "the action (Gaussian mean) only",
+            )
+        if not np.all(np.isfinite(np.asarray(y, float))):
+            raise PolicyFileError(where, f"first output on a zero observation is not finite: {np.ravel(y)}")
+        return inp.name
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = (np.asarray(obs, float)[self.obs_index] * self.obs_gain).astype(np.float32)[None]

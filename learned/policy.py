@@ -32,6 +32,18 @@ from .observations import OBS_DIM, OBS_LAYOUT, OBS_SCALES
 
 FORMAT = "pedibench-policy-v1"
 DEFAULT_POLICY_PATH = Path(__file__).resolve().parent / "policy.npz"
+# The only action the controller implements: q_target = default + scale * clip(a). Anything else (e.g. the
+# paper's "joint_pos_delta_from_current") would run with the wrong semantics, so it is refused at load.
+ACTION_TYPE = "joint_pos_offset_from_default"
+START_POSTURES = ("nominal", "three_leg_stance")
+
+
+class PolicyMetaError(PolicyFileError):
+    """Policy metadata with a missing, mistyped or unsupported field; ``key`` is its dotted name."""
+
+    def __init__(self, path: str, key: str, reason: str):
+        self.key = key
+        super().__init__(path, f"metadata {key!r}: {reason}")
 
 
 @dataclass(frozen=True)
@@ -110,8 +122,7 @@ class NumpyPolicy:
             meta = json.loads(str(files["meta"]))
         except (KeyError, json.JSONDecodeError) as e:
             raise PolicyFileError(str(path), f"missing or corrupt metadata ({e})") from None
-        if meta.get("format") != FORMAT:
-            raise PolicyFileError(str(path), f"format {meta.get('format')!r}, expected {FORMAT!r}")
+        validate_meta(meta, str(path))  # before the arrays: a file of another format should say so
         n_layers = len([k for k in files if k.startswith("W")])
         try:
             weights = [(files[f"W{k}"], files[f"b{k}"]) for k in range(n_layers)]
@@ -122,16 +133,90 @@ class NumpyPolicy:
         return cls(weights, obs_mean, obs_std, meta)
 
 
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _field(meta: dict, key: str, where: str, kind: type, optional: bool = False):
+    """``meta[a][b]`` for ``key = "a.b"``; missing or of the wrong JSON type -> ``PolicyMetaError`` naming ``key``."""
+    node = meta
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            if optional:
+                return None
+            raise PolicyMetaError(where, key, "missing (docs/policy_contract.md lists the required fields)")
+        node = node[part]
+    if not (_is_number(node) if kind is float else isinstance(node, kind)):
+        raise PolicyMetaError(where, key, f"{node!r} is a JSON {type(node).__name__}, expected a {kind.__name__}")
+    return node
+
+
+def _positive(meta: dict, key: str, where: str, optional: bool = False, zero_ok: bool = False, inf_ok: bool = False):
+    v = _field(meta, key, where, float, optional)
+    if v is not None and not ((v >= 0 if zero_ok else v > 0) and (inf_ok or np.isfinite(v))):
+        want = ("" if inf_ok else "finite ") + ("number >= 0" if zero_ok else "number > 0")
+        raise PolicyMetaError(where, key, f"{v} is out of range (expected a {want})")
+    return v
+
+
+def validate_meta(meta, where: str) -> dict:
+    """Contract checks on policy metadata, shared by the ``.npz`` and the ONNX loader; returns ``meta``.
+
+    Checks the format, the observation layout, the presence and JSON types of
+    every field the controller reads, and that the action type and the start
+    posture are ones pedibench implements (anything else would run with the
+    wrong semantics). Raises ``PolicyFileError``: ``PolicyMetaError`` naming
+    the key where a field is at fault.
+    """
+    if not isinstance(meta, dict):
+        raise PolicyFileError(where, f"metadata is a JSON {type(meta).__name__}, expected an object")
+    if meta.get("format") != FORMAT:
+        raise PolicyMetaError(where, "format", f"{meta.get('format')!r}, expected {FORMAT!r}")
+    layout = _field(meta, "obs_layout", where, list)
+    if [tuple(x) if isinstance(x, list) else x for x in layout] != [tuple(x) for x in OBS_LAYOUT]:
+        raise PolicyMetaError(where, "obs_layout", f"{layout} differs from pedibench's {list(OBS_LAYOUT)}")
+    scales = _field(meta, "obs_scales", where, dict, optional=True) or {}
+    for blk in scales:
+        if blk not in OBS_SCALES:
+            raise PolicyMetaError(where, f"obs_scales.{blk}", f"not an observation block ({list(OBS_SCALES)})")
+        _positive(scales, blk, where)
+    names = _field(meta, "joint_names", where, list)
+    if not names or not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
+        raise PolicyMetaError(where, "joint_names", f"{names} is not a list of distinct joint names")
+    for key, optional in (("default_joint_pos_rad", False), ("torque_ff_nm", True)):
+        v = _field(meta, key, where, list, optional)
+        if v is not None and (len(v) != len(names) or not all(_is_number(x) and np.isfinite(x) for x in v)):
+            raise PolicyMetaError(where, key, f"expected {len(names)} finite numbers in joint_names order, got {v}")
+    _field(meta, "action", where, dict)
+    if (a_type := _field(meta, "action.type", where, str)) != ACTION_TYPE:
+        raise PolicyMetaError(
+            where, "action.type", f"{a_type!r} is not supported; pedibench runs only {ACTION_TYPE!r} policies"
+        )
+    _positive(meta, "action.scale", where)
+    _positive(meta, "action.clip", where, optional=True, inf_ok=True)
+    _positive(meta, "policy_dt_s", where)
+    _positive(meta, "normalizer_eps", where, optional=True, zero_ok=True)
+    _field(meta, "start", where, dict)
+    if (posture := _field(meta, "start.posture", where, str)) not in START_POSTURES:
+        raise PolicyMetaError(where, "start.posture", f"{posture!r} is not one of {list(START_POSTURES)}")
+    if posture == "three_leg_stance":
+        _positive(meta, "start.lift_m", where, zero_ok=True)
+        _positive(meta, "start.margin_m", where, zero_ok=True)
+        _positive(meta, "start.transition_shift_s", where, optional=True)
+        _positive(meta, "start.transition_lift_s", where, optional=True)
+    return meta
+
+
 def validate(weights, obs_mean, obs_std, meta: dict, where: str, joint_names: tuple[str, ...] | None = None) -> None:
-    """Shape and contract checks; raise ``PolicyFileError`` naming what is wrong."""
+    """Checks of a ``.npz`` policy: metadata (``validate_meta``), then arrays; raise ``PolicyFileError``."""
+    validate_meta(meta, where)
     if not weights:
         raise PolicyFileError(where, "no layers")
-    layout = [tuple(x) for x in meta.get("obs_layout", [])]
-    if layout != [tuple(x) for x in OBS_LAYOUT]:
-        raise PolicyFileError(where, f"observation layout {layout} differs from pedibench's {list(OBS_LAYOUT)}")
-    if meta.get("obs_scales") != OBS_SCALES:
-        raise PolicyFileError(where, f"observation scales {meta.get('obs_scales')} differ from {OBS_SCALES}")
-    names = tuple(meta.get("joint_names", ()))
+    if meta.get("obs_scales") != OBS_SCALES:  # numpy policies run unconverted; only onnx: rescales
+        raise PolicyMetaError(
+            where, "obs_scales", f"{meta.get('obs_scales')} differ from {OBS_SCALES} (a .npz must match exactly)"
+        )
+    names = tuple(meta["joint_names"])
     if joint_names is not None and names != tuple(joint_names):
         raise PolicyFileError(where, f"joint order {names} does not match the robot's {tuple(joint_names)}")
     n_act = len(names)
@@ -146,9 +231,6 @@ def validate(weights, obs_mean, obs_std, meta: dict, where: str, joint_names: tu
         n_in = W.shape[0]
     if n_in != n_act:
         raise PolicyFileError(where, f"output size {n_in} != number of joints {n_act}")
-    for key in ("default_joint_pos_rad", "torque_ff_nm"):
-        if key in meta and len(meta[key]) != n_act:
-            raise PolicyFileError(where, f"{key} has {len(meta[key])} entries, expected {n_act}")
     arrays = [obs_mean, obs_std] + [a for wb in weights for a in wb]
     if not all(np.all(np.isfinite(a)) for a in arrays):
         raise PolicyFileError(where, "non-finite weights")

@@ -188,3 +188,240 @@ def test_learned_controller_runs_prelude_then_policy(tmp_path, robot):
         sim.step(n)
     assert phases[0] == "stance_transition" and phases[-1] == "policy"
     assert phases.count("stance_transition") == 50
+
+
+# ------------------------------------------------------------------ metadata validation (npz and ONNX alike)
+def _without(d: dict, dotted: str) -> dict:
+    """Deep copy of ``d`` with ``d[a][b]`` removed for ``dotted = "a.b"``."""
+    d = json.loads(json.dumps(d))
+    *parents, last = dotted.split(".")
+    node = d
+    for p in parents:
+        node = node[p]
+    del node[last]
+    return d
+
+
+def _with(d: dict, dotted: str, value) -> dict:
+    d = json.loads(json.dumps(d))
+    *parents, last = dotted.split(".")
+    node = d
+    for p in parents:
+        node = node[p]
+    node[last] = value
+    return d
+
+
+META_ERRORS = {
+    # case: (metadata change, key the error must name)
+    "no_action_scale": (lambda m: _without(m, "action.scale"), "action.scale"),
+    "no_action_type": (lambda m: _without(m, "action.type"), "action.type"),
+    "delta_from_current": (lambda m: _with(m, "action.type", "joint_pos_delta_from_current"), "action.type"),
+    "scale_is_a_string": (lambda m: _with(m, "action.scale", "0.5"), "action.scale"),
+    "no_policy_dt": (lambda m: _without(m, "policy_dt_s"), "policy_dt_s"),
+    "no_start": (lambda m: _without(m, "start"), "start"),
+    "unknown_posture": (lambda m: _with(m, "start.posture", "crouch"), "start.posture"),
+    "stance_without_lift": (lambda m: _without(m, "start.lift_m"), "start.lift_m"),
+    "stance_without_margin": (lambda m: _without(m, "start.margin_m"), "start.margin_m"),
+}
+
+
+def _npz_with_meta(tmp_path, robot, meta_text: str):
+    good = tmp_path / "good.npz"
+    _random_policy(robot).save(good)
+    with np.load(good) as z:
+        arrays = {k: z[k] for k in z.files}
+    p = tmp_path / "changed.npz"
+    np.savez(p, **{**arrays, "meta": np.array(meta_text)})
+    return p
+
+
+def _onnx_with_meta(tmp_path, robot, meta_text: str):
+    """Our ONNX export with its embedded metadata replaced by a side-car ``.json`` holding ``meta_text``."""
+    import onnx
+    from pedibench.learned.onnx_policy import export_onnx
+
+    path = tmp_path / "p.onnx"
+    export_onnx(_random_policy(robot), path)
+    m = onnx.load(str(path))
+    del m.metadata_props[:]
+    onnx.save(m, str(path))
+    (tmp_path / "p.onnx.json").write_text(meta_text)
+    return path
+
+
+def _load(fmt, tmp_path, robot, meta_text):
+    if fmt == "npz":
+        return NumpyPolicy.load(_npz_with_meta(tmp_path, robot, meta_text), robot.joint_names)
+    pytest.importorskip("onnxruntime")
+    from pedibench.learned.onnx_policy import OnnxPolicy
+
+    return OnnxPolicy(_onnx_with_meta(tmp_path, robot, meta_text), robot)
+
+
+@pytest.mark.parametrize("fmt", ["npz", "onnx"])
+@pytest.mark.parametrize("case", sorted(META_ERRORS))
+def test_bad_metadata_is_refused_at_load_naming_the_key(tmp_path, robot, fmt, case):
+    change, key = META_ERRORS[case]
+    meta = change(_random_policy(robot).meta.raw)
+    with pytest.raises(PolicyFileError, match=f"'{key}'") as exc:
+        _load(fmt, tmp_path, robot, json.dumps(meta))
+    assert exc.value.key == key
+
+
+@pytest.mark.parametrize("fmt", ["npz", "onnx"])
+def test_metadata_that_is_not_a_json_object_is_a_policy_file_error(tmp_path, robot, fmt):
+    with pytest.raises(PolicyFileError, match="expected an object"):
+        _load(fmt, tmp_path, robot, json.dumps([1, 2, 3]))
+
+
+@pytest.mark.parametrize("fmt", ["npz", "onnx"])
+def test_valid_metadata_variants_still_load(tmp_path, robot, fmt):
+    """The checks refuse only what the contract rules out: nominal start, no clip, no feed-forward load."""
+    meta = _random_policy(robot).meta.raw
+    meta = _with(_without(_without(meta, "action.clip"), "torque_ff_nm"), "start", {"posture": "nominal"})
+    pol = _load(fmt, tmp_path, robot, json.dumps(meta))
+    assert pol.meta.action_clip == np.inf and pol.meta.raw["start"]["posture"] == "nominal"
+
+
+def test_shipped_policy_passes_the_checks(robot):
+    from pedibench.learned.policy import DEFAULT_POLICY_PATH
+
+    assert NumpyPolicy.load(DEFAULT_POLICY_PATH, robot.joint_names).meta.raw["action"]["type"] == (
+        "joint_pos_offset_from_default"
+    )
+
+
+# ------------------------------------------------------------------ ONNX graph checks
+def _graph_onnx(path, meta: dict, in_shape=("N", OBS_DIM), double=False, n_out=12, extra_input=False):
+    """A linear ONNX policy ``obs @ W`` with the given input declaration (and optionally a second input h)."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+    from pedibench.learned.onnx_policy import META_KEY
+
+    dtype, elem = (np.float64, TensorProto.DOUBLE) if double else (np.float32, TensorProto.FLOAT)
+    W = np.random.default_rng(0).normal(0, 0.1, (OBS_DIM, n_out)).astype(dtype)
+    inputs = [helper.make_tensor_value_info("obs", elem, list(in_shape))]
+    nodes = [helper.make_node("MatMul", ["obs", "W"], ["y" if extra_input else "actions"])]
+    if extra_input:  # a recurrent-style state input
+        inputs.append(helper.make_tensor_value_info("h", elem, [1, n_out]))
+        nodes.append(helper.make_node("Add", ["y", "h"], ["actions"]))
+    graph = helper.make_graph(
+        nodes, "g", inputs, [helper.make_tensor_value_info("actions", elem, None)], [numpy_helper.from_array(W, "W")]
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    helper.set_model_props(model, {META_KEY: json.dumps(meta)})
+    onnx.save(model, str(path))
+    return path, W
+
+
+ONNX_GRAPH_ERRORS = {
+    "mean_and_std_head": (dict(n_out=24), r"first output has shape \(1, 24\)"),
+    "second_input": (dict(extra_input=True), r"2 inputs \['obs', 'h'\]"),
+    "float64_input": (dict(double=True), r"tensor\(double\)"),
+    "rank_3_input": (dict(in_shape=("N", 1, OBS_DIM)), "has shape"),
+    "fixed_batch_of_64": (dict(in_shape=(64, OBS_DIM)), "has shape"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(ONNX_GRAPH_ERRORS))
+def test_onnx_graph_outside_the_contract_is_refused_at_load(tmp_path, robot, case):
+    pytest.importorskip("onnxruntime")
+    from pedibench.learned.onnx_policy import OnnxPolicy
+
+    kwargs, message = ONNX_GRAPH_ERRORS[case]
+    path, _ = _graph_onnx(tmp_path / "g.onnx", _random_policy(robot).meta.raw, **kwargs)
+    with pytest.raises(PolicyFileError, match=message):
+        OnnxPolicy(path, robot)
+
+
+def test_onnx_output_not_finite_on_zero_observation_is_refused(tmp_path, robot):
+    pytest.importorskip("onnxruntime")
+    from pedibench.learned.onnx_policy import OnnxPolicy, export_onnx
+
+    pol = _random_policy(robot)
+    pol.obs_std[5] = -pol.eps  # normaliser denominator 0 -> 0/0 = NaN for a zero observation
+    path = tmp_path / "nan.onnx"
+    export_onnx(pol, path)
+    with pytest.raises(PolicyFileError, match="not finite"):
+        OnnxPolicy(path, robot)
+
+
+@pytest.mark.parametrize("in_shape", [("batch", "num_obs"), (None, OBS_DIM), (1, OBS_DIM)])
+def test_onnx_accepts_any_symbolic_or_unit_batch_dimension(tmp_path, robot, in_shape):
+    pytest.importorskip("onnxruntime")
+    from pedibench.learned.onnx_policy import OnnxPolicy
+
+    path, W = _graph_onnx(tmp_path / "g.onnx", _random_policy(robot).meta.raw, in_shape=in_shape)
+    o = np.random.default_rng(8).normal(size=OBS_DIM)
+    np.testing.assert_allclose(OnnxPolicy(path, robot)(o), o @ W, atol=1e-4)  # same joint order: no remap
+
+
+# ------------------------------------------------------------------ non-finite values in the controller
+class _ScriptedPolicy:
+    """Returns the given actions in turn and records the observations it was called with."""
+
+    def __init__(self, actions):
+        self.actions = list(actions)
+        self.seen = []
+
+    def __call__(self, obs):
+        self.seen.append(np.array(obs))
+        return self.actions.pop(0)
+
+
+def _standing_state(robot, **changes):
+    from dataclasses import replace
+
+    from pedibench.state import RobotState
+
+    s = RobotState(
+        time_s=0.0,
+        base_pos_world=np.array([0.0, 0.0, 0.55]),
+        base_quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+        base_linvel_world=np.zeros(3),
+        base_angvel_base=np.zeros(3),
+        joint_pos_rad=robot.nominal_joint_pos_rad.copy(),
+        joint_vel_rad_s=np.zeros(12),
+        joint_torque_nm=np.zeros(12),
+        foot_pos_world=np.zeros((4, 3)),
+        foot_contact=np.ones(4, bool),
+    )
+    return replace(s, **changes)
+
+
+def test_controller_holds_the_last_finite_action_on_nan_or_inf(robot):
+    from pedibench.learned.controller import PolicyController
+    from pedibench.learned.policy import PolicyMeta
+
+    meta = PolicyMeta(_with(_random_policy(robot).meta.raw, "start", {"posture": "nominal"}))
+    nan, inf = np.full(12, np.nan), np.r_[np.inf, np.zeros(11)]
+    a1 = np.linspace(-0.5, 0.5, 12)
+    pol = _ScriptedPolicy([nan, a1, inf, nan, a1 * 2])
+    ctrl = PolicyController(pol, meta, "scripted", robot)
+    target = np.array([0.4, -0.2, 0.3])
+    ctrl.reset(robot, _standing_state(robot))
+    q_of = [meta.default_joint_pos_rad + meta.action_scale * a for a in (np.zeros(12), a1, a1 * 2)]
+
+    cmds = [ctrl.compute(_standing_state(robot, time_s=0.02 * k), target) for k in range(4)]
+    # NaN before any finite action: the zero action (default pose); then a1; inf (clip would hide it) and NaN hold a1
+    for cmd, q, bad in zip(cmds, [q_of[0], q_of[1], q_of[1], q_of[1]], [True, False, True, True], strict=True):
+        np.testing.assert_allclose(cmd.joint_pos_target_rad, q, atol=1e-12)
+        assert cmd.info["nonfinite"] is bad  # the episode runner counts values that are True
+        assert cmd.info.get("nonfinite_in") == ("action" if bad else None)
+    np.testing.assert_allclose(cmds[0].torque_ff_nm, meta.torque_ff_nm)
+
+    # A NaN observation (e.g. a joint velocity) is not given to the policy at all, and names the block.
+    n_calls = len(pol.seen)
+    vel = np.zeros(12)
+    vel[4] = np.nan
+    cmd = ctrl.compute(_standing_state(robot, time_s=0.1, joint_vel_rad_s=vel), target)
+    assert len(pol.seen) == n_calls and cmd.info["nonfinite"] is True and "joint_vel" in cmd.info["nonfinite_in"]
+    np.testing.assert_allclose(cmd.joint_pos_target_rad, q_of[1], atol=1e-12)
+
+    # The next finite call sees the held action as its last_action and runs normally.
+    cmd = ctrl.compute(_standing_state(robot, time_s=0.12), target)
+    np.testing.assert_allclose(pol.seen[-1][obs_slices()["last_action"]], a1)
+    np.testing.assert_allclose(cmd.joint_pos_target_rad, q_of[2], atol=1e-12)
+    assert cmd.info["nonfinite"] is False
