@@ -16,6 +16,8 @@ See learned/README.md for every difference from the paper.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -312,13 +314,10 @@ class PedipulationEnv:
         foot_above_ground = st.stance_feet_world[0, 2]
         base_z = np.max(ground + foot_above_ground - feet_rel[:, 2], axis=1) + 0.005
         s = np.zeros((n, self.nstate))
-        s[:, 1] = xy[:, 0]
-        s[:, 2] = xy[:, 1]
-        s[:, 3] = base_z
-        s[:, 4] = np.cos(yaw / 2)
-        s[:, 7] = np.sin(yaw / 2)
+        s[:, self.x_base_pos] = np.c_[xy, base_z]
+        s[:, self.x_base_quat] = np.c_[np.cos(yaw / 2), np.zeros((n, 2)), np.sin(yaw / 2)]
         q0 = self.default_joint_pos + rng.uniform(-cfg.init_joint_noise_rad, cfg.init_joint_noise_rad, (n, 12))
-        s[:, 8:20] = q0
+        s[:, self.x_q] = q0
         self.state[ids] = s
         self.episode_step[ids] = 0
         self.last_action[ids] = 0.0
@@ -359,6 +358,7 @@ class PedipulationEnv:
             return
         h = terrain_heights(self.cfg.terrain).ravel()
         lo, hi = float(h.min()), float(h.max())
+        hi = max(hi, lo + 1e-6)  # as build_world_spec: a zero-amplitude field would divide by zero
         for k, i in enumerate(ids):
             scale = self.terrain_scale if scales is None else float(scales[k])
             if self.env_terrain_scale[i] != scale:
@@ -380,6 +380,7 @@ class PedipulationEnv:
         """Plain-data copy of the env's evolving state (see ``restore``)."""
         return {
             "num_envs": self.num_envs,
+            "config": self.snapshot_config(),
             "arrays": {k: getattr(self, k).copy() for k in self._SNAPSHOT_ARRAYS},
             "episode_sums": {k: v.copy() for k, v in self.episode_sums.items()},
             "finished_errors": list(self._finished_errors),
@@ -390,10 +391,30 @@ class PedipulationEnv:
             "rng": self.rng.bit_generator.state,
         }
 
+    def snapshot_config(self) -> dict:
+        """The config a snapshot is only valid for (JSON types; the thread count does not change results)."""
+        cfg = json.loads(json.dumps(dataclasses.asdict(self.cfg), default=str))
+        cfg.pop("nthread")
+        return cfg
+
+    def snapshot_mismatch(self, snap: dict) -> list[str]:
+        """Why ``snap`` cannot be restored here (empty if it can): differing config fields or shapes."""
+        why = [f"num_envs {snap['num_envs']} != {self.num_envs}"] if snap["num_envs"] != self.num_envs else []
+        theirs, ours = snap.get("config", {}), self.snapshot_config()
+        why += [f"config.{k}: {theirs.get(k)!r} != {ours[k]!r}" for k in ours if theirs.get(k) != ours[k]]
+        for k in self._SNAPSHOT_ARRAYS:
+            a = snap["arrays"].get(k)
+            if a is None or np.shape(a) != getattr(self, k).shape:
+                why.append(f"array {k}: shape {np.shape(a) if a is not None else None} != {getattr(self, k).shape}")
+        if set(snap["episode_sums"]) != set(self.episode_sums):
+            why.append(f"reward terms {sorted(snap['episode_sums'])} != {sorted(self.episode_sums)}")
+        return why
+
     def restore(self, snap: dict) -> None:
-        """Continue exactly where ``snapshot`` was taken (same config and env count)."""
-        if snap["num_envs"] != self.num_envs:
-            raise ValueError(f"snapshot holds {snap['num_envs']} envs, this env has {self.num_envs}")
+        """Continue exactly where ``snapshot`` was taken; refuses a snapshot of another config."""
+        why = self.snapshot_mismatch(snap)
+        if why:
+            raise ValueError("env snapshot does not fit this env: " + "; ".join(why))
         for k in self._SNAPSHOT_ARRAYS:
             getattr(self, k)[...] = snap["arrays"][k]
         for k, v in snap["episode_sums"].items():
@@ -510,9 +531,10 @@ class PedipulationEnv:
         n = len(ids)
         lin = self.rng.uniform(-1, 1, (n, 3)) * cfg.push_max_lin_m_s * self.push_scale
         ang_w = self.rng.uniform(-1, 1, (n, 3)) * cfg.push_max_ang_rad_s * self.push_scale
-        R = quat_to_rotation_batch(self.state[ids, 4:8])
-        self.state[ids, 20:23] = lin
-        self.state[ids, 23:26] = np.einsum("nji,nj->ni", R, ang_w)  # free-joint angular velocity is in the base frame
+        R = quat_to_rotation_batch(self.state[ids, self.x_base_quat])
+        self.state[ids, self.x_linvel_world] = lin
+        # free-joint angular velocity is in the base frame
+        self.state[ids, self.x_angvel_base] = np.einsum("nji,nj->ni", R, ang_w)
 
     def _update_curriculum(self, info: dict) -> None:
         c = self.cfg.curriculum

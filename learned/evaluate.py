@@ -12,8 +12,9 @@ error = RF FOOT to target distance averaged over the last 0.2 s.
 
 ``--trained-box-split`` splits a harness results table of the ``learned`` controller into the targets
 inside the curriculum box the policy was trained at and those outside it.
-``--select`` scores every matching checkpoint on the same targets; use a seed other than the
-benchmark's (0) so that choosing the checkpoint does not peek at the reported numbers.
+``--select`` scores every matching checkpoint on the same targets, drawn with seed 100 unless
+``--seed`` says otherwise: not the benchmark's 0, so choosing a checkpoint does not peek at the
+reported numbers.
 """
 
 from __future__ import annotations
@@ -197,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         "--trained-box-split", default=None, metavar="RESULTS", help="split a results.jsonl by the trained box"
     )
     p.add_argument("--n", type=int, default=30)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=None, help="target seed (default 0; 100 with --select)")
     p.add_argument("--duration", type=float, default=6.0)
     p.add_argument("--terrain", default="flat", choices=["flat", "rough"])
     p.add_argument("--json", default=None, help="write the summary here")
@@ -215,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         paths = [Path(p) for p in glob.glob(a.select)]
         if not paths:
             raise SystemExit(f"--select: no checkpoint matches {a.select!r}")
-        rows = select_checkpoints(paths, a.n, a.seed, a.duration)
+        rows = select_checkpoints(paths, a.n, 100 if a.seed is None else a.seed, a.duration)
         for r in rows:
             print(
                 f"it {r['iteration']:5d} level {r['curriculum_level']} mean {r['mean_error_m']:.4f} "
@@ -225,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
             Path(a.json).write_text(json.dumps(rows, indent=1))
         return 0
     path = a.policy or DEFAULT_POLICY_PATH
+    a.seed = 0 if a.seed is None else a.seed
     if a.checkpoint:
         path = Path(tempfile.mkdtemp()) / "policy.npz"
         export_checkpoint(a.checkpoint, path)

@@ -203,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         args.num_envs, args.save_interval = 32, 1
     if args.iterations is None:
         args.iterations = 2 if args.quick else 4000
+    old_threads = torch.get_num_threads()
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
     log_dir = Path(args.log_dir)
@@ -227,11 +228,11 @@ def main(argv: list[str] | None = None) -> int:
         env.level = int(ck.get("curriculum_level", 0))
         total_steps = int(ck.get("total_steps", 0))
         wall0 = float(ck.get("wall_s", 0.0))
-        exact = "env_snapshot" in ck and ck["env_snapshot"]["num_envs"] == env.num_envs
-        if exact:
+        why = env.snapshot_mismatch(ck["env_snapshot"]) if "env_snapshot" in ck else ["no env snapshot"]
+        if not why:
             env.restore(ck["env_snapshot"])
             torch.set_rng_state(ck["torch_rng_state"])
-        how = "exact (env state and RNGs restored)" if exact else "fresh episodes (no matching env snapshot)"
+        how = "exact (env state and RNGs restored)" if not why else "fresh episodes: " + "; ".join(why)
         print(f"resumed {args.resume}: iteration {start_it}, level {env.level}, {total_steps} steps, {how}", flush=True)
     if args.curriculum_level is not None:
         env.level = args.curriculum_level
@@ -240,10 +241,12 @@ def main(argv: list[str] | None = None) -> int:
         json.dumps({"args": args_dict, "ppo": cfg, "env": dataclasses.asdict(env.cfg)}, indent=1, default=str)
     )
     csv_path = log_dir / "progress.csv"
+    if not args.resume and (csv_path.exists() or (log_dir / "latest.pt").exists()):
+        raise SystemExit(f"{log_dir} holds another run (progress.csv / latest.pt): --resume it or use a new --log-dir")
     fields = _trim_log(csv_path, start_it)
     writer = None
     stop = {"flag": False}
-    signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
+    old_handler = signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
     obs = venv.get_observations()
     alg.train_mode()
     t_start = time.time()
@@ -322,6 +325,8 @@ def main(argv: list[str] | None = None) -> int:
                 break
     finally:
         env.close()
+        signal.signal(signal.SIGTERM, old_handler)
+        torch.set_num_threads(old_threads)
     return 0
 
 

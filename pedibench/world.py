@@ -303,6 +303,12 @@ def ground_height_near(
         dist = mujoco.mj_rayHfield(model, data, ground_geom, np.array([x + dx, y + dy, top]), down)
         if dist >= 0:
             best = max(best, top - dist)
+    if best == -math.inf:
+        half = model.hfield_size[hf, :2].tolist()
+        raise PedibenchError(
+            f"no ground under ({x:.3f}, {y:.3f}) m: the height field spans +-{half} m around "
+            f"{data.geom_xpos[ground_geom, :2].tolist()} (or its pose was never computed: run mj_kinematics)"
+        )
     return best
 
 

@@ -32,7 +32,7 @@ def test_same_seed_same_trajectory_different_seed_differs(small_cfg):
     assert np.abs(o1 - o3).max() > 1e-3
 
 
-def test_reset_stands_in_the_stance_and_obs_match_sensors():
+def test_reset_stands_in_the_stance():
     cfg = EnvConfig(num_envs=4, obs_noise=False, init_joint_noise_rad=0.0, foot_force_max_n=0.0)
     env = PedipulationEnv(cfg, seed=0)
     env.terrain_scale = 0.0
@@ -137,3 +137,53 @@ def test_commands_come_from_the_current_box_with_start_box_replay():
     assert np.all((p[replay] >= np.array(start.lo) - 1e-9) & (p[replay] <= np.array(start.hi) + 1e-9))
     assert np.all(env.command_level[~replay] == 3)
     env.close()
+
+
+def _busy_cfg(**kw) -> EnvConfig:
+    """Every evolving piece within 50 steps: pushes every 3, resamples every 5, episodes of 15, a level
+    decision after every 12 finished commands with a threshold that always passes, replay on."""
+    import dataclasses
+
+    cur = dataclasses.replace(CurriculumConfig(), min_commands=12, advance_below_m=10.0)
+    base = dict(num_envs=8, push_interval_s=0.06, command_resample_s=0.1, episode_s=0.3, curriculum=cur)
+    return EnvConfig(**{**base, **kw})
+
+
+def test_snapshot_restore_continues_bit_for_bit():
+    rng = np.random.default_rng(1)
+    actions = rng.normal(0, 0.5, (50, 8, 12))
+
+    def steps(env, a, k0):
+        out = []
+        for k, act in enumerate(a):
+            env.terrain_scale = 0.1 * ((k0 + k) % 10)  # a new roughness for every env that resets
+            o, r, *_ = env.step(act)
+            out.append((env.state.copy(), o.copy(), r.copy(), env.level))
+        return out
+
+    env = PedipulationEnv(_busy_cfg(), seed=0)
+    steps(env, actions[:20], 0)  # past the first resets: envs hold different roughness scales
+    snap = env.snapshot()
+    straight = steps(env, actions[20:], 20)
+    assert straight[-1][3] > 0  # the curriculum moved up while the test ran
+    env.close()
+    other = PedipulationEnv(_busy_cfg(nthread=1), seed=99)  # another seed and thread count
+    other.restore(snap)
+    resumed = steps(other, actions[20:], 20)
+    other.close()
+    for (s1, o1, r1, l1), (s2, o2, r2, l2) in zip(straight, resumed, strict=True):
+        np.testing.assert_array_equal(s1, s2)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        assert l1 == l2
+
+
+def test_restore_refuses_a_snapshot_of_another_config():
+    a = PedipulationEnv(_busy_cfg(), seed=0)
+    snap = a.snapshot()
+    a.close()
+    b = PedipulationEnv(_busy_cfg(friction_range=(0.2, 0.3)), seed=0)
+    assert any("friction_range" in w for w in b.snapshot_mismatch(snap))
+    with pytest.raises(ValueError, match="friction_range"):
+        b.restore(snap)
+    b.close()

@@ -70,4 +70,15 @@ def test_resuming_an_older_checkpoint_relogs_its_later_iterations_once(tmp_path)
     assert main(["--quick", "--log-dir", str(log), "--resume", str(log / "model_0.pt")]) == 0
     rows = list(csv.DictReader(open(log / "progress.csv")))
     assert [int(r["iter"]) for r in rows] == [0, 1, 2]
-    assert all(r["ep_len_mean"] is not None for r in rows)  # columns still under their own headings
+    assert all(float(r["err_mean_m"]) >= 0 and int(r["total_steps"]) > 0 for r in rows)
+
+
+def test_a_fresh_run_into_a_used_log_dir_is_refused(tmp_path):
+    pytest.importorskip("torch")
+    from pedibench.learned.train import main
+
+    assert main(["--quick", "--iterations", "1", "--log-dir", str(tmp_path)]) == 0
+    before = (tmp_path / "progress.csv").read_text()
+    with pytest.raises(SystemExit, match="--resume"):
+        main(["--quick", "--iterations", "1", "--log-dir", str(tmp_path)])
+    assert (tmp_path / "progress.csv").read_text() == before

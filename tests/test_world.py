@@ -172,3 +172,12 @@ def test_torque_only_command_switches_pd_off():
     sim.apply(JointCommand(torque_ff_nm=np.full(12, 500.0)))
     sim.step(1)
     np.testing.assert_allclose(sim.data.qfrc_actuator[6:], 80.0, atol=1e-9)  # clipped to the effort limit
+
+
+def test_ground_height_off_the_terrain_patch_is_an_error():
+    from pedibench.errors import PedibenchError
+
+    sim = Simulator(WorldConfig(terrain=TerrainConfig(kind="rough", size_m=8.0)))
+    assert np.isfinite(sim.ground_height(3.9, 0.0))
+    with pytest.raises(PedibenchError, match="no ground under"):
+        sim.ground_height(4.5, 0.0)
