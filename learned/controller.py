@@ -50,13 +50,14 @@ class PolicyController:
 
     target_frame = Frame.WORLD
 
-    def __init__(self, policy, meta, name: str, robot: RobotModel):
+    def __init__(self, policy, meta, name: str, robot: RobotModel, fingerprint: str | None = None):
         validate_meta(meta.raw, name)  # the loaders check too; this covers policies built in memory
         if tuple(meta.joint_names) != tuple(robot.joint_names):
             raise PolicyFileError(
                 name, f"joint order {meta.joint_names} does not match the robot's {robot.joint_names}"
             )
         self.name = name
+        self.fingerprint = fingerprint  # results tables keep rows of one policy file apart from another's
         self.policy = policy
         self.meta = meta
         self.control_dt_s: float | None = meta.policy_dt_s
@@ -108,4 +109,12 @@ def make_learned(robot: RobotModel, arg: str | None = None) -> PolicyController:
     """Controller ``learned`` (the shipped ``learned/policy.npz``) or ``learned:PATH`` (another .npz)."""
     path = Path(arg) if arg else DEFAULT_POLICY_PATH
     pol = NumpyPolicy.load(path, robot.joint_names)
-    return PolicyController(pol, pol.meta, "learned" if arg is None else f"learned:{arg}", robot)
+    name = "learned" if arg is None else f"learned:{arg}"
+    return PolicyController(pol, pol.meta, name, robot, file_fingerprint(path))
+
+
+def file_fingerprint(path: str | Path) -> str:
+    """``sha256:<first 16 hex digits>`` of a policy file's bytes."""
+    import hashlib
+
+    return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]

@@ -29,7 +29,7 @@ import numpy as np
 from pedibench.errors import PolicyFileError
 from pedibench.robot_model import RobotModel
 
-from .controller import PolicyController
+from .controller import PolicyController, file_fingerprint
 from .observations import OBS_DIM, OBS_SCALES, obs_slices
 from .policy import NumpyPolicy, PolicyMeta, validate_meta
 
@@ -180,7 +180,7 @@ def make_onnx(robot: RobotModel, arg: str | None = None) -> PolicyController:
     if not arg:
         raise PolicyFileError("onnx", "give the file: onnx:PATH")
     pol = OnnxPolicy(arg, robot)
-    return PolicyController(pol, pol.meta, f"onnx:{arg}", robot)
+    return PolicyController(pol, pol.meta, f"onnx:{arg}", robot, file_fingerprint(arg))
 
 
 make_onnx.requires_arg = True  # type: ignore[attr-defined]  # nothing to run without a path (reproduce skips it)

@@ -37,6 +37,9 @@ def _cmd_list(args) -> int:
     return 0
 
 
+RERUN_HELP = "drop this controller's existing rows first and run it again (repeatable), e.g. after retraining"
+
+
 def _controllers_or_all(names: list[str] | None) -> list[str]:
     from pedibench.controller import available_controllers
 
@@ -52,7 +55,14 @@ def _cmd_run(args) -> int:
     ctrls = args.controller or ["stand"]
     t0 = time.time()
     run_dir = run_experiment(
-        exp, ctrls, args.out, seed=args.seed, workers=args.workers, progress=not args.no_progress, quick=args.quick
+        exp,
+        ctrls,
+        args.out,
+        seed=args.seed,
+        workers=args.workers,
+        progress=not args.no_progress,
+        quick=args.quick,
+        rerun=tuple(args.rerun or ()),
     )
     summary = write_summary(run_dir)
     _print_summary(summary)
@@ -121,6 +131,7 @@ def _cmd_reproduce(args) -> int:
         workers=args.workers,
         seed=args.seed,
         experiments=args.experiment,
+        rerun=tuple(args.rerun or ()),
     )
     return 0
 
@@ -160,6 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="seed for target sampling and disturbances (default 0)")
     s.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     s.add_argument("--plot", action="store_true", help="also draw this experiment's figures")
+    s.add_argument("--rerun", action="append", metavar="CONTROLLER", help=RERUN_HELP)
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(fn=_cmd_run)
 
@@ -191,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT})")
     s.add_argument("--controller", "-c", action="append", help="restrict to these controllers (default: all)")
     s.add_argument("--experiment", "-e", action="append", help="restrict to these experiments (default: all)")
+    s.add_argument("--rerun", action="append", metavar="CONTROLLER", help=RERUN_HELP)
     s.add_argument("--workers", type=int, default=None)
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(fn=_cmd_reproduce)

@@ -34,6 +34,10 @@ class Controller(Protocol):
 
     ``control_dt_s`` is the period between ``compute`` calls; None means every
     physics step (torque controllers such as the whole-body QP).
+
+    Optional attribute ``fingerprint: str``: what the controller runs besides
+    the code (e.g. a hash of a policy file). Results tables refuse to mix rows
+    of one controller name made with different fingerprints.
     """
 
     name: str
@@ -52,6 +56,12 @@ class ReachabilityOracle(Protocol):
     def reachable_in_base(self, targets_base: np.ndarray) -> np.ndarray:
         """(N,) bool for targets (N, 3) m in the nominal base frame."""
         ...
+
+
+def controller_fingerprint(ctrl) -> str | None:
+    """The controller's optional ``fingerprint`` (see ``Controller``), or None."""
+    fp = getattr(ctrl, "fingerprint", None)
+    return None if fp is None else str(fp)
 
 
 ControllerFactory = Callable[[RobotModel, "str | None"], Controller]

@@ -46,6 +46,7 @@ def reproduce(
     workers: int | None = None,
     seed: int = 0,
     experiments: list[str] | None = None,
+    rerun: tuple[str, ...] = (),
 ) -> Path:
     skipped: dict[str, str] = {}
     if controllers:
@@ -74,7 +75,8 @@ def reproduce(
         if not run_ctrls:
             continue
         t0 = time.time()
-        run_dir = run_experiment(exp, run_ctrls, out, seed=seed, workers=workers, quick=quick)
+        again = tuple(c for c in rerun if c in run_ctrls)
+        run_dir = run_experiment(exp, run_ctrls, out, seed=seed, workers=workers, quick=quick, rerun=again)
         write_summary(run_dir)
         plot_run(run_dir)
         timings[exp.name] = time.time() - t0

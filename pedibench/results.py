@@ -121,6 +121,17 @@ class ResultsTable:
         for key in sorted(self._rows):
             yield self._rows[key]
 
+    def drop_controllers(self, names: set[str]) -> int:
+        """Remove every row of these controllers (one atomic rewrite); returns how many went."""
+        if self.read_only:
+            raise PedibenchError(f"{self.path} was opened read-only")
+        gone = [k for k in self._rows if k.controller in names]
+        if gone:
+            for k in gone:
+                del self._rows[k]
+            atomic_write_text(self.path, "".join(dumps(self._rows[k]) + "\n" for k in sorted(self._rows)))
+        return len(gone)
+
     def __len__(self) -> int:
         return len(self._rows)
 

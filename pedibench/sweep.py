@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from pedibench.controller import make_controller
+from pedibench.controller import controller_fingerprint, make_controller
 from pedibench.episode import RECORD_DT_S, EpisodeSpec, episode_metrics, run_episode
 from pedibench.errors import PedibenchError
 from pedibench.experiment import Experiment, Scenario
@@ -81,9 +81,14 @@ def run_experiment(
     workers: int | None = None,
     progress: bool = True,
     quick: bool = False,
+    rerun: tuple[str, ...] = (),
 ) -> Path:
-    """Run (or resume) ``exp`` for ``controllers``; returns the experiment's run directory."""
+    """Run (or resume) ``exp`` for ``controllers``; returns the experiment's run directory.
+
+    ``rerun``: controllers whose existing rows are dropped first (e.g. after retraining a policy).
+    """
     robot = load_robot(exp.robot)
+    _CONTROLLERS.clear()  # built afresh per run: a policy file may have changed since the last one
     # Fail fast, before any file is written: unknown names and timings that don't divide.
     steps_per_period(exp.physics_dt_s, RECORD_DT_S)
     for c in controllers:
@@ -103,6 +108,20 @@ def run_experiment(
     if old and old["config"].get("experiment") != json.loads(dumps(exp.raw)):
         # Same keys, edited definition: resuming would pass old rows off as the new experiment.
         raise PedibenchError(f"{run_dir} was made from a different definition of {exp.name}: choose another --out")
+    if rerun:
+        table.drop_controllers(set(rerun))
+    # A controller that declares a fingerprint (e.g. its policy file's hash) must not resume rows
+    # made by another one of the same name: they would be reported as this controller's.
+    fingerprints = {k: v for k, v in old.get("controller_fingerprints", {}).items() if k not in rerun}
+    have_rows = {r["key"]["controller"] for r in table.rows()}
+    for c in controllers:
+        fp = controller_fingerprint(_controller(c, exp.robot))
+        if c in have_rows and fingerprints.get(c) != fp:
+            raise PedibenchError(
+                f"{run_dir} holds rows of {c} made with fingerprint {fingerprints.get(c)}, this {c} is {fp} "
+                f"(another policy file?): rerun it with --rerun {c}, or choose another --out"
+            )
+        fingerprints[c] = fp
     history = old.get("history", [])
     prov = provenance(
         {
@@ -120,6 +139,7 @@ def run_experiment(
             },
         }
     )
+    prov["controller_fingerprints"] = fingerprints
     # Every run that added rows to this table leaves its commit, time and command line here.
     prov["history"] = [*history, {k: prov[k] for k in ("git_commit", "git_dirty", "time_utc", "argv")}]
     atomic_write_json(prov_path, prov)

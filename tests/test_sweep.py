@@ -140,3 +140,38 @@ def test_settling_time_counts_from_the_step():
     row = {"series": {"t_s": [0.0, 0.5, 1.0, 1.2, 1.4, 1.6], "error_m": [0.0, 0.0, 0.4, 0.2, 0.04, 0.01]}}
     assert _settling_time(row, 0.05, step_time_s=1.0) == pytest.approx(0.4)
     assert _settling_time({"series": {"t_s": [0.0, 1.0], "error_m": [0.0, 0.3]}}, 0.05, 0.5) is None
+
+
+def test_another_policy_file_under_the_same_name_needs_a_rerun(tmp_path):
+    """Rows of `learned:PATH` made with one file must not be passed off as another file's."""
+    pytest.importorskip("pedibench.learned.policy")
+    from pedibench.learned.policy import DEFAULT_POLICY_PATH, NumpyPolicy
+
+    from pedibench.errors import PedibenchError
+
+    exp_path = tmp_path / "e.toml"
+    exp_path.write_text(EXP.replace("n = 12", "n = 1").replace("duration_s = 1.5", "duration_s = 1.2"))
+    exp = load_experiment(str(exp_path))
+    pol = NumpyPolicy.load(DEFAULT_POLICY_PATH)
+    path = tmp_path / "p.npz"
+    pol.save(path)
+    name = f"learned:{path}"
+    out = tmp_path / "o"
+    run_dir = run_experiment(exp, [name, "stand"], out, workers=1, progress=False)
+    run_experiment(exp, [name, "stand"], out, workers=1, progress=False)  # same file: resumes, nothing to do
+
+    def rows_of(ctrl):
+        return [r for r in ResultsTable(run_dir / "results.jsonl").rows() if r["key"]["controller"] == ctrl]
+
+    stand_before, learned_before = rows_of("stand"), rows_of(name)
+    pol.weights[-1] = (pol.weights[-1][0] * 0.5, pol.weights[-1][1])  # "retrained"
+    pol.save(path)
+    with pytest.raises(PedibenchError, match=f"--rerun {name}"):
+        run_experiment(exp, [name, "stand"], out, workers=1, progress=False)
+    run_experiment(exp, [name, "stand"], out, workers=1, progress=False, rerun=(name,))
+    assert rows_of("stand") == stand_before  # untouched
+    assert len(rows_of(name)) == len(learned_before) == 2  # one target, two scenarios, run again
+    assert rows_of(name) != learned_before
+    prov = json.loads((run_dir / "provenance.json").read_text())
+    assert prov["controller_fingerprints"][name].startswith("sha256:")
+    assert prov["controller_fingerprints"]["stand"] is None
