@@ -228,7 +228,7 @@ class PlacoWbikController:
         self.ik.set_q(self.ik.q_start)
         self.swing_p = self.ik.swing_start.copy()
         self.swing_v = np.zeros(3)
-        self.q_prev = None
+        self.q_prev: np.ndarray | None = None
         self.bias = np.zeros(3)
         self.solve_times_s = []  # per episode
         self.nominal_offset = np.array([0.0, 0.0, self.robot.nominal_base_height_m])
@@ -259,8 +259,10 @@ class PlacoWbikController:
         t = state.time_s - self.t0
         tr = self.transition
         if t < tr.duration_s:
-            q, tau = tr.at(t)
-            return JointCommand(joint_pos_target_rad=q, torque_ff_nm=tau, info={"phase": "shift", "unreachable": False})
+            q, tau_shift = tr.at(t)
+            return JointCommand(
+                joint_pos_target_rad=q, torque_ff_nm=tau_shift, info={"phase": "shift", "unreachable": False}
+            )
         dt = self.cfg.control_dt_s
         w = self.cfg.swing_ref_omega_rad_s
         goal = self.clamp_target(target_nominal)

@@ -331,8 +331,8 @@ class PedipulationEnv:
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         self.foot_force_world[ids] = d * rng.uniform(0, cfg.foot_force_max_n, (n, 1))
         self._sample_commands(ids)
-        for k in self.episode_sums:
-            self.episode_sums[k][ids] = 0.0
+        for term in self.episode_sums:
+            self.episode_sums[term][ids] = 0.0
         # Sensor read-out of the fresh states: one forward pass per reset env.
         data = self.datas[0]
         for i in ids:

@@ -56,7 +56,7 @@ def evaluate(
         spec = EpisodeSpec(
             world=world,
             duration_s=duration_s,
-            targets=((0.0, tuple(float(x) for x in tgt)),),
+            targets=((0.0, (float(tgt[0]), float(tgt[1]), float(tgt[2]))),),
             target_frame="control",
             seed=seed + i,
             settle_s=2.0,

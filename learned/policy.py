@@ -105,7 +105,7 @@ class NumpyPolicy:
         for k, (W, b) in enumerate(self.weights):
             arrays[f"W{k}"] = W.astype(np.float32)
             arrays[f"b{k}"] = b.astype(np.float32)
-        np.savez_compressed(path, **arrays)
+        np.savez_compressed(path, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as allow_pickle
 
     @classmethod
     def load(cls, path: str | Path, joint_names: tuple[str, ...] | None = None) -> NumpyPolicy:

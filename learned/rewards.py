@@ -89,8 +89,10 @@ def reward_terms(
 
 def total_reward(terms: dict[str, np.ndarray], weights: dict[str, float], dt_s: float) -> np.ndarray:
     """(N,) sum_k w_k * term_k * dt."""
-    out = None
+    out: np.ndarray | None = None
     for name, w in weights.items():
         v = w * dt_s * terms[name]
         out = v if out is None else out + v
+    if out is None:
+        raise ValueError("total_reward: no reward terms")
     return out

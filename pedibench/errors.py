@@ -7,6 +7,10 @@ one-line message and a non-zero exit code.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class PedibenchError(Exception):
@@ -78,7 +82,7 @@ class QPFailure(PedibenchError, RuntimeError):
         super().__init__(f"QP solver {solver!r} failed: {status}")
 
 
-def check_target(target: object, shape: tuple[int, ...] = (3,)) -> object:
+def check_target(target: object, shape: tuple[int, ...] = (3,)) -> np.ndarray:
     """Return ``target`` as a float array of ``shape``, or raise ``InvalidTargetError``."""
     import numpy as np
 

@@ -12,6 +12,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -172,7 +173,8 @@ class _Reader:
     def __init__(self, table: dict, path: str, prefix: str):
         if not isinstance(table, dict):
             raise ExperimentFileError(path, prefix, "must be a table")
-        self.t, self.path, self.prefix, self.used = table, path, prefix, set()
+        self.t, self.path, self.prefix = table, path, prefix
+        self.used: set[str] = set()
 
     def _err(self, key, msg):
         return ExperimentFileError(self.path, f"{self.prefix}{key}", msg)
@@ -323,25 +325,24 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
                 for d in dirs:
                     for m in mags:
                         f = tuple(float(m) * c for c in DIRECTIONS[d])
-                        expanded.append(
-                            replace(
-                                sc,
-                                name=f"{sc.name}/{d}/{float(m):g}N",
-                                params=(("direction", d), ("force_n", float(m))),
-                                **{param: f},
-                            )
-                        )
+                        changes: dict[str, Any] = {
+                            "name": f"{sc.name}/{d}/{float(m):g}N",
+                            "params": (("direction", d), ("force_n", float(m))),
+                            param: f,
+                        }
+                        expanded.append(replace(sc, **changes))
         else:
             values = sw.get("values", list)
             for sc in scenarios:
                 for v in values:
                     if not isinstance(v, int | float) or (param == "friction" and v <= 0) or v < 0:
                         raise ExperimentFileError(path, "sweep.values", f"invalid {param} value {v!r}")
-                    expanded.append(
-                        replace(
-                            sc, name=f"{sc.name}/{param}={float(v):g}", params=((param, float(v)),), **{param: float(v)}
-                        )
-                    )
+                    changes = {
+                        "name": f"{sc.name}/{param}={float(v):g}",
+                        "params": ((param, float(v)),),
+                        param: float(v),
+                    }
+                    expanded.append(replace(sc, **changes))
         sw.finish()
         if not expanded:
             raise ExperimentFileError(path, "sweep", "expands to no scenario")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -120,7 +121,7 @@ def plot_workspace(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
     by = _by_ctrl(rows)
     tol = prov["config"]["experiment"].get("reach_tol_m", 0.05)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
-    targets = np.array(oracles["targets"]) if oracles else None
+    targets = np.array(oracles["targets"]) if oracles else np.zeros((0, 3))
     for ax, view in zip(axes, ("top", "side"), strict=True):
         i, j = (0, 1) if view == "top" else (0, 2)
         if oracles:
@@ -187,7 +188,7 @@ def plot_step_response(run_dir: Path, summary, rows, oracles, prov) -> list[Path
 
 def plot_disturbance(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
     by = _by_ctrl(rows)
-    dirs = sorted({(r.get("params") or {}).get("direction") for r in rows} - {None})
+    dirs: list[str] = sorted({d for r in rows if (d := (r.get("params") or {}).get("direction")) is not None})
     styles = dict(zip(["+x", "-x", "+y", "-y"], ["-", "--", "-.", ":"], strict=True))
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
     base_err = {}
@@ -253,7 +254,11 @@ def plot_by_param(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
             slip = np.array([np.nan if f else mm["stance_foot_slip_m"] for mm, f in zip(m, fell, strict=True)], float)
             ux = np.unique(xs)
             # One panel per (values, per-x aggregate): mean error, fall rate, max slip.
-            panels = ((err, np.nanmean), (fell.astype(float), np.mean), (slip, np.nanmax))
+            panels: tuple[tuple[np.ndarray, Callable[[np.ndarray], float]], ...] = (
+                (err, np.nanmean),
+                (fell.astype(float), np.mean),
+                (slip, np.nanmax),
+            )
             for ax, (vals, agg) in zip(axes, panels, strict=True):
                 ys = [agg(vals[xs == u]) if np.any(~np.isnan(vals[xs == u])) else np.nan for u in ux]
                 ax.plot(ux, ys, "o-", color=color(n), ms=3, label=f"{n} {label}".strip())

@@ -169,7 +169,7 @@ def provenance(config: dict) -> dict:
         )
     except (OSError, subprocess.SubprocessError):
         commit, dirty = "unknown", False
-    versions = {}
+    versions: dict[str, str | None] = {}
     for pkg in ("pedibench", "mujoco", "pin", "placo", "qpsolvers", "osqp", "numpy", "example-robot-data"):
         try:
             versions[pkg] = metadata.version(pkg)

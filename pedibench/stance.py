@@ -123,13 +123,13 @@ def _closest_point_with_margin(point_xy: np.ndarray, triangle_xy: np.ndarray, ma
     p = np.asarray(point_xy, float)
     if support_margin(p, inner) >= 0:
         return p.copy()
-    best, best_d = None, np.inf
+    best, best_d = p.copy(), np.inf
     for i in range(3):
         a, b = inner[i], inner[(i + 1) % 3]
         t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
         c = a + t * (b - a)
         if np.linalg.norm(p - c) < best_d:
-            best, best_d = c, np.linalg.norm(p - c)
+            best, best_d = c, float(np.linalg.norm(p - c))
     return best
 
 

@@ -145,6 +145,7 @@ class Simulator:
         self.geom_category = cat
         self._geom_category_list = cat.tolist()
         self._contacts_time = -1.0
+        self._contacts: tuple[np.ndarray, bool, int] = (np.zeros(len(self.foot_sites), dtype=bool), False, 0)
 
     def reset(self, joint_pos_rad: np.ndarray | None = None, seed: int = 0) -> RobotState:
         """Nominal stance at the origin, standing on the ground (terrain-aware)."""
