@@ -165,7 +165,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", type=str, default=str(HERE / "runs" / "pedipulation"), help="output folder")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--save-interval", type=int, default=50, help="iterations between checkpoints")
-    p.add_argument("--threads", type=int, default=2, help="MuJoCo rollout threads")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="MuJoCo rollout threads (default: all cores; results do not depend on it)",
+    )
     p.add_argument(
         "--torch-threads",
         type=int,
