@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from fakes import standing_state
 from pedibench.baselines.fixed_base_ik import (
     FixedBaseIKConfig,
     FixedBaseIKController,
@@ -18,7 +19,6 @@ from pedibench.controller import make_controller
 from pedibench.errors import InvalidTargetError, PedibenchError
 from pedibench.frames import ControlFrame, Frame, express
 from pedibench.robot_model import load_robot
-from pedibench.state import RobotState
 from pedibench.world import Simulator, WorldConfig, steps_per_period
 
 SWING = [3, 4, 5]
@@ -32,21 +32,6 @@ def robot():
 @pytest.fixture(scope="module")
 def ctrl(robot) -> FixedBaseIKController:
     return make_fixed_base_ik(robot)
-
-
-def _fake_state(robot, t_s: float) -> RobotState:
-    return RobotState(
-        time_s=t_s,
-        base_pos_world=np.array([0.0, 0.0, robot.nominal_base_height_m]),
-        base_quat_wxyz=np.array([1.0, 0, 0, 0]),
-        base_linvel_world=np.zeros(3),
-        base_angvel_base=np.zeros(3),
-        joint_pos_rad=robot.nominal_joint_pos_rad.copy(),
-        joint_vel_rad_s=np.zeros(12),
-        joint_torque_nm=np.zeros(12),
-        foot_pos_world=np.zeros((4, 3)),
-        foot_contact=np.ones(4, bool),
-    )
 
 
 def _random_leg_q(chain, rng, n):
@@ -128,9 +113,9 @@ def test_joint_limits_never_exceeded(ctrl):
 
 def test_unreachable_target_flagged_finite_settled_and_closest(robot):
     c = make_fixed_base_ik(robot)
-    c.reset(robot, _fake_state(robot, 0.0))
+    c.reset(robot, standing_state(robot, time_s=0.0))
     target = np.array([1.5, -0.8, 0.3])  # ~1.3 m from the shoulder
-    cmds = [c.compute(_fake_state(robot, 1.0 + 0.02 * k), target) for k in range(150)]
+    cmds = [c.compute(standing_state(robot, time_s=1.0 + 0.02 * k), target) for k in range(150)]
     for cmd in cmds:
         assert np.all(np.isfinite(cmd.joint_pos_target_rad)) and np.all(np.isfinite(cmd.torque_ff_nm))
     assert cmds[-1].info["unreachable"] is True
@@ -145,25 +130,25 @@ def test_unreachable_target_flagged_finite_settled_and_closest(robot):
     # a reachable target is not flagged
     cmd = None
     for k in range(100):
-        cmd = c.compute(_fake_state(robot, 4.0 + 0.02 * k), np.array([0.6, -0.25, -0.25]))
+        cmd = c.compute(standing_state(robot, time_s=4.0 + 0.02 * k), np.array([0.6, -0.25, -0.25]))
     assert cmd.info["unreachable"] is False and cmd.info["ik_residual_m"] < 1e-4
 
 
 @pytest.mark.parametrize("bad", [[np.nan, 0, 0], [0, np.inf, 0], [0.5, 0.0], [[0.5, 0, 0]], "x"])
 def test_invalid_targets_rejected(robot, bad):
     c = make_fixed_base_ik(robot)
-    c.reset(robot, _fake_state(robot, 0.0))
+    c.reset(robot, standing_state(robot, time_s=0.0))
     with pytest.raises(InvalidTargetError):
-        c.compute(_fake_state(robot, 2.0), bad)
+        c.compute(standing_state(robot, time_s=2.0), bad)
 
 
 def test_transition_phase_then_stance_legs_hold(robot):
     c = make_fixed_base_ik(robot)
-    c.reset(robot, _fake_state(robot, 10.0))  # clock starts at reset, not at 0
-    first = c.compute(_fake_state(robot, 10.0), np.array([0.6, -0.25, -0.25]))
+    c.reset(robot, standing_state(robot, time_s=10.0))  # clock starts at reset, not at 0
+    first = c.compute(standing_state(robot, time_s=10.0), np.array([0.6, -0.25, -0.25]))
     np.testing.assert_allclose(first.joint_pos_target_rad, robot.nominal_joint_pos_rad, atol=1e-12)
     assert first.info["in_transition"] is True
-    later = c.compute(_fake_state(robot, 12.0), np.array([0.6, -0.25, -0.25]))
+    later = c.compute(standing_state(robot, time_s=12.0), np.array([0.6, -0.25, -0.25]))
     stance_joints = [i for i in range(12) if i not in SWING]
     np.testing.assert_allclose(later.joint_pos_target_rad[stance_joints], c.stance.joint_pos_rad[stance_joints])
     assert c.target_frame is Frame.CONTROL

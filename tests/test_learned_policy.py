@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from fakes import standing_state
 from pedibench.learned.env import EnvConfig
 from pedibench.learned.observations import OBS_DIM, obs_slices
 from pedibench.learned.policy import NumpyPolicy, policy_from_actor_state, policy_meta
@@ -371,26 +372,6 @@ class _ScriptedPolicy:
         return self.actions.pop(0)
 
 
-def _standing_state(robot, **changes):
-    from dataclasses import replace
-
-    from pedibench.state import RobotState
-
-    s = RobotState(
-        time_s=0.0,
-        base_pos_world=np.array([0.0, 0.0, 0.55]),
-        base_quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
-        base_linvel_world=np.zeros(3),
-        base_angvel_base=np.zeros(3),
-        joint_pos_rad=robot.nominal_joint_pos_rad.copy(),
-        joint_vel_rad_s=np.zeros(12),
-        joint_torque_nm=np.zeros(12),
-        foot_pos_world=np.zeros((4, 3)),
-        foot_contact=np.ones(4, bool),
-    )
-    return replace(s, **changes)
-
-
 def test_controller_holds_the_last_finite_action_on_nan_or_inf(robot):
     from pedibench.learned.controller import PolicyController
     from pedibench.learned.policy import PolicyMeta
@@ -401,10 +382,10 @@ def test_controller_holds_the_last_finite_action_on_nan_or_inf(robot):
     pol = _ScriptedPolicy([nan, a1, inf, nan, a1 * 2])
     ctrl = PolicyController(pol, meta, "scripted", robot)
     target = np.array([0.4, -0.2, 0.3])
-    ctrl.reset(robot, _standing_state(robot))
+    ctrl.reset(robot, standing_state(robot))
     q_of = [meta.default_joint_pos_rad + meta.action_scale * a for a in (np.zeros(12), a1, a1 * 2)]
 
-    cmds = [ctrl.compute(_standing_state(robot, time_s=0.02 * k), target) for k in range(4)]
+    cmds = [ctrl.compute(standing_state(robot, time_s=0.02 * k), target) for k in range(4)]
     # NaN before any finite action: the zero action (default pose); then a1; inf (clip would hide it) and NaN hold a1
     for cmd, q, bad in zip(cmds, [q_of[0], q_of[1], q_of[1], q_of[1]], [True, False, True, True], strict=True):
         np.testing.assert_allclose(cmd.joint_pos_target_rad, q, atol=1e-12)
@@ -416,12 +397,12 @@ def test_controller_holds_the_last_finite_action_on_nan_or_inf(robot):
     n_calls = len(pol.seen)
     vel = np.zeros(12)
     vel[4] = np.nan
-    cmd = ctrl.compute(_standing_state(robot, time_s=0.1, joint_vel_rad_s=vel), target)
+    cmd = ctrl.compute(standing_state(robot, time_s=0.1, joint_vel_rad_s=vel), target)
     assert len(pol.seen) == n_calls and cmd.info["nonfinite"] is True and "joint_vel" in cmd.info["nonfinite_in"]
     np.testing.assert_allclose(cmd.joint_pos_target_rad, q_of[1], atol=1e-12)
 
     # The next finite call sees the held action as its last_action and runs normally.
-    cmd = ctrl.compute(_standing_state(robot, time_s=0.12), target)
+    cmd = ctrl.compute(standing_state(robot, time_s=0.12), target)
     np.testing.assert_allclose(pol.seen[-1][obs_slices()["last_action"]], a1)
     np.testing.assert_allclose(cmd.joint_pos_target_rad, q_of[2], atol=1e-12)
     assert cmd.info["nonfinite"] is False
