@@ -108,12 +108,11 @@ def run_experiment(
     if old and old["config"].get("experiment") != json.loads(dumps(exp.raw)):
         # Same keys, edited definition: resuming would pass old rows off as the new experiment.
         raise PedibenchError(f"{run_dir} was made from a different definition of {exp.name}: choose another --out")
-    if rerun:
-        table.drop_controllers(set(rerun))
     # A controller that declares a fingerprint (e.g. its policy file's hash) must not resume rows
     # made by another one of the same name: they would be reported as this controller's.
+    # Checked before ``rerun`` drops anything, so a refused run changes nothing.
     fingerprints = {k: v for k, v in old.get("controller_fingerprints", {}).items() if k not in rerun}
-    have_rows = {r["key"]["controller"] for r in table.rows()}
+    have_rows = {r["key"]["controller"] for r in table.rows()} - set(rerun)
     for c in controllers:
         fp = controller_fingerprint(_controller(c, exp.robot))
         if c in have_rows and fingerprints.get(c) != fp:
@@ -122,6 +121,8 @@ def run_experiment(
                 f"(another policy file?): rerun it with --rerun {c}, or choose another --out"
             )
         fingerprints[c] = fp
+    if rerun:
+        table.drop_controllers(set(rerun))
     history = old.get("history", [])
     prov = provenance(
         {
