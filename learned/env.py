@@ -273,13 +273,10 @@ class PedipulationEnv:
             s = m.sensor(name)
             return slice(int(s.adr[0]), int(s.adr[0]) + int(s.dim[0]))
 
+        # Only the sensors read below are indexed. The core model's base and joint sensors stay in the
+        # model (observations come from the state): dropping them would change the sensor array and
+        # with it the shape of every checkpoint's env snapshot.
         jn = self.robot.joint_names
-        self.s_base_pos = rng("base_pos")
-        self.s_base_quat = rng("base_quat")
-        self.s_linvel = rng("base_linvel_base")
-        self.s_angvel = rng("base_angvel_base")
-        self.s_q = np.array([m.sensor(f"q_{n}").adr[0] for n in jn])
-        self.s_qd = np.array([m.sensor(f"qd_{n}").adr[0] for n in jn])
         self.s_tau = np.array([m.sensor(f"tau_{n}").adr[0] for n in jn])
         swing_foot = self.robot.spec.foot_frames[self.robot.spec.swing_index]
         self.s_foot = rng(f"pos_{swing_foot}")

@@ -43,7 +43,7 @@ def test_reset_stands_in_the_stance():
     for _ in range(25):  # 0.5 s of zero actions: the stance holds
         obs, r, te, to, info = env.step(np.zeros((4, 12)))
     assert not te.any()
-    base_z = env.sens[:, env.s_base_pos][:, 2]
+    base_z = env.state[:, env.x_base_pos][:, 2]
     np.testing.assert_allclose(base_z, env.stance.base_pos_world[2], atol=0.03)
     # The swing foot stays lifted (its frame ~8 cm above the flat ground).
     assert np.all(env.sens[:, env.s_foot][:, 2] > 0.04)
