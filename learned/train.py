@@ -233,9 +233,14 @@ def main(argv: list[str] | None = None) -> int:
         env.level = int(ck.get("curriculum_level", 0))
         total_steps = int(ck.get("total_steps", 0))
         wall0 = float(ck.get("wall_s", 0.0))
-        why = env.snapshot_mismatch(ck["env_snapshot"]) if "env_snapshot" in ck else ["no env snapshot"]
+        snap = ck.get("env_snapshot")
+        if snap is not None and "config" not in snap:
+            # Snapshots written before they carried their config (e.g. the committed latest.pt): the
+            # checkpoint's env_cfg is the same record, thread count included.
+            snap = {**snap, "config": {k: v for k, v in ck["env_cfg"].items() if k != "nthread"}}
+        why = env.snapshot_mismatch(snap) if snap is not None else ["no env snapshot"]
         if not why:
-            env.restore(ck["env_snapshot"])
+            env.restore(snap)
             torch.set_rng_state(ck["torch_rng_state"])
         how = "exact (env state and RNGs restored)" if not why else "fresh episodes: " + "; ".join(why)
         print(f"resumed {args.resume}: iteration {start_it}, level {env.level}, {total_steps} steps, {how}", flush=True)

@@ -82,3 +82,20 @@ def test_a_fresh_run_into_a_used_log_dir_is_refused(tmp_path):
     with pytest.raises(SystemExit, match="--resume"):
         main(["--quick", "--iterations", "1", "--log-dir", str(tmp_path)])
     assert (tmp_path / "progress.csv").read_text() == before
+
+
+def test_a_checkpoint_whose_snapshot_lacks_its_config_still_resumes_exactly(tmp_path):
+    """The committed latest.pt predates snapshots carrying their config; its env_cfg stands in."""
+    torch = pytest.importorskip("torch")
+    from pedibench.learned.train import main
+
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    assert main(["--quick", "--iterations", "4", "--log-dir", str(straight)]) == 0
+    assert main(["--quick", "--log-dir", str(split)]) == 0
+    ck = torch.load(split / "latest.pt", weights_only=False)
+    del ck["env_snapshot"]["config"]
+    torch.save(ck, split / "old_format.pt")
+    assert main(["--quick", "--log-dir", str(split), "--resume", str(split / "old_format.pt")]) == 0
+    a = torch.load(straight / "latest.pt", weights_only=False)["actor_state_dict"]
+    b = torch.load(split / "latest.pt", weights_only=False)["actor_state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
