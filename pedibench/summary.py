@@ -2,6 +2,16 @@
 
 ``summarize`` gives the common per-controller figures and adds the extras of
 the experiment's kind; ``write_summary`` stores ``summary.json`` atomically.
+
+Every figure a user compares carries a 95 % interval beside it (``X_ci95: [lo, hi]``):
+a seeded BCa bootstrap for error statistics, Wilson for rates (``pedibench.stats``).
+
+Terrain: rows are grouped by the ``terrain`` of their scenario (looked up by the base
+scenario name, the part before the first "/", in the resolved definition; "flat" when
+absent). ``by_terrain`` holds the same figures per terrain. The top-level figures cover
+every row when the experiment has one terrain (so flat-only summaries are unchanged), and
+the flat rows only when it mixes flat with other terrains, so they stay comparable with
+flat-only runs; ``headline_terrain`` says which.
 """
 
 from __future__ import annotations
@@ -14,35 +24,58 @@ import numpy as np
 
 from pedibench.metrics import percentile_summary
 from pedibench.results import ResultsTable, atomic_write_json
+from pedibench.stats import bootstrap_ci, wilson_ci
 
 PUSH_REFERENCE_N = 132.0  # the largest push in the paper
+DEFAULT_TERRAIN = "flat"
+_ERROR_STATS = {"mean": "mean_error_m", "median": "median_error_m", "p90": "p90_error_m"}
 
 
-def _base(rows: list[dict]) -> dict:
+def _ci(values, stat: str) -> list[float] | None:
+    ci = bootstrap_ci(values, stat)
+    return list(ci) if ci else None
+
+
+def _wilson(k: int, n: int) -> list[float] | None:
+    ci = wilson_ci(k, n)
+    return list(ci) if ci else None
+
+
+def _base(rows: list[dict], error_stats: tuple[str, ...] = ("mean", "median", "p90")) -> dict:
+    """The common figures of a set of rows; ``error_stats`` get a bootstrap interval."""
     ok = [r for r in rows if r.get("metrics")]
     m = [r["metrics"] for r in ok]
     standing = [x for x in m if not x["fallen"]]
-    errs = percentile_summary(np.array([x["final_error_m"] for x in standing if x["final_error_m"] is not None]))
+    err_values = np.array([x["final_error_m"] for x in standing if x["final_error_m"] is not None], float)
+    errs = percentile_summary(err_values)
     n = len(m)
+    n_fallen = sum(bool(x["fallen"]) for x in m)
+    n_kept = sum(bool(x["stance_kept"] and not x["fallen"]) for x in m)
     info: dict[str, int] = defaultdict(int)
     for x in m:
         for k, v in (x.get("info_counts") or {}).items():
             info[k] += v
-    return {
+    out = {
         "n_episodes": n,
         "n_failed_episodes": len(rows) - len(ok),
         "mean_error_m": errs["mean"],
         "median_error_m": errs["median"],
         "p90_error_m": errs["p90"],
-        "fall_rate": float(np.mean([x["fallen"] for x in m])) if n else None,
-        "stance_kept_rate": float(np.mean([x["stance_kept"] and not x["fallen"] for x in m])) if n else None,
+        "fall_rate": n_fallen / n if n else None,
+        "stance_kept_rate": n_kept / n if n else None,
         "base_displacement_m_mean": _mean([x["base_displacement_m"] for x in standing]),
         "stance_foot_slip_m_max": _max([x["stance_foot_slip_m"] for x in standing]),
         "base_height_change_m_max": _max([x["base_height_change_m"] for x in standing]),
         "compute_us_median": _median([x["compute_us_median"] for x in m]),
         "info_counts": dict(info),
         "errors": sorted({r["error"] for r in rows if r.get("error")})[:5],
+        "n_fallen": n_fallen,
+        "fall_rate_ci95": _wilson(n_fallen, n),
+        "stance_kept_rate_ci95": _wilson(n_kept, n),
     }
+    for stat in error_stats:
+        out[f"{_ERROR_STATS[stat]}_ci95"] = _ci(err_values, stat)
+    return out
 
 
 def _mean(v):
@@ -75,61 +108,172 @@ def _box_volume(raw: dict) -> float | None:
     return float(np.prod(np.array(t["high"]) - np.array(t["low"])))
 
 
+def scenario_terrains(experiment: dict) -> dict[str, str]:
+    """Base scenario name -> terrain kind, from the resolved definition."""
+    return {sc["name"]: sc.get("terrain", DEFAULT_TERRAIN) for sc in experiment.get("scenario", [])}
+
+
+def row_terrain(row: dict, terrains: dict[str, str]) -> str:
+    """A row's terrain; swept scenarios are named ``BASE/...`` after their base scenario."""
+    return terrains.get(row["key"]["scenario"].split("/")[0], DEFAULT_TERRAIN)
+
+
 def summarize(experiment: dict, rows: list[dict], oracles: dict | None) -> dict:
     """``experiment``: the resolved definition (``provenance.json['config']['experiment']``)."""
     name, kind = experiment["name"], experiment["kind"]
-    tol = experiment.get("reach_tol_m", 0.05)
-    step_time = float(experiment.get("targets", {}).get("step_time_s", 0.0))
+    terrains = scenario_terrains(experiment)
+    present = sorted({row_terrain(r, terrains) for r in rows})
+    headline = present[0] if len(present) == 1 else DEFAULT_TERRAIN if DEFAULT_TERRAIN in present else "all"
     by_ctrl: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
         by_ctrl[r["key"]["controller"]].append(r)
-    out = {"experiment": name, "kind": kind, "paper": experiment.get("paper", {}), "controllers": {}}
+    out = {
+        "experiment": name,
+        "kind": kind,
+        "paper": experiment.get("paper", {}),
+        "headline_terrain": headline,
+        "controllers": {},
+    }
     vol = _box_volume(experiment)
     layers = (oracles or {}).get("layers", {})
     for ctrl, rs in sorted(by_ctrl.items()):
-        s = _base(rs)
-        if kind == "workspace":
-            n_reached = sum(reached(r, tol) for r in rs)
-            s.update(
-                n_samples=len(rs), n_reached=n_reached, volume_m3=vol * n_reached / len(rs) if vol and rs else None
-            )
-        if "fixed_base_ik" in layers and kind in ("tracking", "workspace"):
-            mask = layers["fixed_base_ik"]
-            sub = [r for r in rs if r.get("target") is not None and mask[r["key"]["episode"]]]
-            b = _base(sub)
-            s.update(
-                reachable_fraction=float(np.mean(mask)),
-                reachable_mean_error_m=b["mean_error_m"],
-                reachable_median_error_m=b["median_error_m"],
-                reachable_p90_error_m=b["p90_error_m"],
-                reachable_n_episodes=b["n_episodes"],
-            )
-        if kind == "disturbance":
-            s.update(_disturbance(rs))
-        if kind == "slippery":
-            m = [r["metrics"] for r in rs if r.get("metrics")]
-            s.update(
-                standing_rate=1.0 - s["fall_rate"] if s["fall_rate"] is not None else None,
-                stance_foot_slip_m_mean=_mean([x["stance_foot_slip_m"] for x in m if not x["fallen"]]),
-            )
-        if kind in ("payload", "slippery", "disturbance"):
-            s["by_param"] = _by_param(rs)
-        if kind == "step_response":
-            s["by_target"] = {
-                str(r["key"]["episode"]): {
-                    "final_error_m": r["metrics"]["final_error_m"] if r.get("metrics") else None,
-                    "settling_time_s": _settling_time(r, tol, step_time),
-                }
-                for r in rs
-            }
+        top = rs if len(present) <= 1 else _terrain_rows(rs, headline, terrains)
+        s = _figures(experiment, top, layers, vol)
+        groups = {t: _terrain_rows(rs, t, terrains) for t in present}
+        s["by_terrain"] = {t: _figures(experiment, g, layers, vol, episodes=_episodes(g)) for t, g in groups.items()}
         out["controllers"][ctrl] = s
     if kind == "workspace" and layers:
         n = len(next(iter(layers.values())))
-        out["oracles"] = {
-            k: {"n_samples": n, "n_reached": int(sum(v)), "volume_m3": vol * sum(v) / n if vol else None}
-            for k, v in layers.items()
+        out["oracles"] = {k: _oracle(v, range(n), vol) for k, v in layers.items()}
+        if len(present) > 1:
+            out["oracles_by_terrain"] = {
+                t: {k: _oracle(v, _episodes(_terrain_rows(rows, t, terrains)), vol) for k, v in layers.items()}
+                for t in present
+            }
+    return out
+
+
+def _terrain_rows(rows: list[dict], terrain: str, terrains: dict[str, str]) -> list[dict]:
+    if terrain == "all":
+        return list(rows)
+    return [r for r in rows if row_terrain(r, terrains) == terrain]
+
+
+def _episodes(rows: list[dict]) -> list[int]:
+    return sorted({r["key"]["episode"] for r in rows})
+
+
+def _oracle(mask, episodes, vol: float | None) -> dict:
+    m = [bool(mask[e]) for e in episodes if e < len(mask)]
+    n, k = len(m), int(sum(m))
+    return {
+        "n_samples": n,
+        "n_reached": k,
+        "reached_fraction": k / n if n else None,
+        "reached_fraction_ci95": _wilson(k, n),
+        "volume_m3": vol * k / n if vol and n else None,
+    }
+
+
+def _figures(experiment: dict, rs: list[dict], layers: dict, vol: float | None, episodes=None) -> dict:
+    """Every figure of one controller over the rows ``rs`` (all of one terrain, or the headline set).
+
+    ``episodes``: the target indices the oracle fractions are taken over (default: every target).
+    """
+    kind = experiment["kind"]
+    tol = experiment.get("reach_tol_m", 0.05)
+    step_time = float(experiment.get("targets", {}).get("step_time_s", 0.0))
+    s = _base(rs)
+    if kind == "workspace":
+        n_reached = sum(reached(r, tol) for r in rs)
+        frac_ci = wilson_ci(n_reached, len(rs))
+        s.update(
+            n_samples=len(rs),
+            n_reached=n_reached,
+            reached_fraction=n_reached / len(rs) if rs else None,
+            reached_fraction_ci95=list(frac_ci) if frac_ci else None,
+            volume_m3=vol * n_reached / len(rs) if vol and rs else None,
+            volume_m3_ci95=[vol * frac_ci[0], vol * frac_ci[1]] if vol and frac_ci else None,
+        )
+    if "fixed_base_ik" in layers and kind in ("tracking", "workspace"):
+        mask = layers["fixed_base_ik"]
+        sub = [r for r in rs if r.get("target") is not None and mask[r["key"]["episode"]]]
+        b = _base(sub)
+        scope = [bool(mask[e]) for e in (range(len(mask)) if episodes is None else episodes)]
+        s.update(
+            reachable_fraction=float(np.mean(scope)) if scope else None,
+            reachable_fraction_ci95=_wilson(int(sum(scope)), len(scope)),
+            reachable_mean_error_m=b["mean_error_m"],
+            reachable_median_error_m=b["median_error_m"],
+            reachable_p90_error_m=b["p90_error_m"],
+            reachable_n_episodes=b["n_episodes"],
+            reachable_mean_error_m_ci95=b["mean_error_m_ci95"],
+            reachable_median_error_m_ci95=b["median_error_m_ci95"],
+            reachable_p90_error_m_ci95=b["p90_error_m_ci95"],
+        )
+    if kind == "disturbance":
+        s.update(_disturbance(rs))
+    if kind == "slippery":
+        m = [r["metrics"] for r in rs if r.get("metrics")]
+        n_up = sum(not x["fallen"] for x in m)
+        s.update(
+            standing_rate=1.0 - s["fall_rate"] if s["fall_rate"] is not None else None,
+            standing_rate_ci95=_wilson(n_up, len(m)),
+            stance_foot_slip_m_mean=_mean([x["stance_foot_slip_m"] for x in m if not x["fallen"]]),
+        )
+    if kind in ("payload", "slippery", "disturbance"):
+        s["by_param"] = _by_param(rs)
+    if kind == "step_response":
+        one_scenario = len({r["key"]["scenario"] for r in rs}) <= 1
+        s["by_target"] = {
+            (str(r["key"]["episode"]) if one_scenario else f"{r['key']['scenario']}:{r['key']['episode']}"): {
+                "final_error_m": r["metrics"]["final_error_m"] if r.get("metrics") else None,
+                "settling_time_s": _settling_time(r, tol, step_time),
+            }
+            for r in rs
+        }
+        s["by_episode"] = _step_by_episode(rs, tol, step_time)
+    seeds = sorted({r["key"]["seed"] for r in rs})
+    if len(seeds) > 1:
+        s.update(_seed_spread(rs, seeds, kind, tol))
+    return s
+
+
+def _step_by_episode(rs: list[dict], tol: float, step_time_s: float) -> dict:
+    """Step-response targets pooled over scenarios (e.g. several terrain seeds)."""
+    out = {}
+    for e in _episodes(rs):
+        g = [r for r in rs if r["key"]["episode"] == e]
+        st = [_settling_time(r, tol, step_time_s) for r in g]
+        settled = [t for t in st if t is not None]
+        out[str(e)] = {
+            "n_episodes": len(g),
+            "n_settled": len(settled),
+            "settling_time_s_median": _median(settled),
+            "settling_time_s_max": _max(settled) if len(settled) == len(g) else None,
+            "final_error_m_mean": _mean([r["metrics"]["final_error_m"] for r in g if r.get("metrics")]),
+            "n_fallen": sum(bool(r.get("metrics") and r["metrics"]["fallen"]) for r in g),
         }
     return out
+
+
+def _seed_spread(rs: list[dict], seeds: list[int], kind: str, tol: float) -> dict:
+    """Rows of several sampling seeds are pooled above; here each seed alone and the spread between them."""
+    by_seed = {}
+    for sd in seeds:
+        g = [r for r in rs if r["key"]["seed"] == sd]
+        b = _base(g, error_stats=())
+        d = {"n_episodes": b["n_episodes"], "mean_error_m": b["mean_error_m"], "fall_rate": b["fall_rate"]}
+        if kind == "workspace":
+            d["reached_fraction"] = sum(reached(r, tol) for r in g) / len(g) if g else None
+        by_seed[str(sd)] = d
+    spread: dict[str, object] = {"n_seeds": len(seeds)}
+    for k in ("mean_error_m", "fall_rate", "reached_fraction"):
+        v = [x[k] for x in by_seed.values() if x.get(k) is not None and np.isfinite(x[k])]
+        if len(v) > 1:
+            spread[f"{k}_sd"] = float(np.std(v, ddof=1))
+            spread[f"{k}_range"] = [float(min(v)), float(max(v))]
+    return {"by_seed": by_seed, "seed_spread": spread}
 
 
 def _settling_time(row: dict, tol: float, step_time_s: float = 0.0) -> float | None:
@@ -158,12 +302,14 @@ def _by_param(rs: list[dict]) -> dict:
     return {
         k: {
             kk: v
-            for kk, v in _base(g).items()
+            for kk, v in _base(g, error_stats=("mean",)).items()
             if kk
             in (
                 "n_episodes",
                 "mean_error_m",
+                "mean_error_m_ci95",
                 "fall_rate",
+                "fall_rate_ci95",
                 "stance_kept_rate",
                 "base_displacement_m_mean",
                 "stance_foot_slip_m_max",
