@@ -9,6 +9,7 @@ controllers that run at every physics step).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +18,7 @@ from pedibench import metrics
 from pedibench.controller import Controller
 from pedibench.errors import check_target
 from pedibench.frames import ControlFrame, Frame, express
+from pedibench.state import RobotState
 from pedibench.world import ForceDisturbance, Simulator, TwistPushes, WorldConfig, steps_per_period
 
 RECORD_DT_S = 0.02
@@ -68,8 +70,18 @@ class EpisodeRecord:
         return metrics.tracking_error(self.swing_foot_world, self.target_world)
 
 
-def run_episode(sim: Simulator, controller: Controller, spec: EpisodeSpec) -> EpisodeRecord:
-    """Run ``controller`` in ``sim`` (already built for ``spec.world`` and its disturbances)."""
+def run_episode(
+    sim: Simulator,
+    controller: Controller,
+    spec: EpisodeSpec,
+    on_control: Callable[[RobotState, np.ndarray], None] | None = None,
+) -> EpisodeRecord:
+    """Run ``controller`` in ``sim`` (already built for ``spec.world`` and its disturbances).
+
+    ``on_control(state, target_world)``, if given, is called before every controller call and once
+    with the final state (``target_world`` (3,) m); ``sim.data`` then holds that instant. It must
+    not change the simulation (videos use it to render what is being measured).
+    """
     robot = sim.robot
     swing = robot.spec.swing_index
     state = sim.reset(seed=spec.seed)
@@ -99,6 +111,8 @@ def run_episode(sim: Simulator, controller: Controller, spec: EpisodeSpec) -> Ep
         while i_sched + 1 < len(schedule) and state.time_s + 1e-9 >= schedule[i_sched + 1][0]:
             i_sched += 1
             target_world = schedule[i_sched][1]
+        if on_control is not None:
+            on_control(state, target_world)
         if call % n_rec == 0:
             rec.add(state, target_world)
             if sim.fallen():
@@ -118,6 +132,8 @@ def run_episode(sim: Simulator, controller: Controller, spec: EpisodeSpec) -> Ep
         call = n_calls
     if not fallen:  # one last sample at the end time
         state = sim.state()
+        if on_control is not None:
+            on_control(state, target_world)
         rec.add(state, target_world)
         if sim.fallen():
             fallen, fall_time = True, state.time_s
