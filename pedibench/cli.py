@@ -97,6 +97,14 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+def _cmd_compare(args) -> int:
+    from pedibench.compare import compare, format_report
+
+    report = compare(args.dir_a, args.dir_b, controllers=args.controller, experiments=args.experiment)
+    print(json.dumps(report, indent=2, sort_keys=True) if args.json else format_report(report))
+    return 0
+
+
 def _cmd_export_model(args) -> int:
     from pedibench.robot_model import load_robot
     from pedibench.robot_spec import get_robot_spec
@@ -122,6 +130,10 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
+    if args.videos:  # the GL backend must be chosen before anything imports mujoco
+        from pedibench.video import select_gl_backend
+
+        select_gl_backend()
     from pedibench.reproduce import reproduce
 
     reproduce(
@@ -132,6 +144,51 @@ def _cmd_reproduce(args) -> int:
         seed=args.seed,
         experiments=args.experiment,
         rerun=tuple(args.rerun or ()),
+        videos=args.videos,
+    )
+    return 0
+
+
+def _cmd_video(args) -> int:
+    from pedibench.video import VideoConfig, check_output_path, parse_target, select_gl_backend
+
+    cfg = VideoConfig(width=args.width, height=args.height, fps=args.fps, speed=args.speed)
+    target = parse_target(args.target) if args.target is not None else None
+    check_output_path(args.out)
+    select_gl_backend()  # before anything imports mujoco
+    from pedibench.video import make_video
+
+    t0 = time.time()
+    path, films = make_video(
+        args.experiment,
+        args.controller,
+        args.out,
+        episode=args.episode,
+        target=target,
+        scenario=args.scenario,
+        seed=args.seed,
+        cfg=cfg,
+        quick=args.quick,
+        progress=not args.no_progress,
+    )
+    for f in films:
+        fell = f"fell at {f.record.fall_time_s:.2f} s" if f.record.fallen else "stood"
+        print(f"  {f.controller:16s} final error {f.final_error_m:.4f} m, {fell}")
+    n = len(films[0].frames)
+    print(f"wrote {path} ({n} frames, {path.stat().st_size / 1e6:.2f} MB) in {time.time() - t0:.1f} s")
+    return 0
+
+
+def _cmd_viewer(args) -> int:
+    from pedibench.viewer import run_viewer
+
+    run_viewer(
+        args.controller,
+        robot=args.robot,
+        scenario=args.scenario,
+        push_n=args.push_n,
+        foot_force_n=args.foot_force_n,
+        max_wall_s=args.seconds,
     )
     return 0
 
@@ -179,6 +236,30 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("dir", help="a results directory (one experiment, or a tree of them)")
     s.set_defaults(fn=_cmd_plot)
 
+    s = sub.add_parser(
+        "compare",
+        help="paired comparison of two controllers on shared episodes: intervals, tests, a verdict",
+        description="Pair the rows of controller A and B that share experiment, scenario, episode, seed and "
+        "target, and report per experiment and terrain: the mean final-error difference with its 95 %% "
+        "bootstrap interval and the Wilcoxon signed-rank test, and exact McNemar tests for falls, stance "
+        "kept and (workspace) targets reached, each with a verdict in words. Reads results files only. "
+        "See docs/statistics.md.",
+        epilog="examples: pedibench compare results -c placo_wbik -c wbc_qp   (one folder, first vs each other); "
+        "pedibench compare results out/mine -c wbc_qp -c mine   (wbc_qp in results/ vs mine in out/mine/)",
+    )
+    s.add_argument("dir_a", metavar="DIR_A", help="a results folder (one experiment, or a tree such as results/)")
+    s.add_argument("dir_b", metavar="DIR_B", nargs="?", help="a second folder (default: compare within DIR_A)")
+    s.add_argument(
+        "--controller",
+        "-c",
+        action="append",
+        help="one folder: two or more controllers, the first compared with each other; two folders: "
+        "-c NAME (the same name in both) or -c IN_A -c IN_B (default: every name in both)",
+    )
+    s.add_argument("--experiment", "-e", action="append", help="only these experiments (default: all shared)")
+    s.add_argument("--json", action="store_true", help="print the same report as one JSON object")
+    s.set_defaults(fn=_cmd_compare)
+
     s = sub.add_parser("export-model", help="write the generated MuJoCo model (MJCF) of a robot")
     s.add_argument("robot", help="robot name, e.g. anymal_c")
     s.add_argument("--out", required=True, help="output .xml path")
@@ -206,7 +287,60 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rerun", action="append", metavar="CONTROLLER", help=RERUN_HELP)
     s.add_argument("--workers", type=int, default=None)
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument(
+        "--videos",
+        action="store_true",
+        help="also film one chosen episode per experiment (all its controllers side by side) as OUT/EXPERIMENT/"
+        "EXPERIMENT.gif (at most 2 MB each), linked from SUMMARY.md; needs EGL or OSMesa (docs/videos.md)",
+    )
     s.set_defaults(fn=_cmd_reproduce)
+
+    s = sub.add_parser(
+        "video",
+        help="film one episode (several controllers side by side) as a GIF or MP4",
+        description="Re-run one episode of an experiment offscreen, through the same harness as `pedibench run` "
+        "(so it shows what was measured), and write it as a GIF or MP4: target (magenta), the foot's trail "
+        "(cyan), controller, time and current foot error. Needs an offscreen GL backend: EGL, or OSMesa "
+        "(apt-get install libegl1 libgl1 libosmesa6); set MUJOCO_GL to force one. See docs/videos.md.",
+        epilog="example: pedibench video close_range_tracking -c wbc_qp -c fixed_base_ik --episode 3 --out reach.gif",
+    )
+    s.add_argument("experiment", help="a name from `pedibench list`, or the path of an experiment .toml file")
+    s.add_argument("--controller", "-c", action="append", required=True, help="controller (repeatable: tiles)")
+    e = s.add_mutually_exclusive_group()
+    e.add_argument("--episode", type=int, default=None, help="episode index within the scenario (default 0)")
+    e.add_argument(
+        "--target", metavar="X,Y,Z", help="a target of your own in m, in the experiment's target frame (control)"
+    )
+    s.add_argument("--scenario", help="scenario name (default: the experiment's first), e.g. push/+x/132N")
+    s.add_argument("--seed", type=int, default=0, help="the run's seed (default 0): same targets as `run --seed`")
+    s.add_argument("--quick", action="store_true", help="the experiment's [quick] settings")
+    s.add_argument("--out", required=True, help="output file, .gif or .mp4")
+    s.add_argument("--width", type=int, default=320, help="pixels per controller tile (default 320)")
+    s.add_argument("--height", type=int, default=240, help="pixels (default 240)")
+    s.add_argument("--fps", type=float, default=25.0, help="video frames per second (default 25)")
+    s.add_argument("--speed", type=float, default=1.0, help="playback speed: simulated s per video s (default 1)")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.set_defaults(fn=_cmd_video)
+
+    s = sub.add_parser(
+        "viewer",
+        help="interactive viewer: drag the foot target, the controller follows live",
+        description="Open MuJoCo's viewer with the foot target as a mocap body (magenta sphere): double-click it, "
+        "then Ctrl + right-drag to move it; the controller tracks it live. Keys: 7 toggles a base push, 8 a "
+        "force on the swing foot, 9 resets (use 9, not Backspace). Needs a display. See docs/videos.md.",
+    )
+    s.add_argument("--controller", "-c", required=True, help="controller name")
+    s.add_argument("--robot", default=None, help="robot name (default: anymal_c)")
+    s.add_argument(
+        "--scenario",
+        default="flat",
+        help="flat, rough, or EXPERIMENT[/SCENARIO] to take ground, friction, payload and disturbances from "
+        "(e.g. slippery/mu0.1/+x/0N); default flat",
+    )
+    s.add_argument("--push-n", type=float, default=100.0, help="base push along world +x when toggled (N)")
+    s.add_argument("--foot-force-n", type=float, default=30.0, help="downward swing-foot force when toggled (N)")
+    s.add_argument("--seconds", type=float, default=None, help=argparse.SUPPRESS)  # smoke tests: close after
+    s.set_defaults(fn=_cmd_viewer)
 
     s = sub.add_parser(
         "train",
