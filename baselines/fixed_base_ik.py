@@ -51,11 +51,18 @@ import numpy as np
 import pinocchio as pin
 
 from pedibench.errors import PedibenchError, check_target
-from pedibench.frames import Frame
+from pedibench.frames import ControlFrame, Frame
+from pedibench.landing import Landing
 from pedibench.robot_model import RobotModel, load_robot
-from pedibench.stance import StanceTransition, ThreeLegStance, stance_transition, three_leg_stance
+from pedibench.stance import (
+    StanceTransition,
+    ThreeLegStance,
+    stance_transition,
+    stance_transition_from,
+    three_leg_stance,
+)
 from pedibench.stand import static_stance_torques
-from pedibench.state import JointCommand, RobotState
+from pedibench.state import JointCommand, RobotState, quat_to_rotation
 
 
 @dataclass(frozen=True)
@@ -372,7 +379,7 @@ class _ScalarChain:
 
 # ----------------------------------------------------------------------------- controller
 class FixedBaseIKController:
-    """Three-leg stance, then DLS on the swing leg in the stance base frame (see module docstring)."""
+    """Landing, three-leg stance on the landed feet, then DLS on the swing leg in the stance base frame."""
 
     name = "fixed_base_ik"
     target_frame = Frame.CONTROL
@@ -381,6 +388,8 @@ class FixedBaseIKController:
         self.cfg = cfg
         self.control_dt_s: float | None = cfg.control_dt_s
         self.robot = robot
+        self.landing = Landing(robot)
+        # The flat-ground posture: what the IK assumes until an episode has landed (and the oracle's).
         self.stance: ThreeLegStance = three_leg_stance(robot, cfg.lift_m, cfg.margin_m)
         self.transition: StanceTransition = stance_transition(robot, cfg.lift_m, cfg.margin_m)
         self.swing_idx = list(robot.spec.leg_joint_indices(robot.spec.swing_leg))
@@ -391,9 +400,14 @@ class FixedBaseIKController:
         self._seeds = [tuple(map(float, x)) for x in seeds]
         self._restart_target: tuple[float, float, float] | None = None
         self._next_seed = 0
-        # stance base pose in the control frame: a pure translation (level, zero yaw; see docstring)
+        # stance base pose in the control frame; for the flat posture a pure translation (see docstring)
         self.stance_base_in_control = self.stance.base_pos_world - np.array([0.0, 0.0, robot.nominal_base_height_m])
+        self._stance_rotation_in_control = np.eye(3)
         self._t0_s = 0.0
+        self._t_transition_s: float | None = None
+        self._start_posture()
+
+    def _start_posture(self) -> None:
         self._q_ik = tuple(map(float, self.stance.joint_pos_rad[self.swing_idx]))
         self._q_cmd = self.stance.joint_pos_rad.copy()
         self._tau_ff = self.transition.tau_stance_nm.copy()
@@ -402,14 +416,26 @@ class FixedBaseIKController:
     def reset(self, robot: RobotModel, state: RobotState) -> None:
         self._t0_s = state.time_s
         self._restart_target = None
-        self._q_ik = tuple(map(float, self.stance.joint_pos_rad[self.swing_idx]))
-        self._q_cmd = self.stance.joint_pos_rad.copy()
-        self._tau_ff = self.transition.tau_stance_nm.copy()
-        self._q_ff = self._q_cmd[self.swing_idx].copy()
+        self._frame = ControlFrame.lock(state)
+        self.landing.reset(state)
+        self._t_transition_s = None
+
+    def _plan_stance(self, state: RobotState) -> None:
+        """The stance posture on the feet as they landed; the IK's base frame from then on."""
+        self.transition, self.stance = stance_transition_from(
+            self.robot, state, self.landing.q_hold_rad, self.cfg.lift_m, self.cfg.margin_m
+        )
+        self.stance_base_in_control = self._frame.from_world(self.stance.base_pos_world)
+        self._stance_rotation_in_control = self._frame.rotation_control_to_world.T @ quat_to_rotation(
+            self.stance.base_quat_wxyz
+        )
+        self._t_transition_s = state.time_s
+        self._start_posture()
 
     def target_in_stance_base(self, target_control: np.ndarray) -> np.ndarray:
         """(3,) m: a control-frame target in the stance posture's base frame."""
-        return np.asarray(target_control, float) - self.stance_base_in_control
+        p = np.asarray(target_control, float) - self.stance_base_in_control
+        return self._stance_rotation_in_control.T @ p
 
     def solve(self, target_in_base) -> tuple[tuple[float, float, float], float, int]:
         """One warm-started DLS solve (what ``compute`` pays per control step).
@@ -437,7 +463,13 @@ class FixedBaseIKController:
 
     def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
         target = check_target(target)
-        t = state.time_s - self._t0_s
+        if self._t_transition_s is None:
+            cmd = self.landing.command(state)
+            if not self.landing.done:
+                return JointCommand(cmd.joint_pos_target_rad, None, cmd.torque_ff_nm, {"in_transition": True})
+            self._plan_stance(state)
+        assert self._t_transition_s is not None
+        t = state.time_s - self._t_transition_s
         if t < self.transition.duration_s:
             q_t, tau_t = self.transition.at(t)
             return JointCommand(joint_pos_target_rad=q_t, torque_ff_nm=tau_t, info={"in_transition": True})
@@ -530,21 +562,23 @@ def bench(quick: bool = True) -> dict[str, float]:
         times[i] = time.perf_counter() - t0
     times_us = times * 1e6
     state = RobotState(
-        time_s=ctrl.transition.duration_s + 1.0,
+        time_s=0.0,
         base_pos_world=np.array([0.0, 0.0, robot.nominal_base_height_m]),
         base_quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
         base_linvel_world=np.zeros(3),
         base_angvel_base=np.zeros(3),
-        joint_pos_rad=ctrl.stance.joint_pos_rad.copy(),
+        joint_pos_rad=robot.nominal_joint_pos_rad.copy(),
         joint_vel_rad_s=np.zeros(12),
         joint_torque_nm=np.zeros(12),
-        foot_pos_world=np.zeros((4, 3)),
+        foot_pos_world=robot.foot_positions(robot.nominal_pin_q()),
         foot_contact=np.ones(4, dtype=bool),
     )
     held = np.array([0.6, -0.25, -0.25])
     ctrl.reset(robot, dataclasses.replace(state, time_s=0.0))
-    for _ in range(100):  # converge and let the rate limiter arrive
+    for k in range(200):  # land, shift onto three legs, converge and let the rate limiter arrive
+        state = dataclasses.replace(state, time_s=0.02 * k)
         ctrl.compute(state, held)
+    assert ctrl.compute(state, held).info["in_transition"] is False
     m = 500 if quick else 5000
     ctimes = np.empty(m)
     for i in range(m):

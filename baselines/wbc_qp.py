@@ -52,9 +52,10 @@ import qpsolvers
 from qpsolvers.warnings import SparseConversionWarning
 
 from pedibench.errors import PedibenchError, QPFailure, UnknownNameError
-from pedibench.frames import ControlFrame, Frame
+from pedibench.frames import ControlFrame, Frame, yaw_rotation
+from pedibench.landing import Landing
 from pedibench.robot_model import RobotModel
-from pedibench.stance import support_margin, three_leg_stance
+from pedibench.stance import stance_on_feet, support_margin, three_leg_stance
 from pedibench.stand import static_stance_torques
 from pedibench.state import JointCommand, RobotState
 
@@ -501,29 +502,18 @@ class WbcQPController:
         self.last_failure: QPFailure | None = None
         self.solve_times_s: list[float] = []
         self._stance_joint_pos = _stance_posture(robot)
+        self.landing = Landing(robot)
+        self._begun = False
         self._reset_done = False
 
     def reset(self, robot: RobotModel, state: RobotState) -> None:
         r = self.robot
         self.qp = WholeBodyQP(r, self.cfg)
         self.frame = ControlFrame.lock(state)
+        self.landing.reset(state)
         self.t0 = state.time_s
         self.t_prev = state.time_s
-        q = self._pin_q(state)
-        data = r.pin_model.createData()
-        self.com0_xy = pin.centerOfMass(r.pin_model, data, q)[:2].copy()
-        stance = [i for i in range(len(r.spec.legs)) if i != r.spec.swing_index]
-        self.stance = tuple(stance)
-        self.triangle_xy = state.foot_pos_world[stance, :2].copy()
-        self.com_ref_xy = _incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
-        self.base_z_ref = float(state.base_pos_world[2])
-        self.ground_z = float(state.foot_pos_world[stance, 2].mean())
-        hfe = r.pin_model.getJointId(f"{r.spec.swing_leg}_HFE")
-        pin.forwardKinematics(r.pin_model, data, q)
-        self.hip_world = data.oMi[hfe].translation.copy()
-        self.hip_in_control = self.frame.from_world(self.hip_world)
-        self.rotation_ref = ControlFrame.lock(state).rotation_control_to_world
-        self.posture0 = state.joint_pos_rad.copy()
+        self.stance = r.spec.stance_indices
         self.swing_p: np.ndarray | None = None
         self.swing_v: np.ndarray = np.zeros(3)
         self.goal_world: np.ndarray | None = None
@@ -535,7 +525,35 @@ class WbcQPController:
         self.mass_g = r.total_mass_kg * 9.81
         self.solve_times_s = []  # per episode
         self.observer = BaseWrenchObserver(r, self.cfg)
+        self._begun = False
         self._reset_done = True
+
+    def _begin(self, state: RobotState) -> None:
+        """Plan from the landed state: the stance triangle, CoM, base height and posture of the real feet."""
+        r = self.robot
+        self.t0 = state.time_s
+        self.t_prev = state.time_s
+        q = self._pin_q(state)
+        data = r.pin_model.createData()
+        self.com0_xy = pin.centerOfMass(r.pin_model, data, q)[:2].copy()
+        stance = list(self.stance)
+        self.triangle_xy = state.foot_pos_world[stance, :2].copy()
+        self.com_ref_xy = _incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
+        self.ground_z = float(state.foot_pos_world[stance, 2].mean())
+        R = state.rotation_base_to_world
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        posture = stance_on_feet(r, state.foot_pos_world, yaw, q_init=q)
+        self._stance_joint_pos = posture.joint_pos_rad.copy()
+        # base height relative to the stance feet: the posture's, reached during the shift
+        self.base_z0 = float(state.base_pos_world[2])
+        self.base_z_ref = float(posture.base_pos_world[2])
+        hfe = r.pin_model.getJointId(f"{r.spec.swing_leg}_HFE")
+        pin.forwardKinematics(r.pin_model, data, q)
+        self.hip_world = data.oMi[hfe].translation.copy()
+        self.hip_in_control = self.frame.from_world(self.hip_world)
+        self.rotation_ref = yaw_rotation(yaw)
+        self.posture0 = state.joint_pos_rad.copy()
+        self._begun = True
 
     def _pin_q(self, s: RobotState) -> np.ndarray:
         return self.robot.pin_q(s.base_pos_world, s.base_quat_wxyz, s.joint_pos_rad)
@@ -570,7 +588,7 @@ class WbcQPController:
             ext_wrench_base=w_ext,
             com_xy=com,
             com_vel_xy=com_v,
-            base_z_m=self.base_z_ref,
+            base_z_m=self.base_z0 + sp * (self.base_z_ref - self.base_z0),
             rotation_ref=self.rotation_ref,
             posture_pin=posture_pin,
         )
@@ -634,6 +652,11 @@ class WbcQPController:
         if not self._reset_done:
             raise PedibenchError("wbc_qp: compute() called before reset()")
         target_world = self.frame.to_world(check_target(target))
+        if not self._begun:
+            cmd = self.landing.command(state)
+            if not self.landing.done:
+                return replace(cmd, info={"qp_failed": False, "phase": "landing", "unreachable": False})
+            self._begin(state)
         q, v = self._pin_q(state), self._pin_v(state)
         if self.cfg.observer:
             self.observer.update(v, state.time_s, state.joint_torque_nm)

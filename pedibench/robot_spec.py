@@ -52,6 +52,11 @@ class RobotSpec:
         return self.legs.index(self.swing_leg)
 
     @property
+    def stance_indices(self) -> tuple[int, ...]:
+        """Leg indices (``legs`` order) of the three stance feet."""
+        return tuple(i for i, leg in enumerate(self.legs) if leg != self.swing_leg)
+
+    @property
     def stance_legs(self) -> tuple[str, ...]:
         return tuple(leg for leg in self.legs if leg != self.swing_leg)
 

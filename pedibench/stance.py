@@ -36,6 +36,7 @@ import numpy as np
 import pinocchio as pin
 
 from pedibench.errors import PedibenchError
+from pedibench.frames import yaw_rotation
 from pedibench.robot_model import RobotModel, load_robot
 from pedibench.stand import static_stance_torques
 
@@ -141,17 +142,23 @@ def _solve_posture(
     robot: RobotModel,
     swing_leg: int,
     stance_legs: tuple[int, ...],
+    stance_feet_world: np.ndarray,
     swing_target_world: np.ndarray,
     com_target_xy: np.ndarray,
+    rotation_ref: np.ndarray,
+    q_init: np.ndarray,
     max_iters: int = 200,
     tol: float = 1e-7,
 ) -> tuple[np.ndarray, float]:
-    """Whole-body DLS; returns (q_pin, task residual norm)."""
+    """Whole-body DLS from ``q_init``; returns (q_pin, task residual norm).
+
+    ``stance_feet_world`` (len(stance_legs), 3) m are where the stance feet must be;
+    ``rotation_ref`` (3, 3) is the base-to-world rotation the base must take.
+    """
     m = robot.pin_model
     data = m.createData()
     q_nom = robot.nominal_pin_q()
-    feet_nom = robot.foot_positions(q_nom)
-    q = q_nom.copy()
+    q = np.asarray(q_init, float).copy()
     lower = m.lowerPositionLimit.copy()
     upper = m.upperPositionLimit.copy()
     jv = robot.pin_v_index
@@ -163,18 +170,19 @@ def _solve_posture(
         com = pin.centerOfMass(m, data, q, False)
         Jcom = pin.jacobianCenterOfMass(m, data, q, False)
         errs, jacs = [], []
-        for leg in stance_legs:
+        for k, leg in enumerate(stance_legs):
             fid = robot.foot_frame_ids[leg]
-            errs.append(feet_nom[leg] - data.oMf[fid].translation)
+            errs.append(stance_feet_world[k] - data.oMf[fid].translation)
             jacs.append(pin.getFrameJacobian(m, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3])
         fid = robot.foot_frame_ids[swing_leg]
         errs.append(swing_target_world - data.oMf[fid].translation)
         jacs.append(pin.getFrameJacobian(m, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3])
-        # Base orientation to identity: error log3(R^T) in the base frame; v[3:6] is the base angular velocity.
-        R = data.oMi[1].rotation
-        e_rot = -pin.log3(R)
+        # Base orientation to rotation_ref: error log3(R^T R_ref) in the base frame; v[3:6] is the base
+        # angular velocity.
+        R_err = data.oMi[1].rotation.T @ rotation_ref
+        e_rot = pin.log3(R_err)
         J_rot = np.zeros((3, m.nv))
-        J_rot[:, 3:6] = pin.Jlog3(R)
+        J_rot[:, 3:6] = pin.Jlog3(R_err.T)
         errs.append(e_rot)
         jacs.append(J_rot)
         errs.append(com_target_xy - com[:2])
@@ -195,24 +203,60 @@ def _solve_posture(
     return q, residual
 
 
-@functools.cache
-def _three_leg_stance_cached(robot_name: str, lift_m: float, margin_m: float) -> ThreeLegStance:
-    robot = load_robot(robot_name)
+def stance_on_feet(
+    robot: RobotModel,
+    feet_world: np.ndarray,
+    yaw_rad: float = 0.0,
+    lift_m: float = 0.08,
+    margin_m: float = 0.06,
+    q_init: np.ndarray | None = None,
+) -> ThreeLegStance:
+    """The three-leg stance posture on the feet where they actually stand (uneven ground, slopes).
+
+    Args:
+        robot: the robot model (its ``spec.swing_leg`` is the lifted foot).
+        feet_world: (n_legs, 3) m, FOOT frames in spec leg order, as the robot's own state reports
+            them (a blind controller knows no more of the ground than this).
+        yaw_rad: heading of the level base, rad.
+        lift_m: swing-foot lift above where the swing foot is now, m.
+        margin_m: minimum distance of the CoM ground projection to the support triangle's edges, m.
+        q_init: (nq,) Pinocchio configuration to start the solve from (default: nominal joints over
+            the feet); the solve converges to the same posture from any nearby start.
+
+    The stance feet stay exactly where they are, the base is level with heading ``yaw_rad``,
+    and the CoM target is the point with ``margin_m`` (+5 mm) inside the actual triangle closest
+    to the CoM of the nominal pose placed over these feet. The remaining degree of freedom (base
+    height) follows the null-space pull toward the nominal joint angles, so the base stands at
+    the nominal leg length above the stance feet, wherever they are. Raises ``StanceSolveError``.
+    """
     spec = robot.spec
+    feet = np.asarray(feet_world, float)
+    if feet.shape != (len(spec.legs), 3) or not np.all(np.isfinite(feet)):
+        raise PedibenchError(f"feet_world must be finite, shape ({len(spec.legs)}, 3); got {feet.shape}")
     swing = spec.swing_index
-    stance_legs = tuple(i for i in range(len(spec.legs)) if i != swing)
+    stance_legs = spec.stance_indices
+    R_ref = yaw_rotation(float(yaw_rad))
     q_nom = robot.nominal_pin_q()
-    feet_nom = robot.foot_positions(q_nom)
     data = robot.pin_model.createData()
-    com_nom = pin.centerOfMass(robot.pin_model, data, q_nom)
-    tri = feet_nom[list(stance_legs), :2]
+    feet_nom = robot.foot_positions(q_nom)
+    # The nominal pose carried over the actual feet: its CoM is the reference the margin is taken from.
+    shift = feet[list(stance_legs)].mean(axis=0) - (feet_nom[list(stance_legs)] @ R_ref.T).mean(axis=0)
+    com_nom = R_ref @ pin.centerOfMass(robot.pin_model, data, q_nom) + shift
+    if q_init is None:
+        x, y, z, w = _quat_xyzw_of_yaw(float(yaw_rad))
+        q_init = q_nom.copy()
+        q_init[:3] = R_ref @ q_nom[:3] + shift
+        q_init[3:7] = (x, y, z, w)
+    tri = feet[list(stance_legs), :2]
     # 5 mm buffer so that the achieved margin is >= the requested one despite solver tolerance.
     com_target = _closest_point_with_margin(com_nom[:2], tri, margin_m + 0.005)
-    swing_target = feet_nom[swing] + np.array([0.0, 0.0, lift_m])
-    q, residual = _solve_posture(robot, swing, stance_legs, swing_target, com_target)
+    swing_target = feet[swing] + np.array([0.0, 0.0, lift_m])
+    q, residual = _solve_posture(
+        robot, swing, stance_legs, feet[list(stance_legs)], swing_target, com_target, R_ref, q_init
+    )
     if not np.isfinite(residual) or residual > 1e-5:
         raise StanceSolveError(spec.name, residual, q, "did not converge")
-    feet = robot.foot_positions(q)
+    solved = robot.foot_positions(q)
     com = pin.centerOfMass(robot.pin_model, data, q)
     margin = support_margin(com[:2], tri)
     if margin < margin_m:
@@ -226,16 +270,29 @@ def _three_leg_stance_cached(robot_name: str, lift_m: float, margin_m: float) ->
         base_pos_world=q[:3].copy(),
         base_quat_wxyz=np.array([w, x, y, z]),
         q_pin=q.copy(),
-        stance_feet_world=feet[list(stance_legs)].copy(),
-        swing_foot_world=feet[swing].copy(),
+        stance_feet_world=solved[list(stance_legs)].copy(),
+        swing_foot_world=solved[swing].copy(),
         com_world=np.asarray(com).copy(),
         com_margin_m=float(margin),
         stance_legs=stance_legs,
     )
 
 
+def _quat_xyzw_of_yaw(yaw_rad: float) -> tuple[float, float, float, float]:
+    return 0.0, 0.0, float(np.sin(yaw_rad / 2)), float(np.cos(yaw_rad / 2))
+
+
+@functools.cache
+def _three_leg_stance_cached(robot_name: str, lift_m: float, margin_m: float) -> ThreeLegStance:
+    robot = load_robot(robot_name)
+    return stance_on_feet(robot, robot.foot_positions(robot.nominal_pin_q()), 0.0, lift_m, margin_m)
+
+
 def three_leg_stance(robot: RobotModel, lift_m: float = 0.08, margin_m: float = 0.06) -> ThreeLegStance:
-    """The (cached) three-leg stance posture for ``robot``; raises ``StanceSolveError`` if it fails.
+    """The (cached) three-leg stance on the nominal, flat-ground footprint; raises ``StanceSolveError``.
+
+    World quantities assume the robot started from ``Simulator.reset()`` on flat ground. Controllers
+    on real (uneven) ground use ``stance_on_feet`` with the feet where they landed.
 
     Args:
         robot: the robot model (its ``spec.swing_leg`` is the lifted foot).
@@ -304,3 +361,38 @@ def stance_transition(
         shift_s=shift_s,
         lift_s=lift_s,
     )
+
+
+def stance_transition_from(
+    robot: RobotModel,
+    state,
+    joint_pos_start_rad: np.ndarray,
+    lift_m: float = 0.08,
+    margin_m: float = 0.06,
+    shift_s: float = 0.6,
+    lift_s: float = 0.4,
+) -> tuple[StanceTransition, ThreeLegStance]:
+    """The transition from a landed ``state`` into the three-leg stance on the feet where they stand.
+
+    ``state`` is a ``RobotState`` with every foot on the ground (see ``pedibench.landing``);
+    ``joint_pos_start_rad`` (12,) is the joint target held at that moment, so the command is
+    continuous. Returns the transition and its end posture (world frame, heading kept).
+    """
+    R = state.rotation_base_to_world
+    yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+    q_now = robot.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
+    feet = np.asarray(state.foot_pos_world, float)
+    shifted = stance_on_feet(robot, feet, yaw, 0.0, margin_m, q_init=q_now)
+    target = stance_on_feet(robot, feet, yaw, lift_m, margin_m, q_init=shifted.q_pin)
+    all_legs = tuple(range(len(robot.spec.legs)))
+    transition = StanceTransition(
+        q_nominal_rad=np.asarray(joint_pos_start_rad, float).copy(),
+        q_shifted_rad=shifted.joint_pos_rad,
+        q_stance_rad=target.joint_pos_rad,
+        tau_nominal_nm=static_stance_torques(robot, q_now, all_legs),
+        tau_shifted_nm=static_stance_torques(robot, shifted.q_pin, all_legs),
+        tau_stance_nm=static_stance_torques(robot, target.q_pin, target.stance_legs),
+        shift_s=shift_s,
+        lift_s=lift_s,
+    )
+    return transition, target

@@ -18,7 +18,7 @@ def standing_state(robot, **changes) -> RobotState:
         joint_pos_rad=robot.nominal_joint_pos_rad.copy(),
         joint_vel_rad_s=np.zeros(12),
         joint_torque_nm=np.zeros(12),
-        foot_pos_world=np.zeros((4, 3)),
+        foot_pos_world=robot.foot_positions(robot.nominal_pin_q()),
         foot_contact=np.ones(4, bool),
     )
     return replace(s, **changes)

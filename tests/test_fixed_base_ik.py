@@ -148,7 +148,9 @@ def test_transition_phase_then_stance_legs_hold(robot):
     first = c.compute(standing_state(robot, time_s=10.0), np.array([0.6, -0.25, -0.25]))
     np.testing.assert_allclose(first.joint_pos_target_rad, robot.nominal_joint_pos_rad, atol=1e-12)
     assert first.info["in_transition"] is True
-    later = c.compute(standing_state(robot, time_s=12.0), np.array([0.6, -0.25, -0.25]))
+    landed = c.compute(standing_state(robot, time_s=11.0), np.array([0.6, -0.25, -0.25]))  # landing ends
+    assert landed.info["in_transition"] is True
+    later = c.compute(standing_state(robot, time_s=12.5), np.array([0.6, -0.25, -0.25]))
     stance_joints = [i for i in range(12) if i not in SWING]
     np.testing.assert_allclose(later.joint_pos_target_rad[stance_joints], c.stance.joint_pos_rad[stance_joints])
     assert c.target_frame is Frame.CONTROL

@@ -134,13 +134,15 @@ def test_infeasible_qp_falls_back_to_safe_hold(solver):
     # f_min above f_max: no contact force satisfies both, every QP is infeasible
     cfg = replace(WbcConfig(solver=solver), f_min_n=2000.0, f_max_n=600.0)
     ctrl = WbcQPController(ROBOT, cfg)
-    sim, errs, infos, cmds = _run(ctrl, [0.6, -0.25, -0.25], 0.1)
-    assert all(i["qp_failed"] for i in infos)
-    assert ctrl.n_qp_failures == len(infos) == 40
+    sim, errs, infos, cmds = _run(ctrl, [0.6, -0.25, -0.25], 0.5)
+    qp = [k for k, i in enumerate(infos) if i["phase"] != "landing"]  # the landing phase solves no QP
+    assert len(qp) >= 40 and qp[0] > 0 and qp == list(range(qp[0], len(infos)))
+    assert all(infos[k]["qp_failed"] for k in qp)
+    assert ctrl.n_qp_failures == len(qp)
     assert isinstance(ctrl.last_failure, QPFailure)
     assert ctrl.last_failure.problem["P"].shape == (30, 30)  # the problem is kept for debugging
-    held = [c for c in cmds if c.joint_pos_target_rad is not None]
-    assert len(held) == 40  # no torques to repeat before the first success: PD hold from the start
+    held = [cmds[k] for k in qp if cmds[k].joint_pos_target_rad is not None]
+    assert len(held) == len(qp)  # no torques to repeat before the first success: PD hold from the start
     assert all(np.all(np.isfinite(c.torque_ff_nm)) for c in cmds)
     assert abs(sim.state().base_pos_world[2] - ROBOT.nominal_base_height_m) < 0.03  # stands
 
@@ -174,7 +176,7 @@ def test_factory_and_errors():
 
 
 def test_bench_keys():
-    out = wbc_qp.bench(quick=True, n_states=40)
+    out = wbc_qp.bench(quick=True, n_states=200)  # past the ~0.2 s landing: QPs to time
     for s in SOLVERS:
         assert out[f"wbc_qp_solve_ms_median[{s}]"] > 0
         assert out[f"wbc_qp_solve_ms_p99[{s}]"] >= out[f"wbc_qp_solve_ms_median[{s}]"]
