@@ -95,104 +95,139 @@ def _fmt(v, unit: str = "", digits: int = 4) -> str:
     return f"{v}{unit}"
 
 
+def _fmt_ci(v, ci, digits: int = 4) -> str:
+    """A value with its 95 % interval, compactly: ``0.0144 [0.0123–0.0174]``."""
+    if v is None:
+        return "–"
+    if not ci:
+        return _fmt(v, digits=digits)
+    return f"{_fmt(v, digits=digits)} [{ci[0]:.{digits}f}–{ci[1]:.{digits}f}]"
+
+
 def _load(out: Path, name: str) -> dict:
     p = out / name / "summary.json"
     return json.loads(p.read_text()) if p.exists() else {"controllers": {}}
 
 
+def _terrains(summary: dict) -> list[str | None]:
+    """Terrains with their own rows in SUMMARY.md: the headline (flat), then any other (rough)."""
+    seen = {t for c in summary["controllers"].values() for t in (c.get("by_terrain") or {})}
+    return [None, *sorted(t for t in seen if t != summary.get("headline_terrain", "flat"))] if len(seen) > 1 else [None]
+
+
 def summary_markdown(out: Path, quick: bool, wall_s: float, timings: dict, skipped: dict | None = None) -> str:
     s = {name: _load(out, name) for name in list_experiments()}
     ctrls = sorted({c for v in s.values() for c in v["controllers"]} - {"stand"})
-    g = lambda exp, c, k: s[exp]["controllers"].get(c, {}).get(k)  # noqa: E731
     rows = []
     header = ["metric", *ctrls, "paper"]
 
-    def row(label, vals, paper):  # noqa: E306
-        rows.append([label, *vals, paper])
+    def fig(exp: str, c: str, terrain: str | None) -> dict:
+        """One controller's figures: the headline (top level) or one terrain's block."""
+        top = s[exp]["controllers"].get(c, {})
+        return top if terrain is None else (top.get("by_terrain") or {}).get(terrain, {})
 
-    row(
-        "close-range mean error [m]",
-        [_fmt(g("close_range_tracking", c, "mean_error_m")) for c in ctrls],
-        "0.037 (learned), 0.041 (IK)",
-    )
+    def row(label, exp, cell, paper):  # noqa: E306
+        """One row per terrain of ``exp``: flat (the headline) first, a rough row under it."""
+        for t in _terrains(s[exp]):
+            name = label if len(_terrains(s[exp])) == 1 else f"{label}, {t or s[exp].get('headline_terrain', 'flat')}"
+            rows.append([name, *[cell(fig(exp, c, t)) for c in ctrls], paper if t is None else "–"])
+
+    def err(k):
+        return lambda f: _fmt_ci(f.get(k), f.get(f"{k}_ci95"))
+
+    def rate(k):
+        return lambda f: _fmt_ci(f.get(k), f.get(f"{k}_ci95"), digits=2)
+
+    row("close-range mean error [m]", "close_range_tracking", err("mean_error_m"), "0.037 (learned), 0.041 (IK)")
     row(
         "close-range median / p90 [m]",
-        [
-            f"{_fmt(g('close_range_tracking', c, 'median_error_m'))} / "
-            f"{_fmt(g('close_range_tracking', c, 'p90_error_m'))}"
-            for c in ctrls
-        ],
+        "close_range_tracking",
+        lambda f: f"{_fmt(f.get('median_error_m'))} / {_fmt(f.get('p90_error_m'))}",
         "–",
     )
     row(
         "close-range mean error, IK-reachable targets [m]",
-        [_fmt(g("close_range_tracking", c, "reachable_mean_error_m")) for c in ctrls],
+        "close_range_tracking",
+        err("reachable_mean_error_m"),
         "0.041 (IK)",
     )
     row(
         "close-range IK-reachable fraction",
-        [_fmt(g("close_range_tracking", c, "reachable_fraction"), digits=2) for c in ctrls],
+        "close_range_tracking",
+        lambda f: _fmt(f.get("reachable_fraction"), digits=2),
         "–",
     )
-    row("close-range fall rate", [_fmt(g("close_range_tracking", c, "fall_rate"), digits=2) for c in ctrls], "–")
-    row(
-        "far-range mean error [m]", [_fmt(g("far_range_tracking", c, "mean_error_m")) for c in ctrls], "0.043 (learned)"
-    )
-    row("far-range fall rate", [_fmt(g("far_range_tracking", c, "fall_rate"), digits=2) for c in ctrls], "–")
-    row(
-        "workspace reached / samples",
-        [
-            f"{_fmt(g('close_range_workspace', c, 'n_reached'))}/{_fmt(g('close_range_workspace', c, 'n_samples'))}"
-            for c in ctrls
-        ],
-        "Fig. 6",
-    )
-    row("workspace volume [m³]", [_fmt(g("close_range_workspace", c, "volume_m3")) for c in ctrls], "–")
+    row("close-range fall rate", "close_range_tracking", rate("fall_rate"), "–")
+    row("far-range mean error [m]", "far_range_tracking", err("mean_error_m"), "0.043 (learned)")
+    row("far-range fall rate", "far_range_tracking", rate("fall_rate"), "–")
+
+    def reached(f):
+        n, k, ci = f.get("n_samples"), f.get("n_reached"), f.get("reached_fraction_ci95")
+        if not n:
+            return "–/–"
+        return f"{k}/{n}" + (f" [{100 * ci[0]:.0f}–{100 * ci[1]:.0f} %]" if ci else "")
+
+    row("workspace reached / samples [95 % interval of the fraction]", "close_range_workspace", reached, "Fig. 6")
+    row("workspace volume [m³]", "close_range_workspace", err("volume_m3"), "–")
     for d in ("+x", "-x", "+y", "-y"):
         row(
             f"base push survived {d} [N]",
-            [_fmt((g("base_disturbance", c, "max_force_survived_n") or {}).get(d), digits=0) for c in ctrls],
+            "base_disturbance",
+            lambda f, d=d: _fmt((f.get("max_force_survived_n") or {}).get(d), digits=0),
             "≥ 132",
         )
     row(
         "base displacement at 132 N +x [m]",
-        [_fmt((g("base_disturbance", c, "displacement_m_at_132n") or {}).get("+x")) for c in ctrls],
+        "base_disturbance",
+        lambda f: _fmt((f.get("displacement_m_at_132n") or {}).get("+x")),
         "≤ 0.1",
     )
     row(
         "error increase at 132 N +x [m]",
-        [_fmt((g("base_disturbance", c, "error_increase_m_at_132n") or {}).get("+x")) for c in ctrls],
+        "base_disturbance",
+        lambda f: _fmt((f.get("error_increase_m_at_132n") or {}).get("+x")),
         "0.06",
     )
-    row(
-        "slippery (μ 0.1): standing rate",
-        [_fmt(g("slippery", c, "standing_rate"), digits=2) for c in ctrls],
-        "stays up",
-    )
-    row(
-        "slippery: max stance-foot slip [m]", [_fmt(g("slippery", c, "stance_foot_slip_m_max")) for c in ctrls], "slips"
-    )
+    row("slippery (μ 0.1): standing rate", "slippery", rate("standing_rate"), "stays up")
+    row("slippery: max stance-foot slip [m]", "slippery", lambda f: _fmt(f.get("stance_foot_slip_m_max")), "slips")
     row(
         "payload: mean error [m] / fall rate",
-        [f"{_fmt(g('payload', c, 'mean_error_m'))} / {_fmt(g('payload', c, 'fall_rate'), digits=2)}" for c in ctrls],
+        "payload",
+        lambda f: (
+            f"{_fmt_ci(f.get('mean_error_m'), f.get('mean_error_m_ci95'))} / {_fmt(f.get('fall_rate'), digits=2)}"
+        ),
         "2 kg carried",
     )
+
+    def settling(e):
+        def cell(f):
+            by_ep = (f.get("by_episode") or {}).get(e) or {}
+            if by_ep.get("n_episodes", 1) > 1:  # several terrain seeds: median, and how many settled
+                med = by_ep.get("settling_time_s_median")
+                return f"{_fmt(med, digits=2)} ({by_ep['n_settled']}/{by_ep['n_episodes']} settled)"
+            return _fmt(((f.get("by_target") or {}).get(e) or {}).get("settling_time_s"), digits=2)
+
+        return cell
+
     for e, label in (("0", "close"), ("1", "far")):
-        row(
-            f"step response {label}: settling time to 0.05 m [s]",
-            [
-                _fmt(((g("step_response", c, "by_target") or {}).get(e) or {}).get("settling_time_s"), digits=2)
-                for c in ctrls
-            ],
-            "–",
-        )
+        row(f"step response {label}: settling time to 0.05 m [s]", "step_response", settling(e), "–")
     row(
         "compute per call, median [µs]",
-        [_fmt(g("close_range_tracking", c, "compute_us_median"), digits=0) for c in ctrls],
+        "close_range_tracking",
+        lambda f: _fmt(f.get("compute_us_median"), digits=0),
         "–",
     )
 
-    st = s["stand_still"]["controllers"].get("stand", {})
+    st_top = s["stand_still"]["controllers"].get("stand", {})
+    st_by = st_top.get("by_terrain") or {"flat + rough": st_top}
+
+    def stand_line(t, st):
+        return (
+            f"{t}: max base height change {_fmt(st.get('base_height_change_m_max'), ' m', 4)}, "
+            f"max stance-foot slip {_fmt(st.get('stance_foot_slip_m_max'), ' m', 4)}, "
+            f"fall rate {_fmt(st.get('fall_rate'), digits=2)}"
+        )
+
     lines = [
         "# pedibench results",
         "",
@@ -205,10 +240,11 @@ def summary_markdown(out: Path, quick: bool, wall_s: float, timings: dict, skipp
         "|" + "---|" * len(header),
         *["| " + " | ".join(r) + " |" for r in rows],
         "",
-        f"stand_still (stand controller, flat + rough, 10 s): max base height change "
-        f"{_fmt(st.get('base_height_change_m_max'), ' m', 4)}, "
-        f"max stance-foot slip {_fmt(st.get('stance_foot_slip_m_max'), ' m', 4)}, "
-        f"fall rate {_fmt(st.get('fall_rate'), digits=2)}.",
+        "Brackets: 95 % intervals (errors: seeded BCa bootstrap over episodes; rates and counts: Wilson). "
+        "They describe one sample of targets; for A-against-B verdicts on the same episodes run "
+        "`pedibench compare` (docs/statistics.md).",
+        "",
+        "stand_still (stand controller, 10 s): " + "; ".join(stand_line(t, v) for t, v in st_by.items()) + ".",
         "",
         "Failed episodes (exceptions) per experiment: "
         + ", ".join(f"{k}: {sum(v.get('n_failed_episodes', 0) for v in s[k]['controllers'].values())}" for k in s),

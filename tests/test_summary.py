@@ -167,3 +167,26 @@ def test_step_response_pools_rough_scenarios_per_target():
     e = r["by_episode"]["0"]
     assert (e["n_episodes"], e["n_settled"], e["settling_time_s_median"]) == (3, 2, 1.25)
     assert e["settling_time_s_max"] is None  # one never settled
+
+
+def test_summary_markdown_shows_flat_and_rough_rows_with_intervals(tmp_path):
+    from pedibench.reproduce import summary_markdown
+    from pedibench.results import atomic_write_json
+
+    exp = _tracking([{"name": "flat"}, {"name": "rough_s1", "terrain": "rough", "target_range": [0, 4]}])
+    exp["name"] = "close_range_tracking"
+    rows = [_row("a", "flat", i, e) for i, e in enumerate(FLAT_ERRS)]
+    rows += [_row("a", "rough_s1", i, e) for i, e in enumerate(ROUGH_ERRS)]
+    s = summarize(exp, rows, None)
+    atomic_write_json(tmp_path / "close_range_tracking" / "summary.json", s)
+    md = summary_markdown(tmp_path, quick=True, wall_s=1.0, timings={})
+    lines = {
+        ln.split(" | ")[0].lstrip("| "): ln for ln in md.splitlines() if ln.startswith("| close-range mean error [m]")
+    }
+    assert set(lines) == {"close-range mean error [m], flat", "close-range mean error [m], rough"}
+    flat = s["controllers"]["a"]
+    lo, hi = flat["mean_error_m_ci95"]
+    assert f"| {flat['mean_error_m']:.4f} [{lo:.4f}–{hi:.4f}] |" in lines["close-range mean error [m], flat"]
+    assert f"| {np.mean(ROUGH_ERRS):.4f} [" in lines["close-range mean error [m], rough"]
+    assert "0.037 (learned)" in lines["close-range mean error [m], flat"]  # the paper's number on the flat row only
+    assert "0.037" not in lines["close-range mean error [m], rough"]
