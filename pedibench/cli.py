@@ -88,8 +88,14 @@ def _print_summary(summary: dict) -> None:
 
 def _cmd_plot(args) -> int:
     from pedibench.plots import plot_tree
+    from pedibench.summary import write_summary
 
-    paths = plot_tree(Path(args.dir))
+    root = Path(args.dir)
+    runs = [root] if (root / "results.jsonl").exists() else sorted(p.parent for p in root.glob("*/results.jsonl"))
+    for run_dir in runs:  # summaries are computed from the rows alone: refresh them with the figures
+        if (run_dir / "provenance.json").exists():
+            write_summary(run_dir)
+    paths = plot_tree(root)
     if not paths:
         raise PedibenchError(f"no results (summary.json/results.jsonl) found under {args.dir}")
     for p in paths:
@@ -232,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(fn=_cmd_run)
 
-    s = sub.add_parser("plot", help="redraw figures from results files alone (no simulation)")
+    s = sub.add_parser("plot", help="rebuild summary.json and redraw figures from results files alone (no simulation)")
     s.add_argument("dir", help="a results directory (one experiment, or a tree of them)")
     s.set_defaults(fn=_cmd_plot)
 

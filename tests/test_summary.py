@@ -190,3 +190,26 @@ def test_summary_markdown_shows_flat_and_rough_rows_with_intervals(tmp_path):
     assert f"| {np.mean(ROUGH_ERRS):.4f} [" in lines["close-range mean error [m], rough"]
     assert "0.037 (learned)" in lines["close-range mean error [m], flat"]  # the paper's number on the flat row only
     assert "0.037" not in lines["close-range mean error [m], rough"]
+
+
+def test_plot_command_rebuilds_summaries_from_rows(tmp_path, capsys):
+    import json
+
+    from pedibench.cli import main
+    from pedibench.results import ResultsTable, RowKey
+
+    run = tmp_path / "close_range_tracking"
+    run.mkdir()
+    exp = _tracking([{"name": "flat"}])
+    exp["name"] = "close_range_tracking"
+    (run / "provenance.json").write_text(json.dumps({"config": {"experiment": exp, "quick": True}}))
+    table = ResultsTable(run / "results.jsonl")
+    for i, e in enumerate(FLAT_ERRS):
+        r = _row("a", "flat", i, e)
+        table.append(RowKey.from_dict(r["key"]), {k: v for k, v in r.items() if k != "key"})
+    (run / "summary.json").write_text(json.dumps({"experiment": "close_range_tracking", "stale": True}))
+    assert main(["plot", str(tmp_path)]) == 0
+    s = json.loads((run / "summary.json").read_text())
+    assert "stale" not in s and s["controllers"]["a"]["mean_error_m"] == pytest.approx(np.mean(FLAT_ERRS))
+    assert s["controllers"]["a"]["mean_error_m_ci95"] == list(bootstrap_ci(FLAT_ERRS, "mean"))
+    assert "close_range_tracking.png" in capsys.readouterr().out
