@@ -171,6 +171,10 @@ def compare_pairs(experiment: dict, pairs: list[tuple[dict, dict]], a: str, b: s
             **kept.as_dict(),
             "verdict": outcome_verdict(kept, a, b, STANCE),
         }
+    if "fell" in out and out["fell"]["significant"] and d is not None:
+        out["final_error_m"]["caveat"] = (
+            "the falls differ, so the pairs in which both stood leave out more of one side's hard targets"
+        )
     if experiment.get("kind") == "workspace":
         tol = experiment.get("reach_tol_m", 0.05)
         r = mcnemar_exact([reached(ra, tol) for ra, _ in pairs], [reached(rb, tol) for _, rb in pairs])
@@ -297,6 +301,8 @@ def format_report(report: dict) -> str:
                     f"in which both stood; signed-rank p = {fe['wilcoxon_p']:.2g})"
                 )
             lines.append(f"  final error: {fe['verdict']}{detail}")
+            if fe.get("caveat"):
+                lines.append(f"    caution: {fe['caveat']}")
             for k, label in (("fell", "falls"), ("stance_kept", "stance kept"), ("reached", "reached")):
                 if k in r:
                     lines.append(f"  {label}: {r[k]['verdict']}")

@@ -82,6 +82,7 @@ def test_planted_difference_is_found_and_stated(folder):
     assert flat["fell"]["count_a"] == 0 and flat["fell"]["count_b"] == 12
     assert flat["fell"]["mcnemar_p"] == pytest.approx(2 / 2**12)
     assert flat["fell"]["verdict"].startswith("bad falls more often than good")
+    assert "caveat" in fe and "caveat" not in rough["final_error_m"]  # no falls on rough: like for like
     assert rough["final_error_m"]["significant"]  # 20 rough pairs, same shift
     text = format_report(rep)
     assert "good is better than bad by 3." in text and "[rough]" in text
