@@ -9,7 +9,7 @@ import pytest
 from pedibench.cli import main
 from pedibench.compare import compare, format_report, pair_rows
 from pedibench.errors import PedibenchError
-from pedibench.results import ResultsTable, RowKey
+from pedibench.results import ResultsTable, RowKey, dumps
 
 EXP = {
     "name": "close_range_tracking",
@@ -29,7 +29,7 @@ def _write(run_dir: Path, ctrl_errors: dict, seed=0, exp=EXP, falls=None, target
     """One results folder; ``ctrl_errors``: controller -> (N,) final errors on the flat scenario."""
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "provenance.json").write_text(json.dumps({"config": {"experiment": exp, "quick": False}}))
-    table = ResultsTable(run_dir / "results.jsonl")
+    lines = []  # written in one go (ResultsTable.append fsyncs every row)
     rng = np.random.default_rng(seed + 100)
     targets = rng.uniform(-0.3, 0.3, (N, 3))
     for ctrl, errs in ctrl_errors.items():
@@ -38,9 +38,9 @@ def _write(run_dir: Path, ctrl_errors: dict, seed=0, exp=EXP, falls=None, target
         for sc, eps in scen:
             for i in eps:
                 e = float(errs[i]) + (0.05 if sc == "rough_s1" else 0.0)
-                table.append(
-                    RowKey(exp["name"], ctrl, sc, i, seed),
+                lines.append(
                     {
+                        "key": RowKey(exp["name"], ctrl, sc, i, seed).as_dict(),
                         "target": (targets[i] + target_shift).tolist(),
                         "params": {},
                         "error": None,
@@ -49,8 +49,9 @@ def _write(run_dir: Path, ctrl_errors: dict, seed=0, exp=EXP, falls=None, target
                             "fallen": sc == "flat" and i in fell,
                             "stance_kept": True,
                         },
-                    },
+                    }
                 )
+    (run_dir / "results.jsonl").write_text("".join(dumps(r) + "\n" for r in lines))
     return run_dir
 
 
