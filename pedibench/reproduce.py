@@ -47,6 +47,7 @@ def reproduce(
     seed: int = 0,
     experiments: list[str] | None = None,
     rerun: tuple[str, ...] = (),
+    videos: bool = False,
 ) -> Path:
     skipped: dict[str, str] = {}
     if controllers:
@@ -68,6 +69,11 @@ def reproduce(
         ctrls = ["stand", *ctrls]
     exps = experiments or list_experiments()
     defs = [load_experiment(e, quick=quick) for e in exps]  # validate everything before running anything
+    if videos:  # fail now, not after the run, if nothing can render
+        from pedibench.video import select_gl_backend
+
+        select_gl_backend()
+    ran: dict[str, list[str]] = {}
     t_start = time.time()
     timings = {}
     for exp in defs:
@@ -80,11 +86,25 @@ def reproduce(
         write_summary(run_dir)
         plot_run(run_dir)
         timings[exp.name] = time.time() - t0
+        ran[exp.name] = run_ctrls
         print(f"{exp.name}: {timings[exp.name]:.0f} s ({', '.join(run_ctrls)})", flush=True)
+    if videos:
+        from pedibench.video import reproduce_videos
+
+        reproduce_videos(out, ran, seed=seed, quick=quick)
     md = summary_markdown(out, quick=quick, wall_s=time.time() - t_start, timings=timings, skipped=skipped)
+    md += videos_block(out)
     atomic_write_text(out / "SUMMARY.md", md)
     print(f"wrote {out / 'SUMMARY.md'} in {time.time() - t_start:.0f} s total")
     return out / "SUMMARY.md"
+
+
+def videos_block(out: Path) -> str:
+    """SUMMARY.md's links to the GIFs in OUT/videos/ (``reproduce --videos``); empty if there are none."""
+    from pedibench.video import videos_markdown
+
+    block = videos_markdown(out)
+    return f"\n{block}" if block else ""
 
 
 def _fmt(v, unit: str = "", digits: int = 4) -> str:

@@ -45,7 +45,7 @@ TARGET_RGBA = (1.0, 0.1, 0.9, 1.0)
 TRAIL_RGBA = (0.1, 0.85, 1.0, 1.0)
 GRID_RGBA = (0.75, 0.8, 0.78, 1.0)
 TARGET_RADIUS_M = 0.035
-TRAIL_WIDTH_M = 0.008
+TRAIL_WIDTH_PX = 3.0  # drawn as lines: capsules cost ~0.3 ms each on a software rasteriser
 CAMERA_DEADBAND_M = 0.08
 
 
@@ -249,6 +249,7 @@ class Film:
     frames: np.ndarray
     frame_t_s: np.ndarray  # (N,) simulated time of each frame
     record: EpisodeRecord
+    final_error_m: float  # the harness's final error (mean over the last final_window_s)
 
 
 class _Camera:
@@ -316,23 +317,29 @@ class _Camera:
                     self._connector(scn, mj.mjtGeom.mjGEOM_LINE, 1.5, p0, p1, GRID_RGBA, emission=0.0)
         for p0, p1 in zip(self.trail[:-1], self.trail[1:], strict=True):
             if np.linalg.norm(p1 - p0) > 1e-5:
-                self._connector(scn, mj.mjtGeom.mjGEOM_CAPSULE, TRAIL_WIDTH_M, p0, p1, TRAIL_RGBA, emission=0.5)
-        if scn.ngeom < scn.maxgeom:
-            g = scn.geoms[scn.ngeom]
-            mj.mjv_initGeom(
-                g,
-                mj.mjtGeom.mjGEOM_SPHERE,
-                np.full(3, TARGET_RADIUS_M),
-                np.asarray(target_world, float),
-                np.eye(3).ravel(),
-                np.array(TARGET_RGBA, np.float32),
-            )
-            g.emission = 0.6
-            scn.ngeom += 1
+                self._connector(scn, mj.mjtGeom.mjGEOM_LINE, TRAIL_WIDTH_PX, p0, p1, TRAIL_RGBA, emission=0.5)
+        # the target, and its mark on the ground under it with a line up to it: targets may lie in the
+        # ground (the far-range box starts 0.1 m below it) or be hard to place in depth
+        ground = self.sim.ground_height(float(target[0]), float(target[1])) + 0.003
+        under = np.array([target[0], target[1], ground])
+        self._geom(scn, mj.mjtGeom.mjGEOM_CYLINDER, [0.06, 0.06, 0.001], under, TARGET_RGBA, 0.3)
+        if abs(target[2] - ground) > TARGET_RADIUS_M:
+            self._connector(scn, mj.mjtGeom.mjGEOM_LINE, 1.5, under, target, TARGET_RGBA, emission=0.6)
+        self._geom(scn, mj.mjtGeom.mjGEOM_SPHERE, [TARGET_RADIUS_M] * 3, target, TARGET_RGBA, 0.6)
         img = r.render()
         err = float(np.linalg.norm(np.asarray(foot_world) - np.asarray(target_world)))
         lines = [self.label, f"t {t_s:5.2f} s   error {err:.3f} m" + ("   FELL" if fell else "")]
         return _caption(img, lines, self.font)
+
+    def _geom(self, scn, kind, size, pos, rgba, emission):
+        if scn.ngeom >= scn.maxgeom:
+            return
+        g = scn.geoms[scn.ngeom]
+        self.mj.mjv_initGeom(
+            g, kind, np.asarray(size, float), np.asarray(pos, float), np.eye(3).ravel(), np.array(rgba, np.float32)
+        )
+        g.emission = emission
+        scn.ngeom += 1
 
     def _connector(self, scn, kind, width, p0, p1, rgba, emission):
         if scn.ngeom >= scn.maxgeom:
@@ -383,6 +390,7 @@ def film_episode(
     ``cfg.n_frames(spec.duration_s)`` frames. ``progress(n)`` is told of every n new frames.
     """
     select_gl_backend()
+    from pedibench import metrics
     from pedibench.controller import make_controller
     from pedibench.episode import run_episode
     from pedibench.world import Simulator
@@ -417,7 +425,8 @@ def film_episode(
                 progress(n - k)
     finally:
         cam.close()
-    return Film(controller_name, frames, times, rec)
+    final = metrics.final_error(rec.error_m, rec.t_s, spec.final_window_s)
+    return Film(controller_name, frames, times, rec, float(final))
 
 
 def tile(films: Sequence[Film]) -> np.ndarray:
@@ -543,6 +552,90 @@ def make_video(
             films.append(film_episode(c, choice.spec, cfg, progress=bar.update))
     write_video(tile(films), out_path, cfg.fps)
     return out_path, films
+
+
+# ------------------------------------------------------------------ reproduce --videos
+VIDEO_DIR = "videos"
+MAX_GIF_BYTES = 2_000_000
+REPRODUCE_CFG = VideoConfig(width=240, height=180, fps=12.5)
+REPRODUCE_MAX_VIDEO_S = 6.0  # longer episodes play faster
+# (scenario, episode) filmed per experiment; a scenario the run does not have falls back to the first
+REPRODUCE_EPISODES: dict[str, tuple[str | None, int]] = {
+    "close_range_tracking": (None, 0),
+    "far_range_tracking": (None, 0),
+    "close_range_workspace": (None, 0),
+    "step_response": (None, 1),
+    "base_disturbance": ("push/+x/132N", 0),
+    "slippery": ("mu0.1/+x/30N", 0),
+    "payload": ("flat/payload_kg=2", 0),
+    "stand_still": ("rough", 0),
+}
+
+
+def write_gif_within(frames: np.ndarray, path: str | os.PathLike, fps: float, max_bytes: int = MAX_GIF_BYTES) -> Path:
+    """Write a GIF of at most ``max_bytes``: drop frames (same duration, lower rate), then halve the size."""
+    p = check_output_path(path)
+    for step, scale in ((1, 1), (2, 1), (3, 1), (2, 2), (4, 2), (6, 4)):
+        sub = frames[::step]
+        if scale > 1:
+            from PIL import Image
+
+            h, w = frames.shape[1] // scale // 2 * 2, frames.shape[2] // scale // 2 * 2
+            sub = np.stack([np.asarray(Image.fromarray(f).resize((w, h), Image.Resampling.BOX)) for f in sub])
+        write_video(sub, p, fps / step)
+        if p.stat().st_size <= max_bytes:
+            return p
+    p.unlink()
+    raise VideoError(f"cannot fit a GIF of {len(frames)} frames into {max_bytes} bytes")
+
+
+def reproduce_videos(
+    out: Path, runs: dict[str, list[str]], seed: int = 0, quick: bool = True, progress: bool = True
+) -> dict[str, Path]:
+    """Film the chosen episode (``REPRODUCE_EPISODES``) of each experiment in ``runs`` (name -> the
+    controllers it ran) into ``out/videos/EXPERIMENT.gif``, at most ``MAX_GIF_BYTES`` each."""
+    from tqdm import tqdm
+
+    from pedibench.experiment import load_experiment
+
+    select_gl_backend()
+    (out / VIDEO_DIR).mkdir(parents=True, exist_ok=True)
+    written = {}
+    for name, ctrls in runs.items():
+        if not ctrls:
+            continue
+        exp = load_experiment(name, quick=quick)
+        scenario, index = REPRODUCE_EPISODES.get(name, (None, 0))
+        if scenario is not None and scenario not in {sc.name for sc in exp.scenarios}:
+            scenario = None
+        choice = choose_episode(exp, seed, episode=index if index < _n_targets(exp, seed) else 0, scenario=scenario)
+        speed = max(1.0, choice.spec.duration_s / REPRODUCE_MAX_VIDEO_S)
+        cfg = VideoConfig(REPRODUCE_CFG.width, REPRODUCE_CFG.height, REPRODUCE_CFG.fps, speed)
+        n = cfg.n_frames(choice.spec.duration_s)
+        with tqdm(total=n * len(ctrls), unit="frame", desc=f"video {name}", disable=not progress) as bar:
+            films = [film_episode(c, choice.spec, cfg, progress=bar.update) for c in ctrls]
+        written[name] = write_gif_within(tile(films), out / VIDEO_DIR / f"{name}.gif", cfg.fps)
+        print(f"{name}: wrote {written[name]} ({written[name].stat().st_size / 1e6:.2f} MB)", flush=True)
+    return written
+
+
+def _n_targets(exp: Experiment, seed: int) -> int:
+    from pedibench.robot_model import load_robot
+
+    return len(exp.target_points(load_robot(exp.robot), seed))
+
+
+def videos_markdown(out: Path) -> str:
+    """The SUMMARY.md block that links every GIF in ``out/videos/`` (empty when there is none)."""
+    d = out / VIDEO_DIR
+    gifs = sorted(d.glob("*.gif")) if d.is_dir() else []
+    if not gifs:
+        return ""
+    links = ", ".join(f"[{g.stem}]({VIDEO_DIR}/{g.name})" for g in gifs)
+    return (
+        "Videos (one episode per experiment, every controller side by side; `pedibench reproduce --videos`, "
+        f"or `pedibench video` for any episode): {links}\n"
+    )
 
 
 # ------------------------------------------------------------------ benchmark
