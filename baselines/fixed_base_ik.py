@@ -503,7 +503,9 @@ class FixedBaseIKController:
 
 
 def make_fixed_base_ik(robot: RobotModel, arg: str | None = None) -> FixedBaseIKController:
-    """Factory; ``arg`` is unused (no variants yet)."""
+    """Factory; there are no variants, so any ``arg`` is refused rather than ignored."""
+    if arg:
+        raise PedibenchError(f"fixed_base_ik takes no argument, got {arg!r}")
     return FixedBaseIKController(robot)
 
 

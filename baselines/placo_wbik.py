@@ -36,17 +36,24 @@ from __future__ import annotations
 import functools
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
 
 from pedibench.errors import PedibenchError, check_target
 from pedibench.frames import ControlFrame, Frame
+from pedibench.landing import Landing
 from pedibench.robot_model import RobotModel
-from pedibench.stance import stance_transition, support_margin, three_leg_stance
+from pedibench.stance import (
+    ThreeLegStance,
+    stance_transition,
+    stance_transition_from,
+    support_margin,
+    three_leg_stance,
+)
 from pedibench.stand import static_stance_torques
-from pedibench.state import JointCommand, RobotState
+from pedibench.state import JointCommand, RobotState, quat_to_rotation
 
 
 @dataclass(frozen=True)
@@ -119,20 +126,20 @@ class _Ik:
         self.stance_feet = feet[list(self.stance)]
         self.triangle_xy = self.stance_feet[:, :2].copy()
         s = placo.KinematicsSolver(self.rw)
+        self.feet_tasks = []
         for k, leg in enumerate(self.stance):
             t = s.add_position_task(spec.foot_frames[leg], self.stance_feet[k].copy())
             t.configure(spec.foot_frames[leg], "hard", 1.0)
+            self.feet_tasks.append(t)
         self.swing_task = s.add_position_task(spec.foot_frames[self.swing], self.swing_start.copy())
         self.swing_task.configure("swing", "soft", cfg.swing_weight)
-        tri = self.triangle_xy
-        area2 = np.sum(tri[:, 0] * np.roll(tri[:, 1], -1) - np.roll(tri[:, 0], -1) * tri[:, 1])
-        polygon = tri if area2 < 0 else tri[::-1]  # placo wants the polygon clockwise
-        self.com = s.add_com_polygon_constraint(polygon, cfg.com_margin_m)
+        self.com = s.add_com_polygon_constraint(_clockwise(self.triangle_xy), cfg.com_margin_m)
         self.com.configure("com", "hard")
+        self.base_z = None
         if cfg.base_height_weight > 0:
-            base_z = s.add_position_task("base", st.base_pos_world.copy())
-            base_z.mask.set_axises("z")
-            base_z.configure("base_height", "soft", cfg.base_height_weight)
+            self.base_z = s.add_position_task("base", st.base_pos_world.copy())
+            self.base_z.mask.set_axises("z")
+            self.base_z.configure("base_height", "soft", cfg.base_height_weight)
         for i, name in enumerate(robot.joint_names):
             if name.endswith("KFE"):
                 bend = (
@@ -145,16 +152,31 @@ class _Ik:
                     self.rw.set_joint_limits(name, lo, min(hi, -bend))
                 else:
                     self.rw.set_joint_limits(name, max(lo, bend), hi)
-        ori = s.add_orientation_task("base", np.eye(3))
-        ori.configure("base_orientation", "soft", cfg.base_orientation_weight)
-        posture = s.add_joints_task()
-        posture.set_joints({n: float(v) for n, v in zip(robot.joint_names, st.joint_pos_rad, strict=True)})
-        posture.configure("posture", "soft", cfg.posture_weight)
+        self.orientation = s.add_orientation_task("base", np.eye(3))
+        self.orientation.configure("base_orientation", "soft", cfg.base_orientation_weight)
+        self.posture = s.add_joints_task()
+        self.posture.set_joints({n: float(v) for n, v in zip(robot.joint_names, st.joint_pos_rad, strict=True)})
+        self.posture.configure("posture", "soft", cfg.posture_weight)
         s.enable_joint_limits(True)
         self.rw.set_velocity_limits(cfg.joint_vel_limit_rad_s)
         s.enable_velocity_limits(True)
         s.dt = dt_s
         self.solver = s
+        self.set_q(self.q_start)
+
+    def plant(self, st: ThreeLegStance) -> None:
+        """Stand the solver on ``st``'s feet (world frame): stance tasks, CoM polygon, posture, start."""
+        self.stance_feet = st.stance_feet_world.copy()
+        self.triangle_xy = self.stance_feet[:, :2].copy()
+        for task, foot in zip(self.feet_tasks, self.stance_feet, strict=True):
+            task.target_world = foot.copy()
+        self.com.polygon = _clockwise(self.triangle_xy)
+        self.orientation.R_world_frame = quat_to_rotation(st.base_quat_wxyz)
+        self.posture.set_joints({n: float(v) for n, v in zip(self.robot.joint_names, st.joint_pos_rad, strict=True)})
+        if self.base_z is not None:
+            self.base_z.target_world = st.base_pos_world.copy()
+        self.q_start = self._to_placo_q(st.q_pin)
+        self.swing_start = st.swing_foot_world.copy()
         self.set_q(self.q_start)
 
     def _to_placo_q(self, q_pin: np.ndarray) -> np.ndarray:
@@ -219,44 +241,60 @@ class PlacoWbikController:
         self.control_dt_s: float | None = self.cfg.control_dt_s
         self.transition = stance_transition(robot, margin_m=self.cfg.stance_margin_m)
         self.ik = _Ik(robot, self.cfg, self.cfg.control_dt_s)
+        self.landing = Landing(robot)
         self.solve_times_s: list[float] = []
         self._reset_done = False
 
     def reset(self, robot: RobotModel, state: RobotState) -> None:
         self.frame = ControlFrame.lock(state)
-        self.t0 = state.time_s
-        self.ik.set_q(self.ik.q_start)
+        self.landing.reset(state)
+        self._t_transition_s: float | None = None
+        self.solve_times_s = []  # per episode
+        self._reset_done = True
+
+    def _plan_stance(self, state: RobotState) -> None:
+        """Transition and IK start on the feet where they landed; the IK works in the world frame."""
+        self.transition, st = stance_transition_from(
+            self.robot, state, self.landing.q_hold_rad, margin_m=self.cfg.stance_margin_m
+        )
+        self.ik.plant(st)
         self.swing_p = self.ik.swing_start.copy()
         self.swing_v = np.zeros(3)
         self.q_prev: np.ndarray | None = None
         self.bias = np.zeros(3)
-        self.solve_times_s = []  # per episode
-        self.nominal_offset = np.array([0.0, 0.0, self.robot.nominal_base_height_m])
+        self.ground_z = float(st.stance_feet_world[:, 2].mean())
         r = self.robot
         data = r.pin_model.createData()
-        pin.forwardKinematics(r.pin_model, data, r.nominal_pin_q())
-        self.hip_nominal = data.oMi[r.pin_model.getJointId(f"{r.spec.swing_leg}_HFE")].translation.copy()
-        self._reset_done = True
+        pin.forwardKinematics(r.pin_model, data, st.q_pin)
+        self.hip_world = data.oMi[r.pin_model.getJointId(f"{r.spec.swing_leg}_HFE")].translation.copy()
+        self._t_transition_s = state.time_s
 
-    def clamp_target(self, target_nominal: np.ndarray) -> np.ndarray:
-        """The swing goal (IK frame): above the ground and within a reach ball around the nominal hip.
+    def clamp_target(self, target_world: np.ndarray) -> np.ndarray:
+        """The swing goal (world): above the stance feet and within a reach ball around the stance hip (HFE).
 
         Without it a far target drives the plan to a stretched leg and a base shifted far
         forward, kinematically valid but not something the PD-held robot can follow.
         """
-        p = np.array(target_nominal, float)
-        p[2] = min(max(p[2], self.cfg.swing_min_height_m), self.hip_nominal[2] + self.cfg.swing_max_above_hip_m)
-        d = p - self.hip_nominal
+        p = np.array(target_world, float)
+        z_lo = self.ground_z + self.cfg.swing_min_height_m
+        p[2] = min(max(p[2], z_lo), self.hip_world[2] + self.cfg.swing_max_above_hip_m)
+        d = p - self.hip_world
         n = np.linalg.norm(d)
         if n > self.cfg.reach_radius_m:
-            p = self.hip_nominal + d * (self.cfg.reach_radius_m / n)
+            p = self.hip_world + d * (self.cfg.reach_radius_m / n)
         return p
 
     def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
         if not self._reset_done:
             raise PedibenchError("placo_wbik: compute() called before reset()")
-        target_nominal = check_target(target) + self.nominal_offset  # control frame -> IK frame
-        t = state.time_s - self.t0
+        target_nominal = self.frame.to_world(check_target(target))  # the IK works in the world frame
+        if self._t_transition_s is None:
+            cmd = self.landing.command(state)
+            if not self.landing.done:
+                return replace(cmd, info={"phase": "landing", "unreachable": False})
+            self._plan_stance(state)
+        assert self._t_transition_s is not None
+        t = state.time_s - self._t_transition_s
         tr = self.transition
         if t < tr.duration_s:
             q, tau_shift = tr.at(t)
@@ -275,7 +313,7 @@ class PlacoWbikController:
         # integrate only what the plan achieves but the robot does not: with an unreachable
         # target the plan itself falls short, and a growing bias would drive it to extremes
         if ki and np.linalg.norm(self.swing_p - goal) < 0.02 and plan_residual < self.cfg.integral_plan_tol_m:
-            foot = self.frame.from_world(state.foot_pos_world[self.ik.swing]) + self.nominal_offset
+            foot = state.foot_pos_world[self.ik.swing]
             self.bias = self.bias + ki * dt * (goal - foot)
             n = np.linalg.norm(self.bias)
             if n > self.cfg.foot_integral_max_m:
@@ -324,6 +362,13 @@ def make_placo_wbik(robot: RobotModel, arg: str | None = None) -> PlacoWbikContr
         ctrl.name = "placo_wbik:pure"
         return ctrl
     raise PedibenchError(f"placo_wbik argument {arg!r}; valid: pure")
+
+
+def _clockwise(triangle_xy: np.ndarray) -> np.ndarray:
+    """The triangle (3, 2) with its vertices clockwise, as placo's polygon constraint wants them."""
+    tri = np.asarray(triangle_xy, float)
+    area2 = np.sum(tri[:, 0] * np.roll(tri[:, 1], -1) - np.roll(tri[:, 0], -1) * tri[:, 1])
+    return tri.copy() if area2 < 0 else tri[::-1].copy()
 
 
 def _greedy_order(points: np.ndarray) -> np.ndarray:

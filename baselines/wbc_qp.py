@@ -131,6 +131,29 @@ class WbcConfig:
     osqp_eps: float = 1e-6
 
 
+# Lower bounds of the numeric settings (a user may set any field as ``wbc_qp:field=value``):
+# ">0" strictly positive, ">=0" non-negative; fields not named here are free.
+_POSITIVE = (
+    "mu f_max_n torque_limit_nm joint_limit_horizon_s qdd_max_rad_s2 com_hard_horizon_s com_hard_acc_max_m_s2"
+    " shift_duration_s swing_ref_omega_rad_s reach_radius_m unreachable_tol_m foot_err_max_m foot_fade_m"
+    " observer_tau_s osqp_eps"
+).split()
+
+
+def _check_ranges(cfg: WbcConfig) -> None:
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            continue
+        if not math.isfinite(v) or (f.name in _POSITIVE and v <= 0) or (f.name not in _POSITIVE and v < 0):
+            need = "> 0" if f.name in _POSITIVE else ">= 0"
+            raise PedibenchError(f"wbc_qp setting {f.name}={v!r}: must be finite and {need}")
+    if not 0 <= cfg.unload_start_s < cfg.shift_duration_s:
+        raise PedibenchError(f"wbc_qp setting unload_start_s={cfg.unload_start_s!r}: must be in [0, shift_duration_s)")
+    if cfg.com_ref not in ("incenter", "centroid"):
+        raise UnknownNameError("wbc_qp com_ref", cfg.com_ref, ["incenter", "centroid"])
+
+
 @dataclass(frozen=True)
 class TaskRefs:
     """References for one QP, all in the world frame (Pinocchio's base velocity is local)."""
@@ -744,7 +767,9 @@ def parse_arg(arg: str | None, cfg: WbcConfig | None = None) -> WbcConfig:
                 changes[key] = type(default)(val)
         except ValueError:
             raise PedibenchError(f"wbc_qp setting {key}={val!r}: expected {type(default).__name__}") from None
-    return replace(cfg, **changes)
+    out = replace(cfg, **changes)
+    _check_ranges(out)
+    return out
 
 
 def make_wbc_qp(robot: RobotModel, arg: str | None = None) -> WbcQPController:

@@ -9,6 +9,7 @@ in the control frame). Each (scenario, target) pair is one episode. See
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -26,6 +27,7 @@ EXPERIMENTS_DIR = Path(__file__).resolve().parent.parent / "experiments"
 KINDS = ("tracking", "workspace", "step_response", "disturbance", "slippery", "payload")
 SAMPLERS = ("none", "box", "grid", "list")
 SWEEP_PARAMS = ("base_force_n", "foot_force_n", "payload_kg", "friction")
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")  # the output folder: no path, no ".."
 DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 
 
@@ -42,6 +44,8 @@ class Scenario:
     force_duration_s: float = math.inf
     force_profile: str = "constant"
     twist_pushes: bool = False
+    # (k, r): only targets i with i % k == r, so that several terrains share out one target set
+    target_stride: tuple[int, int] | None = None
     params: tuple[tuple[str, object], ...] = ()  # swept values, for summaries and plots
 
 
@@ -119,6 +123,8 @@ class Experiment:
             if sc.twist_pushes:
                 dist.append(TwistPushes(seed=seed))
             for i, p in enumerate(points):
+                if sc.target_stride is not None and i % sc.target_stride[0] != sc.target_stride[1]:
+                    continue
                 if self.targets.sampler == "none":
                     targets: tuple = ()
                 elif self.targets.step_time_s > 0:
@@ -222,6 +228,15 @@ class _Reader:
             raise self._err(sorted(extra)[0], "unknown field")
 
 
+def _target_stride(r: _Reader) -> tuple[int, int] | None:
+    v = r.get("target_stride", list, None)
+    if v is None:
+        return None
+    if len(v) != 2 or not all(isinstance(x, int) and not isinstance(x, bool) for x in v) or not 0 <= v[1] < v[0]:
+        raise r._err("target_stride", f"expected [k, r] with 0 <= r < k (targets i with i % k == r), got {v!r}")
+    return (v[0], v[1])
+
+
 def _merge_quick(raw: dict, quick: bool) -> dict:
     raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
     q = raw.pop("quick", {})
@@ -242,6 +257,8 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
         raise ExperimentFileError(path, exc.field, exc.reason) from None
     top = _Reader(merged, path, "")
     name = top.get("name", str)
+    if not _PLAIN_NAME.fullmatch(name):
+        raise ExperimentFileError(path, "name", f"{name!r} must be a plain file name (letters, digits, _ - .)")
     kind = top.choice("kind", KINDS)
     description = top.get("description", str, "")
     robot = top.get("robot", str, "anymal_c")
@@ -303,6 +320,7 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
             force_duration_s=r.positive("force_duration_s", math.inf),
             force_profile=r.choice("force_profile", ("constant", "ramp", "half_sine"), "constant"),
             twist_pushes=r.get("twist_pushes", bool, False),
+            target_stride=_target_stride(r),
         )
         r.finish()
         if sc.payload_kg < 0:

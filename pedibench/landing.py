@@ -31,7 +31,7 @@ from pedibench.state import JointCommand, RobotState
 @dataclass(frozen=True)
 class LandingConfig:
     min_hold_s: float = 0.15  # drop and first impacts: no probing before this
-    max_s: float = 0.8  # give up waiting; the controller plans with the feet as they are
+    max_s: float = 1.5  # give up waiting; the controller plans with the feet as they are
     probe_speed_m_s: float = 0.2  # a foot without contact moves down this fast
     max_probe_m: float = 0.15  # at most this far below where it hung (> the terrain's 16 cm range)
     rest_speed_m_s: float = 0.03  # base speed below which the robot counts as at rest

@@ -19,7 +19,7 @@ from pedibench.results import atomic_write_text
 from pedibench.robot_model import load_robot
 from pedibench.robot_spec import DEFAULT_ROBOT
 from pedibench.summary import write_summary
-from pedibench.sweep import run_experiment
+from pedibench.sweep import check_run_settings, run_experiment
 
 
 def controllers_for(experiment: str, ctrls: list[str]) -> list[str]:
@@ -49,6 +49,7 @@ def reproduce(
     rerun: tuple[str, ...] = (),
     videos: bool = False,
 ) -> Path:
+    check_run_settings(out, seed, workers)
     skipped: dict[str, str] = {}
     if controllers:
         ctrls = list(controllers)  # asked for by name: a controller that cannot be built is an error

@@ -87,6 +87,7 @@ def run_experiment(
 
     ``rerun``: controllers whose existing rows are dropped first (e.g. after retraining a policy).
     """
+    check_run_settings(out_dir, seed, workers)
     robot = load_robot(exp.robot)
     _CONTROLLERS.clear()  # built afresh per run: a policy file may have changed since the last one
     # Fail fast, before any file is written: unknown names and timings that don't divide.
@@ -160,6 +161,18 @@ def run_experiment(
     bar.close()
     write_oracles(exp, robot, run_dir, seed)
     return run_dir
+
+
+def check_run_settings(out_dir: str | Path, seed: int, workers: int | None) -> None:
+    """Refuse, before anything is written, an output path that is a file and out-of-range numbers."""
+    p = Path(out_dir)
+    for q in (p, *p.parents):
+        if q.exists() and not q.is_dir():
+            raise PedibenchError(f"--out {out_dir}: {q} is a file, not a folder")
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**32:
+        raise PedibenchError(f"--seed {seed!r}: must be an integer in [0, 2^32)")
+    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or not 1 <= workers <= 1024):
+        raise PedibenchError(f"--workers {workers!r}: must be an integer in [1, 1024]")
 
 
 def _footprint_control(robot) -> list:

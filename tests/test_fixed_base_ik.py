@@ -148,8 +148,10 @@ def test_transition_phase_then_stance_legs_hold(robot):
     first = c.compute(standing_state(robot, time_s=10.0), np.array([0.6, -0.25, -0.25]))
     np.testing.assert_allclose(first.joint_pos_target_rad, robot.nominal_joint_pos_rad, atol=1e-12)
     assert first.info["in_transition"] is True
-    landed = c.compute(standing_state(robot, time_s=11.0), np.array([0.6, -0.25, -0.25]))  # landing ends
-    assert landed.info["in_transition"] is True
+    for t in (10.5, 10.6):  # at rest on four feet from 10.5 s: the landing ends 0.05 s later
+        landed = c.compute(standing_state(robot, time_s=t), np.array([0.6, -0.25, -0.25]))
+        assert landed.info["in_transition"] is True
+    assert c.landing.done and c.landing.duration_s == pytest.approx(0.6)
     later = c.compute(standing_state(robot, time_s=12.5), np.array([0.6, -0.25, -0.25]))
     stance_joints = [i for i in range(12) if i not in SWING]
     np.testing.assert_allclose(later.joint_pos_target_rad[stance_joints], c.stance.joint_pos_rad[stance_joints])
