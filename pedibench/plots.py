@@ -1,14 +1,22 @@
 """Figures drawn from results files alone: a plot never runs the simulator.
 
-``plot_run(run_dir)`` draws the figures of one experiment run directory
-(``summary.json``, ``results.jsonl``, ``oracles.json``) as PNG and PDF.
+``plot_run(run_dir)`` draws the figure of one experiment run directory (``summary.json``,
+``results.jsonl``, ``provenance.json``, ``oracles.json``) as ``<experiment>.png`` and ``.pdf``;
+``plot_tree(root)`` draws every run below ``root`` and, at a results root, ``overview.png``
+(:mod:`pedibench.overview`). ``draw_run(run)`` returns the figure without saving it.
+
+Figures are laid out like the paper's where the paper has one (step response: Fig. 5 C/D; workspace:
+Fig. 6 A/B; pushes: Fig. 7 B/C). Colours, styles, legends and error bars come from
+:mod:`pedibench.plot_style`; every figure passes :func:`pedibench.figure_check.layout_problems`.
+Ground types (``flat``, ``rough``; from each scenario's ``terrain`` in provenance.json) are drawn side by
+side: paired boxes or bars per controller, line styles in line plots, and extra columns in the workspace.
+An experiment kind without its own figure gets the tracking figure (error boxes and fall rates).
 """
 
 from __future__ import annotations
 
-import json
+import re
 from collections import defaultdict
-from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -16,306 +24,653 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.transforms import blended_transform_factory  # noqa: E402
 
-from pedibench.results import ResultsTable  # noqa: E402
+from pedibench.overview import plot_overview  # noqa: E402
+from pedibench.plot_data import Run, fall_rate, load_run, run_dirs, standing_errors  # noqa: E402
+from pedibench.plot_style import (  # noqa: E402
+    PAPER_REAL_STYLE,
+    PAPER_STYLE,
+    ci95,
+    color,
+    controller_handles,
+    display_name,
+    gid,
+    paper_error_points,
+    save_figure,
+    terrain_handles,
+    terrain_style,
+)
 from pedibench.summary import reached  # noqa: E402
 
-# One colour per controller, everywhere.
-_PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#17becf"]
-_KNOWN = ["learned", "fixed_base_ik", "wbc_qp", "placo_wbik", "stand"]
-# Oracle layers (no simulation) are drawn as open circles, controllers as filled dots.
-ORACLE_STYLE = {
-    "fixed_base_ik": ("#ff7f0e", "fixed-base IK (kinematic)"),
-    "placo_wbik": ("#bcbd22", "stance workspace (placo, static)"),
-}
-plt.rcParams.update({"font.size": 9, "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": 120})
+plt.rcParams.update(
+    {
+        "font.size": 8,
+        "axes.grid": True,
+        "grid.alpha": 0.3,
+        "figure.dpi": 120,
+        "legend.fontsize": 7,
+        "hatch.linewidth": 0.6,
+    }
+)
+GROUND = "ground"  # legend/title word after a terrain name ("rough ground")
 
 
-def color(controller: str) -> str:
-    if controller in _KNOWN:
-        return _PALETTE[_KNOWN.index(controller)]
-    return _PALETTE[len(_KNOWN) + (sum(map(ord, controller)) % (len(_PALETTE) - len(_KNOWN)))]
+# ---------------------------------------------------------------------------------------------- helpers
 
 
-def _save(fig, run_dir: Path, name: str) -> list[Path]:
-    out = []
-    fig.tight_layout()
-    for ext in ("png", "pdf"):
-        p = run_dir / f"{name}.{ext}"
-        fig.savefig(p, bbox_inches="tight")
-        out.append(p)
-    plt.close(fig)
-    return out
+def _title(name: str) -> str:
+    return name.replace("_", " ")
 
 
-def _load(run_dir: Path):
-    summary = json.loads((run_dir / "summary.json").read_text())
-    rows = list(ResultsTable(run_dir / "results.jsonl", read_only=True).rows())
-    o = run_dir / "oracles.json"
-    oracles = json.loads(o.read_text()) if o.exists() else None
-    prov = json.loads((run_dir / "provenance.json").read_text())
-    return summary, rows, oracles, prov
+def _terrain_note(run: Run) -> str:
+    return f", {' vs '.join(run.terrains)} {GROUND}" if len(run.terrains) > 1 else ""
 
 
-def _by_ctrl(rows):
-    d = defaultdict(list)
-    for r in rows:
-        d[r["key"]["controller"]].append(r)
-    return dict(sorted(d.items()))
+def _draw_paper_errors(ax, paper: dict, x_of: dict[str, float]) -> list:
+    """Paper values at their controller's position (star: simulation, diamond: real robot)."""
+    handles = []
+    seen = set()
+    for who, where, v in paper_error_points(paper):
+        style = PAPER_STYLE if where == "sim" else PAPER_REAL_STYLE
+        label = "paper, simulation" if where == "sim" else "paper, real robot"
+        if who in x_of:
+            ax.plot([x_of[who]], [v], **style, gid=f"paper;ctrl={who}")
+        else:  # the paper's controller is not in these results: a reference line
+            ax.axhline(v, color="gray", ls=":", lw=0.9)
+            label = f"{label} ({who}, {v:.3f} m)"
+        if label not in seen:
+            seen.add(label)
+            handles.append(Line2D([], [], **{**style, "label": label}))
+    return handles
 
 
-def _footprint(ax, prov, view: str) -> None:
-    """Nominal feet (control frame) from the robot model's stance, as stored in provenance."""
+def _legend_right(fig: Figure, handles: list, title: str | None = None, loc: str = "outside right center") -> None:
+    if handles:
+        fig.legend(handles=handles, loc=loc, title=title, frameon=False)
+
+
+def _style_legend(fig: Figure, handles: list) -> None:
+    """Markers and line styles (not controllers) in one row under the figure."""
+    if handles:
+        fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 4), frameon=False)
+
+
+def _fell_handle() -> Line2D:
+    return Line2D([], [], color="k", marker="x", ls="none", ms=7, label="fell (× at the fall)")
+
+
+def _no_data(ax, what: str) -> None:
+    ax.text(0.5, 0.5, f"no {what}", transform=ax.transAxes, ha="center", va="center", color="gray")
+
+
+# -------------------------------------------------------------------------------- tracking-like figures
+
+
+def draw_tracking(run: Run) -> Figure:
+    """Close/far-range tracking (and any new kind): error boxes and fall rates, paired per ground type."""
+    ctrls, terrains = run.controllers, run.terrains
+    n_t = len(terrains)
+    width = 0.72 / n_t
+    fig, (ax, axf) = plt.subplots(
+        2,
+        1,
+        figsize=(max(4.8, 1.0 + 0.85 * len(ctrls) * max(1, n_t * 0.8)) + 1.6, 4.6),
+        height_ratios=[3, 1.1],
+        sharex=True,
+        layout="constrained",
+    )
+    rng = np.random.default_rng(0)
+    x_flat: dict[str, float] = {}
+    reachable_mask = ((run.oracles or {}).get("layers") or {}).get("fixed_base_ik")
+    drew_reachable = False
+    for k, c in enumerate(ctrls):
+        for j, t in enumerate(terrains):
+            pos = k + (j - (n_t - 1) / 2) * width
+            if j == 0:
+                x_flat[c] = pos + width * 0.5  # the paper's value beside its controller's flat-ground box
+            rs = run.rows_of(c, t)
+            st = terrain_style(t)
+            errs = standing_errors(rs)
+            tag = gid(c, terrain=t)
+            if len(errs):
+                bp = ax.boxplot(
+                    [errs],
+                    positions=[pos],
+                    widths=width * 0.8,
+                    patch_artist=True,
+                    showfliers=False,
+                    medianprops={"color": "k", "lw": 1.2},
+                    whiskerprops={"color": color(c)},
+                    capprops={"color": color(c)},
+                )
+                for b in bp["boxes"]:
+                    b.set(facecolor=color(c), alpha=st["fill_alpha"], hatch=st["hatch"], edgecolor=color(c), gid=tag)
+                jit = rng.uniform(-0.3, 0.3, len(errs)) * width * 0.8
+                ax.plot(pos + jit, errs, ".", color=color(c), ms=2.5, alpha=0.8, gid=tag)
+                mean = float(errs.mean())
+                ci = ci95(run.stats(c, t), "mean_error_m", mean)
+                yerr = None if ci is None else [[max(mean - ci[0], 0.0)], [max(ci[1] - mean, 0.0)]]
+                ax.errorbar(
+                    [pos], [mean], yerr=yerr, fmt="o", color="k", mfc="white", ms=4.5, capsize=3, lw=1, zorder=5
+                )
+                if reachable_mask is not None and run.name != "close_range_workspace":
+                    sub = [r for r in rs if reachable_mask[r["key"]["episode"]]]
+                    e_r = standing_errors(sub)
+                    if len(e_r) and len(e_r) < len(errs):
+                        ax.plot([pos - width * 0.5], [e_r.mean()], ">", color="k", ms=4, zorder=5)
+                        drew_reachable = True
+            fr = fall_rate(rs)
+            if fr is not None:
+                ci = ci95(run.stats(c, t), "fall_rate", fr)
+                axf.bar(
+                    [pos],
+                    [100 * fr],
+                    width * 0.8,
+                    yerr=None if ci is None else [[100 * max(fr - ci[0], 0)], [100 * max(ci[1] - fr, 0)]],
+                    capsize=2,
+                    error_kw={"lw": 0.8},
+                    color=color(c),
+                    alpha=max(st["fill_alpha"], 0.4),
+                    hatch=st["hatch"],
+                    edgecolor=color(c),
+                    gid=tag,
+                )
+                axf.text(pos, 100 * (ci[1] if ci else fr) + 4, f"{100 * fr:.0f}", ha="center", va="bottom", fontsize=6)
+    handles = _draw_paper_errors(ax, run.summary.get("paper", {}), x_flat)
+    handles.insert(0, Line2D([], [], marker="o", color="k", mfc="white", ms=4.5, ls="none", label="mean (95 % CI)"))
+    if drew_reachable:
+        handles.insert(1, Line2D([], [], marker=">", color="k", ms=4, ls="none", label="mean, IK-reachable targets"))
+    if n_t > 1:
+        handles = terrain_handles(terrains, kind="patch") + handles
+    ax.set_ylabel("final tracking error [m]")
+    ax.set_ylim(bottom=0)
+    ax.set_title("final foot error of standing episodes (box: quartiles, whiskers: 1.5 IQR)")
+    axf.set_ylabel("falls [%]")
+    axf.set_ylim(0, 135)
+    axf.set_yticks([0, 50, 100])
+    axf.set_title("episodes that fell")
+    axf.set_xticks(range(len(ctrls)), [display_name(c) for c in ctrls])
+    _legend_right(fig, handles)
+    n = len(run.rows_of(ctrls[0], terrains[0])) if ctrls else 0
+    fig.suptitle(f"{_title(run.name)}: foot-tracking error per controller ({n} targets{_terrain_note(run)})")
+    return fig
+
+
+def draw_stand(run: Run) -> Figure:
+    """Stand still: base height change and stance-foot slip per ground type, against the 1 cm bound."""
+    fig, axes = plt.subplots(1, 2, figsize=(7.5, 3.0), layout="constrained")
+    scen = sorted({r["key"]["scenario"] for r in run.rows})
+    ctrls = run.controllers
+    w = 0.8 / max(1, len(ctrls))
+    for ax, key, label in (
+        (axes[0], "base_height_change_m", "base height change [mm]"),
+        (axes[1], "stance_foot_slip_m", "max stance-foot slip [mm]"),
+    ):
+        for k, c in enumerate(ctrls):
+            vals = []
+            for s in scen:
+                m = [
+                    r.get("metrics") or {}
+                    for r in run.rows
+                    if r["key"]["controller"] == c and r["key"]["scenario"] == s
+                ]
+                v = [x.get(key) for x in m if x.get(key) is not None]
+                vals.append(1000 * max(v) if v else np.nan)
+            xs = np.arange(len(scen)) + (k - (len(ctrls) - 1) / 2) * w
+            ax.bar(xs, vals, w * 0.9, color=color(c), gid=gid(c))
+        ax.axhline(10, color="gray", ls="--", lw=0.8)
+        ax.set_xticks(range(len(scen)), scen)
+        ax.set_ylabel(label)
+        ax.set_ylim(0, 12)
+        ax.set_title(label.split(" [")[0] + " after settling")
+    handles = controller_handles(ctrls) + [Line2D([], [], color="gray", ls="--", lw=0.8, label="1 cm bound")]
+    _legend_right(fig, handles)
+    dur = run.experiment.get("episode", {}).get("duration_s")
+    fig.suptitle(f"stand still{f' for {dur:g} s' if dur else ''}: does the robot hold its pose on each ground?")
+    return fig
+
+
+# ------------------------------------------------------------------------------------ workspace, Fig. 6
+
+
+def _box_outline(ax, low, high, i: int, j: int) -> None:
+    x0, x1, y0, y1 = low[i], high[i], low[j], high[j]
+    ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="gray", ls="--", lw=0.7)
+
+
+def _footprint(ax, prov: dict, i: int, j: int) -> None:
     feet = prov.get("config", {}).get("footprint_control")
     if not feet:
         return
     f = np.array(feet)
-    i, j = (0, 1) if view == "top" else (0, 2)
     poly = f[[0, 1, 3, 2, 0]]  # LF, RF, RH, LH
-    ax.plot(poly[:, i], poly[:, j], "k-", lw=1, alpha=0.6, label="nominal footprint")
-    ax.plot(f[:, i], f[:, j], "ks", ms=4)
+    ax.plot(poly[:, i], poly[:, j], "k-", lw=0.9, alpha=0.7)
+    ax.plot(f[:, i], f[:, j], "ks", ms=3)
 
 
-def plot_tracking(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
-    by = _by_ctrl(rows)
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    names = list(by)
-    data = [
-        [r["metrics"]["final_error_m"] for r in by[n] if r.get("metrics") and not r["metrics"]["fallen"]] for n in names
+def draw_workspace(run: Run) -> Figure:
+    """Paper Fig. 6: targets reached (filled) in top view (A) and side view (B), one row per controller."""
+    ctrls, terrains = run.controllers, run.terrains
+    tol = run.experiment.get("reach_tol_m", 0.05)
+    targets = np.array((run.oracles or {}).get("targets") or [r["target"] for r in run.rows if r.get("target")])
+    targets = targets.reshape(-1, 3)
+    layers = {k: np.array(v, bool) for k, v in ((run.oracles or {}).get("layers") or {}).items()}
+    tgt = run.experiment.get("targets", {})
+    low = np.array(tgt.get("low", targets.min(axis=0) if len(targets) else [0, 0, 0]), float)
+    high = np.array(tgt.get("high", targets.max(axis=0) if len(targets) else [1, 1, 1]), float)
+    feet = np.array(run.prov.get("config", {}).get("footprint_control") or [low])
+    lo = np.minimum(low, feet.min(axis=0)) - 0.1
+    hi = np.maximum(high, feet.max(axis=0)) + 0.1
+    views = [("(A) top view", 0, 1, "y (left) [m]"), ("(B) side view", 0, 2, "z (up) [m]")]
+    nrow = 2 * len(terrains)
+    fig, axes = plt.subplots(
+        nrow,
+        len(ctrls),
+        figsize=(2.3 * len(ctrls) + 2.6, 2.2 * nrow + 0.6),
+        squeeze=False,
+        sharex=True,
+        sharey="row",
+        layout="constrained",
+    )
+    oracle_label = {
+        "fixed_base_ik": "fixed-base IK reachable (kinematic)",
+        "placo_wbik": "placo static stance set (kinematic)",
+    }
+    for c_i, c in enumerate(ctrls):
+        for t_i, t in enumerate(terrains):
+            rs = run.rows_of(c, t)
+            pts = np.array([r["target"] for r in rs if reached(r, tol)], float).reshape(-1, 3)
+            st = run.stats(c, t)
+            # targets this controller was given on this ground (rough scenarios may share the targets out)
+            given = np.zeros(len(targets), bool)
+            given[[r["key"]["episode"] for r in rs if r["key"]["episode"] < len(targets)]] = True
+            for v_i, (vname, i, j, ylab) in enumerate(views):
+                row = 2 * t_i + v_i
+                ax = axes[row][c_i]
+                ax.scatter(targets[given, i], targets[given, j], s=2, c="#c8c8c8", lw=0, zorder=1)
+                if "fixed_base_ik" in layers:
+                    m = layers["fixed_base_ik"] & given
+                    ax.scatter(
+                        targets[m, i], targets[m, j], s=18, facecolors="none", edgecolors=color("fixed_base_ik"), lw=0.7
+                    )
+                if c in layers and c != "fixed_base_ik":
+                    m = layers[c] & given
+                    ax.scatter(
+                        targets[m, i], targets[m, j], s=20, marker="s", facecolors="none", edgecolors="0.35", lw=0.4
+                    )
+                ax.scatter(pts[:, i], pts[:, j], s=10, c=color(c), lw=0, zorder=3, gid=gid(c, terrain=t))
+                _box_outline(ax, low, high, i, j)
+                _footprint(ax, run.prov, i, j)
+                ax.set_xlim(lo[0], hi[0])
+                ax.set_ylim(lo[j], hi[j])
+                ax.set_aspect("equal", adjustable="box")
+                where = f", {t} {GROUND}" if len(terrains) > 1 else ""
+                if v_i == 0:
+                    vol = st.get("volume_m3")
+                    ax.set_title(
+                        f"{display_name(c, 99)}{where}\n"
+                        f"{st.get('n_reached', len(pts))}/{st.get('n_samples', len(rs))} reached"
+                        + (f", {vol:.2f} m³" if vol is not None else ""),
+                        fontsize=7.5,
+                    )
+                if row == nrow - 1:
+                    ax.set_xlabel("x (heading) [m]")
+                if c_i == 0:
+                    ax.set_ylabel(f"{vname}{where}\n{ylab}")
+    handles = [
+        Line2D(
+            [],
+            [],
+            marker="o",
+            color="k",
+            ls="none",
+            ms=4,
+            label=f"reached (≤ {tol:.2f} m, stance kept;\nin the controller's colour)",
+        ),
+        Line2D([], [], marker="o", color="#c8c8c8", ls="none", ms=3, label="sampled target"),
     ]
-    pos = np.arange(len(names))
-    for k, (n, d) in enumerate(zip(names, data, strict=True)):
-        if d:
-            ax.boxplot(
-                [d],
-                positions=[k],
-                widths=0.5,
-                patch_artist=True,
-                boxprops={"facecolor": color(n), "alpha": 0.5},
-                medianprops={"color": "k"},
+    if "fixed_base_ik" in layers:
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker="o",
+                mfc="none",
+                mec=color("fixed_base_ik"),
+                ls="none",
+                label=oracle_label["fixed_base_ik"],
             )
-            ax.plot(
-                np.full(len(d), k) + np.random.default_rng(0).uniform(-0.15, 0.15, len(d)), d, ".", color=color(n), ms=3
-            )
-        fr = summary["controllers"][n]["fall_rate"]
-        ax.annotate(f"falls {fr:.0%}", (k, 0), xytext=(0, -24), textcoords="offset points", ha="center", fontsize=7)
-    for key, v in (summary.get("paper") or {}).items():
-        if key.endswith("mean_error_m"):
-            ax.axhline(v, ls="--", lw=0.8, color="gray")
-            ax.annotate(
-                f"paper: {key.replace('_mean_error_m', '').replace('_', ' ')} {v:.3f} m",
-                (len(names) - 0.5, v),
-                fontsize=7,
-                ha="right",
-                va="bottom",
-                color="gray",
-            )
-    ax.set_xticks(pos, names, rotation=15)
-    ax.set_ylabel("final tracking error [m]")
-    ax.set_title(summary["experiment"].replace("_", " "))
-    ax.set_ylim(bottom=0)
-    return _save(fig, run_dir, summary["experiment"])
-
-
-def plot_workspace(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
-    by = _by_ctrl(rows)
-    tol = prov["config"]["experiment"].get("reach_tol_m", 0.05)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
-    targets = np.array(oracles["targets"]) if oracles else np.zeros((0, 3))
-    for ax, view in zip(axes, ("top", "side"), strict=True):
-        i, j = (0, 1) if view == "top" else (0, 2)
-        if oracles:
-            for name, mask in oracles["layers"].items():
-                m = np.array(mask, bool)
-                c, label = ORACLE_STYLE.get(name, ("#999999", name))
-                o = summary.get("oracles", {}).get(name, {})
-                vol = o.get("volume_m3")
-                ax.scatter(
-                    targets[m, i],
-                    targets[m, j],
-                    s=24,
-                    facecolors="none",
-                    edgecolors=c,
-                    alpha=0.7,
-                    marker="o",
-                    lw=0.8,
-                    label=f"{label}: {int(m.sum())}/{len(m)}" + (f", {vol:.3f} m³" if vol is not None else ""),
+        )
+    for k in layers:
+        if k != "fixed_base_ik" and k in ctrls:
+            handles.append(
+                Line2D(
+                    [], [], marker="s", mfc="none", mec="k", ls="none", label=oracle_label.get(k, f"{k} (kinematic)")
                 )
-        for n, rs in by.items():
-            pts = np.array([r["target"] for r in rs if reached(r, tol)]).reshape(-1, 3)
-            s = summary["controllers"][n]
-            vol = s.get("volume_m3")
-            ax.scatter(
-                pts[:, i],
-                pts[:, j],
-                s=8,
-                c=color(n),
-                alpha=0.9,
-                lw=0,
-                label=f"{n} (simulated): {s.get('n_reached')}/{s.get('n_samples')}"
-                + (f", {vol:.3f} m³" if vol is not None else ""),
             )
-        _footprint(ax, prov, view)
-        ax.set_xlabel("x (heading) [m]")
-        ax.set_ylabel("y (left) [m]" if view == "top" else "z (up) [m]")
-        ax.set_title(f"{'top' if view == 'top' else 'side'} view, control frame")
-        ax.set_aspect("equal", adjustable="datalim")
-    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1))
-    fig.suptitle(f"close-range workspace: targets tracked within {tol:.2f} m with all stance feet in contact")
-    return _save(fig, run_dir, summary["experiment"])
+    handles += [
+        Line2D([], [], color="gray", ls="--", lw=0.7, label="sampling box"),
+        Line2D([], [], color="k", marker="s", ms=3, lw=0.9, label="nominal feet"),
+    ]
+    _legend_right(fig, handles)
+    fig.suptitle(
+        f"close-range workspace (paper Fig. 6): targets tracked without changing the stance{_terrain_note(run)}"
+    )
+    return fig
 
 
-def plot_step_response(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
-    by = _by_ctrl(rows)
-    episodes = sorted({r["key"]["episode"] for r in rows})
-    fig, axes = plt.subplots(1, len(episodes), figsize=(4.5 * len(episodes), 3.2), squeeze=False)
-    labels = {0: "close target", 1: "far target"}
+# -------------------------------------------------------------------------------- step response, Fig. 5
+
+
+def draw_step_response(run: Run) -> Figure:
+    """Paper Fig. 5 C/D: tracking error against time after the target jumps, close and far target."""
+    ctrls, terrains = run.controllers, run.terrains
+    episodes = sorted({r["key"]["episode"] for r in run.rows})
+    fig, axes = plt.subplots(
+        1, len(episodes), figsize=(3.9 * len(episodes) + 1.6, 3.3), squeeze=False, layout="constrained"
+    )
+    step_t = float(run.experiment.get("targets", {}).get("step_time_s", 0.0))
+    tol = run.experiment.get("reach_tol_m", 0.05)
+    panel = {0: "(C) close-range target", 1: "(D) far-range target"}
+    fell_any = False
     for ax, e in zip(axes[0], episodes, strict=True):
-        for n, rs in by.items():
-            for r in rs:
-                if r["key"]["episode"] == e and r.get("series"):
+        for c in ctrls:
+            for t in terrains:
+                for r in run.rows_of(c, t):
+                    if r["key"]["episode"] != e or not r.get("series"):
+                        continue
                     s = r["series"]
-                    fell = r["metrics"]["fallen"]
-                    ax.plot(s["t_s"], s["error_m"], color=color(n), label=n + (" (fell)" if fell else ""))
-        tgt = next((r["target"] for r in rows if r["key"]["episode"] == e), None)
-        ax.set_title(f"{labels.get(e, f'target {e}')} {np.round(tgt, 2).tolist() if tgt else ''}")
+                    st = terrain_style(t)
+                    ax.plot(s["t_s"], s["error_m"], color=color(c), ls=st["ls"], lw=1.3, gid=gid(c, terrain=t))
+                    if r.get("metrics") and r["metrics"]["fallen"]:
+                        ax.plot([s["t_s"][-1]], [s["error_m"][-1]], "x", color=color(c), ms=7, mew=1.5)
+                        fell_any = True
+        ax.axhline(tol, ls=":", color="gray", lw=0.9)
+        if step_t:
+            ax.axvline(step_t, ls="-", color="gray", lw=0.6, alpha=0.6)
+        tgt = next((r["target"] for r in run.rows if r["key"]["episode"] == e and r.get("target")), None)
+        where = "(" + ", ".join(f"{v:.2f}" for v in tgt) + ") m" if tgt else ""
+        ax.set_title(f"{panel.get(e, f'target {e}')} {where}")
         ax.set_xlabel("time [s]")
         ax.set_ylabel("tracking error [m]")
-        ax.axhline(0.05, ls=":", color="gray", lw=0.8)
-        ax.legend(fontsize=7)
-    return _save(fig, run_dir, summary["experiment"])
+        ax.set_ylim(bottom=0)
+    styles = [Line2D([], [], color="gray", ls=":", lw=0.9, label=f"{tol:.2f} m tolerance")]
+    if step_t:
+        styles.append(Line2D([], [], color="gray", lw=0.6, label=f"target jumps (t = {step_t:g} s)"))
+    if fell_any:
+        styles.append(_fell_handle())
+    if len(terrains) > 1:
+        styles += terrain_handles(terrains, kind="plain")
+    _legend_right(fig, controller_handles(ctrls))
+    _style_legend(fig, styles)
+    fig.suptitle(f"step response (paper Fig. 5 C, D): foot error after the target jumps{_terrain_note(run)}")
+    return fig
 
 
-def plot_disturbance(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
-    by = _by_ctrl(rows)
-    dirs: list[str] = sorted({d for r in rows if (d := (r.get("params") or {}).get("direction")) is not None})
-    styles = dict(zip(["+x", "-x", "+y", "-y"], ["-", "--", "-.", ":"], strict=True))
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
-    base_err = {}
-    for n, rs in by.items():
-        for d in dirs:
-            pts = sorted(
-                ((r["params"]["force_n"], r) for r in rs if r["params"].get("direction") == d), key=lambda x: x[0]
-            )
-            f = np.array([p[0] for p in pts])
-            ok = [p[1].get("metrics") and not p[1]["metrics"]["fallen"] for p in pts]
-            disp = np.array(
-                [p[1]["metrics"]["base_displacement_m"] if o else np.nan for p, o in zip(pts, ok, strict=True)]
-            )
-            err = np.array([p[1]["metrics"]["final_error_m"] if o else np.nan for p, o in zip(pts, ok, strict=True)])
-            e0 = err[f == 0][0] if np.any(f == 0) else np.nan
-            base_err[n] = e0
-            ls = styles.get(d, "-")
-            axes[0].plot(f, disp, ls, marker="o", ms=3, color=color(n), label=f"{n} {d}")
-            axes[1].plot(f, err - e0, ls, marker="o", ms=3, color=color(n), label=f"{n} {d}")
-            fails = f[~np.array(ok, bool)]
-            if len(fails):
-                axes[0].plot(fails[:1], [0], "x", color=color(n), ms=8)
-    for ax in axes[:2]:
-        ax.axvline(132, color="gray", ls="--", lw=0.8)
-        ax.set_xlabel("constant base force [N]")
-    axes[0].set_ylabel("base displacement [m]")
-    axes[0].axhline(0.1, color="gray", ls=":", lw=0.8)
-    axes[1].set_ylabel("error increase [m]")
-    axes[1].axhline(0.06, color="gray", ls=":", lw=0.8)
-    axes[0].set_title("base displacement (x: first fall)")
-    axes[1].set_title("tracking error growth (paper at 132 N: 0.1 m, +0.06 m)")
-    for n, rs in by.items():
-        for r in rs:
-            p = r.get("params") or {}
-            if p.get("direction") == "+x" and p.get("force_n") == 132.0 and r.get("series"):
-                axes[2].plot(r["series"]["t_s"], r["series"]["error_m"], color=color(n), label=n)
-    axes[2].set_xlabel("time [s]")
-    axes[2].set_ylabel("tracking error [m]")
-    axes[2].set_title("132 N along +heading from t = 3 s")
-    axes[1].legend(fontsize=6, ncol=2)
-    axes[2].legend(fontsize=7)
-    return _save(fig, run_dir, summary["experiment"])
+# ------------------------------------------------------------------------------------ pushes, Fig. 7
 
 
-def plot_by_param(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
-    """Payload and slippery: error, falls and slip against the swept value."""
-    by = _by_ctrl(rows)
-    kind = summary["kind"]
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
-    for n, rs in by.items():
-        groups = defaultdict(list)
-        for r in rs:
-            p = r.get("params") or {}
-            x = p.get("payload_kg", p.get("force_n", 0.0))
-            label = p.get("direction", "")
-            groups[label].append((x, r))
-        for label, pts in groups.items():
-            pts.sort(key=lambda t: t[0])
-            xs = np.array([p[0] for p in pts])
-            m = [p[1].get("metrics") for p in pts]
-            fell = np.array([mm is None or mm["fallen"] for mm in m])
-            err = np.array([np.nan if f else mm["final_error_m"] for mm, f in zip(m, fell, strict=True)], float)
-            slip = np.array([np.nan if f else mm["stance_foot_slip_m"] for mm, f in zip(m, fell, strict=True)], float)
-            ux = np.unique(xs)
-            # One panel per (values, per-x aggregate): mean error, fall rate, max slip.
-            panels: tuple[tuple[np.ndarray, Callable[[np.ndarray], float]], ...] = (
-                (err, np.nanmean),
-                (fell.astype(float), np.mean),
-                (slip, np.nanmax),
-            )
-            for ax, (vals, agg) in zip(axes, panels, strict=True):
-                ys = [agg(vals[xs == u]) if np.any(~np.isnan(vals[xs == u])) else np.nan for u in ux]
-                ax.plot(ux, ys, "o-", color=color(n), ms=3, label=f"{n} {label}".strip())
-    xl = "payload at the foot [kg]" if kind == "payload" else "force on the foot [N]"
-    for ax, yl in zip(axes, ("mean final error [m]", "fall rate", "max stance-foot slip [m]"), strict=True):
-        ax.set_xlabel(xl)
-        ax.set_ylabel(yl)
-    axes[1].set_ylim(-0.05, 1.05)
-    axes[0].legend(fontsize=6)
-    fig.suptitle(summary["experiment"].replace("_", " ") + (" (ground friction 0.1)" if kind == "slippery" else ""))
-    return _save(fig, run_dir, summary["experiment"])
+def _sweep_points(rows: list[dict], direction: str | None, xkey: str) -> list[tuple[float, dict]]:
+    out = []
+    for r in rows:
+        p = r.get("params") or {}
+        if direction is not None and p.get("direction") != direction:
+            continue
+        if xkey in p:
+            out.append((float(p[xkey]), r))
+    return sorted(out, key=lambda t: t[0])
 
 
-def plot_stand(run_dir: Path, summary, rows, oracles, prov) -> list[Path]:
-    fig, ax = plt.subplots(figsize=(5, 3))
-    by = _by_ctrl(rows)
-    labels, h, slip = [], [], []
-    for n, rs in by.items():
-        for r in rs:
-            m = r.get("metrics") or {}
-            labels.append(f"{n}\n{r['key']['scenario']}")
-            h.append(m.get("base_height_change_m") or np.nan)
-            slip.append(m.get("stance_foot_slip_m") or np.nan)
-    x = np.arange(len(labels))
-    ax.bar(x - 0.2, np.array(h) * 1000, 0.4, label="base height change")
-    ax.bar(x + 0.2, np.array(slip) * 1000, 0.4, label="max stance-foot slip")
-    ax.axhline(10, color="gray", ls="--", lw=0.8, label="1 cm bound")
-    ax.set_xticks(x, labels)
-    ax.set_ylabel("[mm] after settling")
-    ax.legend(fontsize=7)
-    ax.set_title("stand still, 10 s")
-    return _save(fig, run_dir, summary["experiment"])
+def _directions(rows: list[dict]) -> list[str]:
+    order = ["+x", "-x", "+y", "-y", "+z", "-z"]
+    ds = {(r.get("params") or {}).get("direction") for r in rows} - {None}
+    return sorted(ds, key=lambda d: (order.index(d) if d in order else len(order), d))
 
 
-PLOTTERS = {
-    "workspace": plot_workspace,
-    "step_response": plot_step_response,
-    "disturbance": plot_disturbance,
-    "payload": plot_by_param,
-    "slippery": plot_by_param,
-    "tracking": plot_tracking,
+def draw_disturbance(run: Run) -> Figure:
+    """Paper Fig. 7 B/C: base displacement and error growth against the push, and the error over time."""
+    ctrls, terrains = run.controllers, run.terrains
+    dirs = _directions(run.rows) or ["+x"]
+    paper = run.summary.get("paper", {}) or {}
+    f_ref = float(paper.get("max_push_n", 132))
+    forces = sorted({p for p, _ in _sweep_points(run.rows, None, "force_n")})
+    f_series = min(forces, key=lambda f: (abs(f - f_ref), f)) if forces else f_ref
+    force_start = next(
+        (sc.get("force_start_s") for sc in run.experiment.get("scenario", []) if sc.get("force_start_s")), None
+    )
+    fig, axes = plt.subplots(3, len(dirs), figsize=(2.9 * len(dirs) + 1.8, 7.6), squeeze=False, layout="constrained")
+    fell_any = False
+    for col, d in enumerate(dirs):
+        a_disp, a_err, a_time = axes[0][col], axes[1][col], axes[2][col]
+        for k, c in enumerate(ctrls):
+            for t in terrains:
+                st = terrain_style(t)
+                pts = _sweep_points(run.rows_of(c, t), d, "force_n")
+                if not pts:
+                    continue
+                by_f: dict[float, list[dict]] = defaultdict(list)
+                for f, r in pts:
+                    by_f[f].append(r)
+                f_ok, disp, err = [], [], []
+                first_fall = None
+                base = [r["metrics"]["final_error_m"] for r in by_f.get(0.0, []) if r.get("metrics")]
+                e0 = float(np.mean(base)) if base else np.nan
+                for f in sorted(by_f):
+                    ms = [r["metrics"] for r in by_f[f] if r.get("metrics")]
+                    if not ms or any(m["fallen"] for m in ms):
+                        first_fall = f
+                        break
+                    f_ok.append(f)
+                    disp.append(np.mean([m["base_displacement_m"] for m in ms]))
+                    err.append(np.mean([m["final_error_m"] for m in ms]) - e0)
+                tag = gid(c, terrain=t, direction=d)
+                kw = {"color": color(c), "ls": st["ls"], "marker": st["marker"], "ms": 3, "lw": 1.2, "gid": tag}
+                a_disp.plot(f_ok, disp, **kw)
+                a_err.plot(f_ok, err, **kw)
+                if first_fall is not None:
+                    fell_any = True
+                    for ax in (a_disp, a_err):
+                        tr = blended_transform_factory(ax.transData, ax.transAxes)
+                        ax.plot([first_fall], [0.95 - 0.06 * k], "x", color=color(c), ms=6, mew=1.5, transform=tr)
+                for f, r in pts:
+                    if f == f_series and r.get("series"):
+                        s = r["series"]
+                        a_time.plot(s["t_s"], s["error_m"], color=color(c), ls=st["ls"], lw=1.2, gid=tag)
+                        if r.get("metrics") and r["metrics"]["fallen"]:
+                            a_time.plot([s["t_s"][-1]], [s["error_m"][-1]], "x", color=color(c), ms=6, mew=1.5)
+                            fell_any = True
+        for ax in (a_disp, a_err):
+            ax.axvline(f_ref, color="gray", ls=":", lw=0.9)
+            ax.set_xlabel("constant base force [N]")
+        if d == "+x":
+            if "displacement_m_at_132n" in paper:
+                a_disp.plot([f_ref], [paper["displacement_m_at_132n"]], **PAPER_REAL_STYLE)
+            if "error_increase_m_at_132n" in paper:
+                a_err.plot([f_ref], [paper["error_increase_m_at_132n"]], **PAPER_REAL_STYLE)
+        if force_start is not None:
+            a_time.axvline(float(force_start), color="gray", lw=0.6, alpha=0.6)
+        a_disp.set_title(f"(B) base displacement, push {d}")
+        a_err.set_title(f"error increase, push {d}")
+        a_time.set_title(f"(C) error over time, {f_series:.0f} N {d}")
+        a_time.set_xlabel("time [s]")
+        a_disp.set_ylim(bottom=0)
+        a_time.set_ylim(bottom=0)
+        if col == 0:
+            a_disp.set_ylabel("base displacement [m]")
+            a_err.set_ylabel("error increase [m]")
+            a_time.set_ylabel("tracking error [m]")
+    styles = [Line2D([], [], color="gray", ls=":", lw=0.9, label=f"paper's largest push ({f_ref:.0f} N)")]
+    if "displacement_m_at_132n" in paper or "error_increase_m_at_132n" in paper:
+        styles.append(Line2D([], [], **{**PAPER_REAL_STYLE, "label": "paper, real robot (+x)"}))
+    if fell_any:
+        styles.append(_fell_handle())
+    if force_start is not None:
+        styles.append(Line2D([], [], color="gray", lw=0.6, label=f"push starts (t = {float(force_start):g} s)"))
+    if len(terrains) > 1:
+        styles += terrain_handles(terrains)
+    _legend_right(fig, controller_handles(ctrls))
+    _style_legend(fig, styles)
+    fig.suptitle(
+        f"base pushes (paper Fig. 7 B, C): how far the base is pushed and how the foot error grows{_terrain_note(run)}"
+    )
+    return fig
+
+
+# ------------------------------------------------------------------------- payload, slippery (by param)
+
+
+def _sweep_key(run: Run) -> tuple[str, str]:
+    keys = {k for r in run.rows for k in (r.get("params") or {})} - {"direction"}
+    xkey = "payload_kg" if "payload_kg" in keys else ("force_n" if "force_n" in keys else (sorted(keys) or ["-"])[0])
+    label = {"payload_kg": "payload at the foot [kg]", "force_n": "force on the foot [N]"}.get(xkey, f"{xkey} [as set]")
+    return xkey, label
+
+
+def draw_by_param(run: Run) -> Figure:
+    """Payload and slippery: error, falls and slip against the swept value; one column per force direction."""
+    ctrls, terrains = run.controllers, run.terrains
+    xkey, xlabel = _sweep_key(run)
+    dirs = _directions(run.rows) or [None]
+    metrics = [
+        ("mean final error [m]", "mean_error_m"),
+        ("falls [%]", "fall_rate"),
+        ("max stance-foot slip [m]", "stance_foot_slip_m_max"),
+    ]
+    one_row = len(dirs) == 1
+    nr, nc = (1, 3) if one_row else (3, len(dirs))
+    fig, axes = plt.subplots(nr, nc, figsize=(2.9 * nc + 1.8, 2.7 * nr + 0.5), squeeze=False, layout="constrained")
+    for col, d in enumerate(dirs):
+        for m_i, (ylabel, key) in enumerate(metrics):
+            ax = axes[0][m_i] if one_row else axes[m_i][col]
+            for k, c in enumerate(ctrls):
+                for t in terrains:
+                    st = terrain_style(t)
+                    pts = _sweep_points(run.rows_of(c, t), d, xkey)
+                    by_x: dict[float, list[dict]] = defaultdict(list)
+                    for x, r in pts:
+                        by_x[x].append(r)
+                    xs, ys, lo, hi = [], [], [], []
+                    for x in sorted(by_x):
+                        ms = [r["metrics"] for r in by_x[x] if r.get("metrics")]
+                        standing = [m for m in ms if not m["fallen"]]
+                        if key == "fall_rate":
+                            v = 100 * float(np.mean([m["fallen"] for m in ms])) if ms else None
+                        elif key == "mean_error_m":
+                            v = float(np.mean([m["final_error_m"] for m in standing])) if standing else None
+                        else:
+                            v = max((m["stance_foot_slip_m"] for m in standing), default=None)
+                        if v is None:
+                            continue
+                        label = ",".join(f"{kk}={vv}" for kk, vv in sorted((by_x[x][0].get("params") or {}).items()))
+                        bp = (run.stats(c, t).get("by_param") or {}).get(label, {})
+                        scale = 100.0 if key == "fall_rate" else 1.0
+                        ci = ci95(bp, key, v / scale) if key != "stance_foot_slip_m_max" else None
+                        xs.append(x)
+                        ys.append(v)
+                        lo.append(v - scale * ci[0] if ci else 0.0)
+                        hi.append(scale * ci[1] - v if ci else 0.0)
+                    if not xs:
+                        continue
+                    # fall rates of several controllers often coincide (0 %, 100 %): a small dodge keeps them apart
+                    dx = (k - (len(ctrls) - 1) / 2) * 0.012 * (max(by_x) - min(by_x) or 1) if key == "fall_rate" else 0
+                    tag = gid(c, terrain=t, **({"direction": d} if d else {}))
+                    ax.errorbar(
+                        np.array(xs) + dx,
+                        ys,
+                        yerr=[lo, hi] if any(lo) or any(hi) else None,
+                        color=color(c),
+                        ls=st["ls"],
+                        marker=st["marker"],
+                        ms=3,
+                        lw=1.2,
+                        capsize=2,
+                        gid=tag,
+                    )
+            ax.set_xlabel(xlabel)
+            if one_row or col == 0:
+                ax.set_ylabel(ylabel)
+            if key == "fall_rate":
+                ax.set_ylim(-5, 105)
+            else:
+                ax.set_ylim(bottom=0)
+            what = ylabel.split(" [")[0]
+            ax.set_title(what + (f", force {d}" if d else ""))
+    handles = []
+    if len(terrains) > 1:
+        handles = terrain_handles(terrains)
+    _legend_right(fig, controller_handles(ctrls))
+    _style_legend(fig, handles)
+    mu = next((sc.get("friction") for sc in run.experiment.get("scenario", []) if sc.get("friction")), None)
+    if run.kind == "slippery":
+        title = f"slippery ground (paper Sec. IV-C; friction {mu if mu is not None else '?'}): force on the foot"
+    elif xkey == "payload_kg":
+        title = "payload at the foot (paper: 2 kg carried): tracking, falls and slip against the mass"
+    else:
+        title = f"{_title(run.name)} against {xkey}"
+    fig.suptitle(title + _terrain_note(run))
+    return fig
+
+
+DRAWERS = {
+    "workspace": draw_workspace,
+    "step_response": draw_step_response,
+    "disturbance": draw_disturbance,
+    "payload": draw_by_param,
+    "slippery": draw_by_param,
+    "tracking": draw_tracking,
+}
+
+# What each figure shows, for captions (SUMMARY.md); the paper reference comes from the experiment's
+# description ("Paper Fig. 5: ...").
+_WHAT = {
+    "workspace": "targets each controller reaches without changing its stance, top (A) and side (B) view",
+    "step_response": "tracking error against time after the target jumps, close (C) and far (D) target",
+    "disturbance": "base displacement (B) and error growth against a constant base push, error over time (C)",
+    "payload": "error, falls and stance-foot slip against the payload at the foot",
+    "slippery": "error, falls and stance-foot slip on slippery ground against a force on the foot",
+    "tracking": "final foot-tracking error per controller (boxes) and fall rates",
+    "stand": "base height change and stance-foot slip while standing still",
 }
 
 
+def paper_reference(description: str) -> str | None:
+    """``'Fig. 5'`` / ``'Sec. IV-B'`` from a description starting ``Paper Fig. 5: ...``; None without one."""
+    m = re.match(r"\s*Paper\s+((?:Fig|Sec|Table)\.?\s*[^:(]+?)\s*[:(]", description or "")
+    return m.group(1).strip() if m else None
+
+
+def figure_caption(run: Run) -> str:
+    """One-sentence caption of an experiment's figure, naming the paper's figure where there is one."""
+    kind = "stand" if run.name == "stand_still" else run.kind
+    ref = paper_reference(run.experiment.get("description", ""))
+    what = _WHAT.get(kind, _WHAT["tracking"])
+    where = f" on {' and '.join(run.terrains)} ground" if len(run.terrains) > 1 else ""
+    return f"{'Paper ' + ref if ref else 'No figure in the paper'}: {what}{where}."
+
+
+def draw_run(run: Run) -> Figure | None:
+    """The figure of one run (not saved); None when the run has no rows."""
+    if not run.rows:
+        return None
+    fn = draw_stand if run.name == "stand_still" else DRAWERS.get(run.kind, draw_tracking)
+    return fn(run)
+
+
 def plot_run(run_dir: str | Path) -> list[Path]:
-    run_dir = Path(run_dir)
-    summary, rows, oracles, prov = _load(run_dir)
-    if not rows:
-        return []
-    fn = plot_stand if summary["experiment"] == "stand_still" else PLOTTERS[summary["kind"]]
-    return fn(run_dir, summary, rows, oracles, prov)
+    run = load_run(run_dir)
+    fig = draw_run(run)
+    return [] if fig is None else save_figure(fig, run.dir, run.name)
 
 
 def plot_tree(root: Path) -> list[Path]:
-    """Every experiment run directory at or below ``root``."""
-    dirs = [root] if (root / "summary.json").exists() else sorted(p.parent for p in root.glob("*/summary.json"))
+    """Every experiment run directory at or below ``root``; at a results root also ``overview.png``."""
+    root = Path(root)
     out: list[Path] = []
-    for d in dirs:
+    for d in run_dirs(root):
         out += plot_run(d)
+    if not (root / "summary.json").exists() and out:
+        out += plot_overview(root)
     return out

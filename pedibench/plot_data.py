@@ -1,0 +1,114 @@
+"""A results run directory as the figures read it: rows, summary, oracles, provenance, ground types.
+
+Figures never run the simulator; everything they draw comes from a :class:`Run`. ``Run.terrain(row)``
+gives a row's ground type from its scenario's ``terrain`` in provenance.json (default ``flat``), so rough
+scenarios (``rough_s1``, ``rough_s1/+x/132N``, ...) are told apart from flat ones without naming rules.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pedibench.plot_style import controller_order
+from pedibench.results import ResultsTable
+from pedibench.summary import row_terrain, scenario_terrains, summarize
+
+
+@dataclass
+class Run:
+    """One experiment run directory, read once."""
+
+    dir: Path
+    summary: dict
+    rows: list[dict]
+    oracles: dict | None
+    prov: dict
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def name(self) -> str:
+        return self.summary["experiment"]
+
+    @property
+    def kind(self) -> str:
+        return self.summary["kind"]
+
+    @property
+    def experiment(self) -> dict:
+        return self.prov.get("config", {}).get("experiment", {})
+
+    def terrain(self, row: dict) -> str:
+        """Ground type of a row: its scenario's ``terrain`` (the name before any ``/``), default flat."""
+        if "terrains" not in self._cache:
+            self._cache["terrains"] = scenario_terrains(self.experiment)
+        return row_terrain(row, self._cache["terrains"])
+
+    @property
+    def controllers(self) -> list[str]:
+        return controller_order({r["key"]["controller"] for r in self.rows})
+
+    @property
+    def terrains(self) -> list[str]:
+        ts = {self.terrain(r) for r in self.rows}
+        return sorted(ts, key=lambda t: (t != "flat", t))
+
+    def rows_of(self, controller: str, terrain: str | None = None) -> list[dict]:
+        return [
+            r
+            for r in self.rows
+            if r["key"]["controller"] == controller and (terrain is None or self.terrain(r) == terrain)
+        ]
+
+    def stats(self, controller: str, terrain: str) -> dict:
+        """Summary figures (with any ``*_ci95`` intervals) of one controller on one ground type.
+
+        From summary.json's ``by_terrain`` when it has one, the whole summary when the run has one
+        ground type, else summarised here from the rows of that ground type.
+        """
+        stored = self.summary["controllers"].get(controller, {})
+        if terrain in (stored.get("by_terrain") or {}):
+            return stored["by_terrain"][terrain]
+        if len(self.terrains) == 1:
+            return stored
+        key = f"summary:{terrain}"
+        if key not in self._cache:
+            rows = [r for r in self.rows if self.terrain(r) == terrain]
+            self._cache[key] = summarize(self.experiment or self.summary, rows, self.oracles)
+        return self._cache[key]["controllers"].get(controller, {})
+
+
+def load_run(run_dir: str | Path) -> Run:
+    run_dir = Path(run_dir)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    rows = list(ResultsTable(run_dir / "results.jsonl", read_only=True).rows())
+    o = run_dir / "oracles.json"
+    oracles = json.loads(o.read_text()) if o.exists() else None
+    p = run_dir / "provenance.json"
+    prov = json.loads(p.read_text()) if p.exists() else {}
+    return Run(run_dir, summary, rows, oracles, prov)
+
+
+def standing_errors(rows: list[dict]) -> np.ndarray:
+    return np.array(
+        [
+            r["metrics"]["final_error_m"]
+            for r in rows
+            if r.get("metrics") and not r["metrics"]["fallen"] and r["metrics"]["final_error_m"] is not None
+        ],
+        float,
+    )
+
+
+def fall_rate(rows: list[dict]) -> float | None:
+    m = [r["metrics"] for r in rows if r.get("metrics")]
+    return float(np.mean([x["fallen"] for x in m])) if m else None
+
+
+def run_dirs(root: Path) -> list[Path]:
+    """Experiment run directories at or below ``root``."""
+    root = Path(root)
+    return [root] if (root / "summary.json").exists() else sorted(p.parent for p in root.glob("*/summary.json"))
