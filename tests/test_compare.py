@@ -14,7 +14,10 @@ from pedibench.results import ResultsTable, RowKey, dumps
 EXP = {
     "name": "close_range_tracking",
     "kind": "tracking",
-    "scenario": [{"name": "flat"}, {"name": "rough_s1", "terrain": "rough", "target_range": [0, 20]}],
+    "scenario": [
+        {"name": "flat"},
+        {"name": "rough_s1", "terrain": "rough", "target_stride": [3, 0]},
+    ],  # rough: targets 0, 3, ..
     "targets": {"sampler": "box", "n": 60},
 }
 N = 60
@@ -34,7 +37,7 @@ def _write(run_dir: Path, ctrl_errors: dict, seed=0, exp=EXP, falls=None, target
     targets = rng.uniform(-0.3, 0.3, (N, 3))
     for ctrl, errs in ctrl_errors.items():
         fell = (falls or {}).get(ctrl, set())
-        scen = [("flat", range(N)), ("rough_s1", range(20))]
+        scen = [("flat", range(N)), ("rough_s1", range(0, N, 3))]
         for sc, eps in scen:
             for i in eps:
                 e = float(errs[i]) + (0.05 if sc == "rough_s1" else 0.0)

@@ -60,13 +60,13 @@ def test_mixed_terrain_headline_is_flat_and_rough_is_separate():
     exp = _tracking(
         [
             {"name": "flat"},
-            {"name": "rough_s1", "terrain": "rough", "terrain_seed": 1, "target_range": [0, 2]},
-            {"name": "rough_s2", "terrain": "rough", "terrain_seed": 2, "target_range": [2, 4]},
+            {"name": "rough_s1", "terrain": "rough", "terrain_seed": 1, "target_stride": [2, 0]},
+            {"name": "rough_s2", "terrain": "rough", "terrain_seed": 2, "target_stride": [2, 1]},
         ]
     )
     rows = [_row("a", "flat", i, e) for i, e in enumerate(FLAT_ERRS)]
-    rows += [_row("a", "rough_s1", i, e) for i, e in enumerate(ROUGH_ERRS[:2])]
-    rows += [_row("a", "rough_s2", 2 + i, e, fallen=(i == 1)) for i, e in enumerate(ROUGH_ERRS[2:])]
+    rows += [_row("a", "rough_s1", 2 * i, e) for i, e in enumerate(ROUGH_ERRS[:2])]  # targets 0, 2
+    rows += [_row("a", "rough_s2", 2 * i + 1, e, fallen=(i == 1)) for i, e in enumerate(ROUGH_ERRS[2:])]  # 1, 3
     s = summarize(exp, rows, None)
     c = s["controllers"]["a"]
     assert s["headline_terrain"] == "flat"
@@ -91,14 +91,14 @@ def test_workspace_counts_per_terrain_and_oracles():
         "name": "w",
         "kind": "workspace",
         "reach_tol_m": 0.05,
-        "scenario": [{"name": "flat"}, {"name": "rough_s1", "terrain": "rough", "target_range": [0, 4]}],
+        "scenario": [{"name": "flat"}, {"name": "rough_s1", "terrain": "rough", "target_stride": [3, 0]}],
         "targets": {"sampler": "box", "low": [0, 0, 0], "high": [1, 2, 0.5], "n": 10},  # 1 m³
     }
-    # flat: 6 of 10 reached (error <= 0.05, standing, stance kept); rough on targets 0-3: 1 of 4
+    # flat: 6 of 10 reached (error <= 0.05, standing, stance kept); rough on targets 0, 3, 6, 9: 1 of 4
     flat = [_row("a", "flat", i, 0.01 if i < 6 else 0.2) for i in range(10)]
     flat[5]["metrics"]["stance_kept"] = False  # tracked but lost a stance foot: not reached
     flat[9]["metrics"]["final_error_m"] = 0.01  # ... and one more reached instead
-    rough = [_row("a", "rough_s1", i, 0.01 if i == 0 else 0.3) for i in range(4)]
+    rough = [_row("a", "rough_s1", i, 0.01 if i == 0 else 0.3) for i in (0, 3, 6, 9)]
     oracles = {"targets": [[0, 0, 0]] * 10, "layers": {"fixed_base_ik": [True] * 3 + [False] * 7}}
     s = summarize(exp, flat + rough, oracles)
     c = s["controllers"]["a"]
@@ -107,7 +107,7 @@ def test_workspace_counts_per_terrain_and_oracles():
     assert c["volume_m3_ci95"] == pytest.approx(list(wilson_ci(6, 10)))
     r = c["by_terrain"]["rough"]
     assert (r["n_reached"], r["n_samples"], r["reached_fraction"]) == (1, 4, 0.25)
-    assert r["reachable_fraction"] == 0.75  # the oracle over the rough slice (targets 0-3)
+    assert r["reachable_fraction"] == 0.25  # the oracle over the rough targets (0, 3, 6, 9): only 0
     assert c["reachable_fraction"] == 0.3  # over every target
     assert s["oracles"]["fixed_base_ik"]["n_reached"] == 3
     assert s["oracles_by_terrain"]["rough"]["fixed_base_ik"]["n_samples"] == 4
@@ -173,7 +173,7 @@ def test_summary_markdown_shows_flat_and_rough_rows_with_intervals(tmp_path):
     from pedibench.reproduce import summary_markdown
     from pedibench.results import atomic_write_json
 
-    exp = _tracking([{"name": "flat"}, {"name": "rough_s1", "terrain": "rough", "target_range": [0, 4]}])
+    exp = _tracking([{"name": "flat"}, {"name": "rough_s1", "terrain": "rough", "target_stride": [3, 0]}])
     exp["name"] = "close_range_tracking"
     rows = [_row("a", "flat", i, e) for i, e in enumerate(FLAT_ERRS)]
     rows += [_row("a", "rough_s1", i, e) for i, e in enumerate(ROUGH_ERRS)]
