@@ -246,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
         "compare",
         help="paired comparison of two controllers on shared episodes: intervals, tests, a verdict",
         description="Pair the rows of controller A and B that share experiment, scenario, episode, seed and "
-        "target, and report per experiment and terrain: the mean final-error difference with its 95 %% "
+        "target, and report per experiment and terrain: the mean final-error difference with its 95 % "
         "bootstrap interval and the Wilcoxon signed-rank test, and exact McNemar tests for falls, stance "
         "kept and (workspace) targets reached, each with a verdict in words. Reads results files only. "
         "See docs/statistics.md.",
@@ -259,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         "-c",
         action="append",
-        help="one folder: two or more controllers, the first compared with each other; two folders: "
+        help="one folder: two or more controllers, the first compared with each of the others; two folders: "
         "-c NAME (the same name in both) or -c IN_A -c IN_B (default: every name in both)",
     )
     s.add_argument("--experiment", "-e", action="append", help="only these experiments (default: all shared)")
