@@ -178,8 +178,13 @@ def check_output_path(path: str | os.PathLike) -> Path:
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
         raise VideoError(f"cannot write {p}: directory {parent} does not exist")
-    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+    if p.exists() and not os.access(p, os.W_OK):
         raise VideoError(f"cannot write {p}: permission denied")
+    try:  # the only sure test (root, read-only mounts, /proc): create a file there, and remove it
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{p.name}.", suffix=".probe"):
+            pass
+    except OSError as exc:
+        raise VideoError(f"cannot write {p}: {exc.strerror or exc}") from None
     return p
 
 
@@ -532,19 +537,15 @@ def make_video(
     select_gl_backend()
     from tqdm import tqdm
 
-    from pedibench.controller import available_controllers, make_controller, registry
-    from pedibench.errors import UnknownNameError
+    from pedibench.controller import make_controller
     from pedibench.experiment import load_experiment
     from pedibench.robot_model import load_robot
 
     exp = load_experiment(experiment, quick=quick)
     choice = choose_episode(exp, seed, episode, target, scenario)
-    entries = registry()
     robot = load_robot(exp.robot)
     for c in controllers:
-        if c.partition(":")[0] not in entries:
-            raise UnknownNameError("controller", c, available_controllers())
-        make_controller(c, robot)  # a controller that cannot be built fails here, before any filming
+        make_controller(c, robot)  # an unknown name or a controller that cannot be built fails before filming
     n = cfg.n_frames(choice.spec.duration_s)
     films = []
     with tqdm(total=n * len(controllers), unit="frame", desc=f"video {exp.name}", disable=not progress) as bar:
