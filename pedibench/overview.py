@@ -39,6 +39,11 @@ from pedibench.plot_style import (  # noqa: E402
 )
 
 OVERVIEW_NAME = "overview"
+OVERVIEW_CAPTION = (
+    "every controller on the paper's evaluations: close- and far-range mean error (paper Sec. IV-B), workspace "
+    "volume reached (Fig. 6), largest base push survived (Fig. 7), payload error (Sec. IV-A) and fall rates; "
+    "the paper's numbers are marked, 95 % intervals drawn as error bars."
+)
 # (experiment, short label) of the fall-rate panel, in this order
 FALL_EXPERIMENTS = [
     ("close_range_tracking", "close range"),

@@ -28,7 +28,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.transforms import blended_transform_factory  # noqa: E402
 
-from pedibench.overview import plot_overview  # noqa: E402
+from pedibench.overview import OVERVIEW_CAPTION, OVERVIEW_NAME, plot_overview  # noqa: E402
 from pedibench.plot_data import Run, fall_rate, load_run, run_dirs, standing_errors  # noqa: E402
 from pedibench.plot_style import (  # noqa: E402
     PAPER_REAL_STYLE,
@@ -220,7 +220,7 @@ def draw_stand(run: Run) -> Figure:
                 v = [x.get(key) for x in m if x.get(key) is not None]
                 vals.append(1000 * max(v) if v else np.nan)
             xs = np.arange(len(scen)) + (k - (len(ctrls) - 1) / 2) * w
-            ax.bar(xs, vals, w * 0.9, color=color(c), gid=gid(c))
+            ax.bar(xs, vals, w * 0.9, color=color(c), edgecolor=color(c), gid=gid(c))
         ax.axhline(10, color="gray", ls="--", lw=0.8)
         ax.set_xticks(range(len(scen)), scen)
         ax.set_ylabel(label)
@@ -456,8 +456,11 @@ def draw_disturbance(run: Run) -> Figure:
                     by_f[f].append(r)
                 f_ok, disp, err = [], [], []
                 first_fall = None
-                base = [r["metrics"]["final_error_m"] for r in by_f.get(0.0, []) if r.get("metrics")]
-                e0 = float(np.mean(base)) if base else np.nan
+                e0 = (
+                    float(np.mean(standing_errors(by_f.get(0.0, []))))
+                    if len(standing_errors(by_f.get(0.0, [])))
+                    else np.nan
+                )
                 for f in sorted(by_f):
                     ms = [r["metrics"] for r in by_f[f] if r.get("metrics")]
                     if not ms or any(m["fallen"] for m in ms):
@@ -465,7 +468,8 @@ def draw_disturbance(run: Run) -> Figure:
                         break
                     f_ok.append(f)
                     disp.append(np.mean([m["base_displacement_m"] for m in ms]))
-                    err.append(np.mean([m["final_error_m"] for m in ms]) - e0)
+                    e = standing_errors(by_f[f])
+                    err.append(float(e.mean()) - e0 if len(e) else np.nan)
                 tag = gid(c, terrain=t, direction=d)
                 kw = {"color": color(c), "ls": st["ls"], "marker": st["marker"], "ms": 3, "lw": 1.2, "gid": tag}
                 a_disp.plot(f_ok, disp, **kw)
@@ -630,7 +634,8 @@ _WHAT = {
     "step_response": "tracking error against time after the target jumps, close (C) and far (D) target",
     "disturbance": "base displacement (B) and error growth against a constant base push, error over time (C)",
     "payload": "error, falls and stance-foot slip against the payload at the foot",
-    "slippery": "error, falls and stance-foot slip on slippery ground against a force on the foot",
+    "slippery": "error, falls and stance-foot slip on slippery ground against a force on the foot "
+    "(the paper's Fig. 7 A is a photo of this on a wet whiteboard)",
     "tracking": "final foot-tracking error per controller (boxes) and fall rates",
     "stand": "base height change and stance-foot slip while standing still",
 }
@@ -674,3 +679,21 @@ def plot_tree(root: Path) -> list[Path]:
     if not (root / "summary.json").exists() and out:
         out += plot_overview(root)
     return out
+
+
+def figures_markdown(root: str | Path) -> str:
+    """SUMMARY.md's figures: the overview, then each experiment's figure under a caption naming the paper's."""
+    root = Path(root)
+    lines = ["## Figures", ""]
+    if (root / f"{OVERVIEW_NAME}.png").exists():
+        lines += [f"![overview]({OVERVIEW_NAME}.png)", "", f"*Overview: {OVERVIEW_CAPTION}*", ""]
+    order = ["step_response", "close_range_workspace", "close_range_tracking", "far_range_tracking"]
+    order += ["base_disturbance", "slippery", "payload"]
+    dirs = sorted(run_dirs(root), key=lambda d: (order.index(d.name) if d.name in order else len(order), d.name))
+    for d in dirs:
+        run = load_run(d)
+        png = d / f"{run.name}.png"
+        if png.exists():
+            rel = png.relative_to(root).as_posix()
+            lines += [f"**{run.name}**: *{figure_caption(run)}*", "", f"![{run.name}]({rel})", ""]
+    return "\n".join(lines)

@@ -14,7 +14,8 @@ from pathlib import Path
 from pedibench.controller import available_controllers, make_controller, registry
 from pedibench.errors import PedibenchError
 from pedibench.experiment import list_experiments, load_experiment
-from pedibench.plots import plot_run
+from pedibench.overview import plot_overview
+from pedibench.plots import figures_markdown, plot_run
 from pedibench.results import atomic_write_text
 from pedibench.robot_model import load_robot
 from pedibench.robot_spec import DEFAULT_ROBOT
@@ -89,6 +90,8 @@ def reproduce(
         timings[exp.name] = time.time() - t0
         ran[exp.name] = run_ctrls
         print(f"{exp.name}: {timings[exp.name]:.0f} s ({', '.join(run_ctrls)})", flush=True)
+    if ran:
+        plot_overview(out)  # out/overview.png: every controller at a glance
     if videos:
         from pedibench.video import reproduce_videos
 
@@ -274,7 +277,7 @@ def summary_markdown(out: Path, quick: bool, wall_s: float, timings: dict, skipp
         "",
         "Run time per experiment [s]: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items()),
         "",
-        "Figures: " + ", ".join(f"[{k}]({k}/{k}.png)" for k in s if (out / k / f"{k}.png").exists()),
+        figures_markdown(out),  # overview and each figure, captions naming the paper's figures (plots.py)
         "",
     ]
     return "\n".join(lines)
