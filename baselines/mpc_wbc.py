@@ -1,0 +1,580 @@
+"""``mpc_wbc``: walk toward a far target with a convex MPC and a whole-body QP, then reach it on three legs.
+
+Three parts, each in its own module:
+
+- ``baselines/convex_mpc.py``: single-rigid-body MPC of the ground forces (50 Hz here).
+- ``baselines/gait.py``: trot (or crawl) contact schedule, Raibert footholds, swing trajectories,
+  touchdown from ``RobotState.foot_contact`` (blind: no height map).
+- ``baselines/wbc_qp.py``: the whole-body inverse-dynamics QP, shared with ``wbc_qp``:
+  ``LocomotionQP`` below is ``WholeBodyQP`` plus two extra task terms (several swing feet with
+  their own references, and tracking of the MPC's forces on the stance feet); the contact set
+  is the caller's.
+
+The planner (``MpcWbcController``) works in modes:
+
+- ``reach``: the target lies within reach of RF from where the robot stands (or walking would
+  not bring it closer): the controller *is* ``wbc_qp`` (a ``WbcQPController`` reset on the
+  current state), so a close target gives exactly ``wbc_qp``'s behaviour.
+- ``walk``: otherwise a base goal pose is chosen from which the target sits in front of RF's hip
+  at a comfortable reach (heading = bearing to the target); the robot trots there with
+  proportional position and heading control, velocity and acceleration limited.
+- ``settle``: at the goal the gait stops (swings finish, all feet down) and the MPC holds the
+  base still on four feet for ``settle_s``; then ``reach`` starts (CoM shift onto three legs,
+  RF unloads and lifts, as in ``wbc_qp``).
+
+A target that moves by more than ``replan_tol_m`` is re-planned: from ``reach`` the robot walks
+again if the new target is out of reach (RF simply becomes the first swing foot).
+
+Failures: an MPC solve that fails (``MpcFailure``) is counted (``n_mpc_failures``,
+``info["mpc_failed"]``) and the stance forces fall back to the previous solution's next step, or
+to the weight split evenly over the stance feet; a whole-body QP failure holds the last torques
+for a few steps, then PD at the held posture with static gravity torques (``info["qp_failed"]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pinocchio as pin
+from pedibench.baselines.convex_mpc import ConvexMpc, MpcConfig, MpcFailure, MpcSolution, rpy_from_rotation, srb_state
+from pedibench.baselines.gait import Gait, GaitConfig, SwingRef
+from pedibench.baselines.wbc_qp import TaskRefs, WbcConfig, WbcQPController, WholeBodyQP, _incenter
+
+from pedibench.errors import PedibenchError, QPFailure, UnknownNameError, check_target
+from pedibench.frames import ControlFrame, Frame, yaw_rotation
+from pedibench.robot_model import RobotModel
+from pedibench.stance import support_margin
+from pedibench.stand import static_stance_torques
+from pedibench.state import JointCommand, RobotState
+
+
+def _walk_wbc() -> WbcConfig:
+    # While walking the MPC forces set the base motion: the CoM task only damps the velocity error.
+    return WbcConfig(f_min_n=5.0, w_com=5.0, com_kp=0.0, com_kd=10.0, w_posture=0.2, w_ori=1.0)
+
+
+@dataclass(frozen=True)
+class MpcWbcConfig:
+    """Planner limits (m, m/s, rad), timing (s) and the configs of the three parts."""
+
+    mpc: MpcConfig = field(default_factory=MpcConfig)
+    gait: GaitConfig = field(default_factory=GaitConfig)
+    wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
+    wbc_reach: WbcConfig = field(default_factory=WbcConfig)
+    mpc_period_s: float = 0.02  # MPC re-solved this often (the WBC runs every physics step)
+    v_max_m_s: float = 0.6  # forward
+    v_lat_max_m_s: float = 0.25
+    yaw_rate_max_rad_s: float = 0.6
+    acc_max_m_s2: float = 0.6  # the velocity command ramps at this rate
+    pos_gain_1_s: float = 2.0  # velocity command <= gain x distance to the goal
+    dec_m_s2: float = 0.3  # and <= the speed that brakes at this rate to the goal
+    yaw_gain_1_s: float = 1.5
+    goal_tol_m: float = 0.06  # stop walking within this of the base goal
+    near_m: float = 0.15  # within this of the goal, stop as soon as the target is comfortably reachable
+    stall_s: float = 1.5  # within 2 near_m, stop if the distance has not shrunk by 2 cm for this long
+    heading_dist_m: float = 0.3  # farther than this from the goal, the heading points at it
+    goal_yaw_tol_rad: float = 0.1
+    settle_s: float = 0.25  # then wbc_qp's own landing phase waits for rest on all four feet
+    com_lead_max_m: float = 0.1  # the MPC's position reference runs at most this far from the CoM
+    replan_tol_m: float = 0.05
+    # reach placement: the target ends up this far in front of RF's hip (horizontally, heading
+    # frame), from a comfortable reach radius and the target's height, and this far outward
+    reach_radius_m: float = 0.45
+    reach_fwd_min_m: float = 0.15
+    reach_fwd_max_m: float = 0.4
+    reach_out_m: float = 0.05
+    reachable_margin_m: float = 0.08  # a target this far inside wbc_qp's reach ball needs no walk
+    walk_min_m: float = 0.15  # walking must bring the target at least this much closer
+    w_force_track: float = 1.0  # WBC weight on |f - f_mpc|^2 (per N^2)
+    w_swing: float = 100.0
+    swing_kp: float = 600.0
+    swing_kd: float = 50.0
+
+
+class LocomotionQP(WholeBodyQP):
+    """``WholeBodyQP`` plus swing-foot tasks for any set of legs and tracking of desired contact forces.
+
+    Set ``swing_refs`` ({leg: SwingRef}) and ``force_refs`` ((n_legs, 3) N or None) before
+    ``solve``; the base class builds every other term (dynamics, friction, torque and joint limits,
+    CoM, base height, orientation, posture). ``refs.swing_pos`` must be None.
+    """
+
+    def __init__(self, robot: RobotModel, cfg: WbcConfig, w_swing: float, kp: float, kd: float, w_force: float):
+        super().__init__(robot, cfg)
+        self.w_swing, self.swing_kp, self.swing_kd, self.w_force = w_swing, kp, kd, w_force
+        self.swing_refs: dict[int, SwingRef] = {}
+        self.force_refs: np.ndarray | None = None
+
+    def build(self, q: np.ndarray, v: np.ndarray, refs: TaskRefs, contacts: tuple[int, ...]) -> dict:
+        prob = super().build(q, v, refs, contacts)
+        P, qv, nv = prob["P"], prob["q"], self.nv
+        for leg, ref in self.swing_refs.items():
+            J = self.foot_jacobian(leg)
+            p = self.data.oMf[self.robot.foot_frame_ids[leg]].translation
+            a_des = ref.acc + self.swing_kp * (ref.pos - p) + self.swing_kd * (ref.vel - J @ v)
+            P[:nv, :nv] += self.w_swing * (J.T @ J)
+            qv[:nv] -= self.w_swing * (J.T @ (a_des - self.foot_drift(leg)))
+        if self.force_refs is not None and self.w_force > 0:
+            for k, leg in enumerate(contacts):
+                c = nv + 3 * k
+                P[c : c + 3, c : c + 3] += self.w_force * np.eye(3)
+                qv[c : c + 3] -= self.w_force * self.force_refs[leg]
+        return prob
+
+
+def _distance_to_hull(p: np.ndarray, pts: np.ndarray) -> float:
+    """Distance (m) from ``p`` (2,) to the support of ``pts`` (k, 2): a point, a segment or a triangle (0 inside)."""
+    if len(pts) == 1:
+        return float(np.linalg.norm(p - pts[0]))
+    if len(pts) >= 3 and support_margin(p, pts[:3]) >= 0:
+        return 0.0
+    best = np.inf
+    for i in range(len(pts)):
+        a, b = pts[i], pts[(i + 1) % len(pts)]
+        t = np.clip((p - a) @ (b - a) / max((b - a) @ (b - a), 1e-12), 0.0, 1.0)
+        best = min(best, float(np.linalg.norm(p - (a + t * (b - a)))))
+    return best
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class MpcWbcController:
+    """The ``mpc_wbc`` controller. Targets are (3,) m in the CONTROL frame locked at ``reset``."""
+
+    target_frame = Frame.CONTROL
+    control_dt_s: float | None = None  # every physics step (torques)
+
+    def __init__(self, robot: RobotModel, cfg: MpcWbcConfig | None = None):
+        self.robot = robot
+        self.cfg = cfg or MpcWbcConfig()
+        self.name = "mpc_wbc"
+        m, data = robot.pin_model, robot.pin_model.createData()
+        q0 = robot.nominal_pin_q()
+        pin.ccrba(m, data, q0, np.zeros(m.nv))
+        self.inertia_body = np.array(data.Ig.inertia)  # about the CoM, base frame (level nominal pose)
+        com0 = pin.centerOfMass(m, data, q0)
+        feet0 = robot.foot_positions(q0)
+        self.com_height_m = float(com0[2] - feet0[:, 2].mean())
+        self.nominal_feet_xy = feet0[:, :2] - q0[:2]  # heading frame, relative to the base
+        hfe = m.getJointId(f"{robot.spec.swing_leg}_HFE")
+        pin.forwardKinematics(m, data, q0)
+        self.hip_offset = data.oMi[hfe].translation - q0[:3]  # base frame (level), m
+        stance = [i for i in range(len(robot.spec.legs)) if i != robot.spec.swing_index]
+        self.reach_shift_xy = _incenter(feet0[stance, :2]) - com0[:2]  # heading frame: base motion in wbc_qp's shift
+        self.leg_cols = [robot.pin_v_index[list(robot.spec.leg_joint_indices(leg))] for leg in robot.spec.legs]
+        self.n_mpc_failures = 0
+        self.n_qp_failures = 0
+        self.mpc_solve_times_s: list[float] = []
+        self._reset_done = False
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, robot: RobotModel, state: RobotState) -> None:
+        cfg, r = self.cfg, self.robot
+        self.frame = ControlFrame.lock(state)
+        self.mpc = ConvexMpc(r.total_mass_kg, self.inertia_body, cfg.mpc)
+        self.wbc = LocomotionQP(r, cfg.wbc_walk, cfg.w_swing, cfg.swing_kp, cfg.swing_kd, cfg.w_force_track)
+        self.gait = Gait(cfg.gait, self.nominal_feet_xy)
+        self.gait.reset(state.time_s)
+        self.reach = WbcQPController(r, cfg.wbc_reach)
+        self.mode = "init"
+        self.mode_t0 = state.time_s
+        self.planned_target: np.ndarray | None = None
+        self.goal_xy = state.base_pos_world[:2].copy()
+        self.goal_yaw = self._yaw(state)
+        self.v_cmd = np.zeros(2)  # world frame
+        self.com_des_xy: np.ndarray | None = None  # integrated command: the MPC's position reference
+        self.yaw_rate_cmd = 0.0
+        self.t_prev = state.time_s
+        self.mpc_sol: MpcSolution | None = None
+        self.mpc_t = -np.inf  # time of the plan in use
+        self.mpc_next_t = -np.inf
+        self.ground_z = np.array(state.foot_pos_world[:, 2], float)  # last contact height per leg
+        self.hold_yaw = self._yaw(state)
+        self.last_tau: np.ndarray | None = None
+        self.fail_streak = 0
+        self.hold_joint_pos: np.ndarray | None = None
+        self.n_mpc_failures = 0
+        self.n_qp_failures = 0
+        self.mpc_solve_times_s = []
+        self.n_walks = 0
+        self._reset_done = True
+
+    @staticmethod
+    def _yaw(state: RobotState) -> float:
+        R = state.rotation_base_to_world
+        return float(math.atan2(R[1, 0], R[0, 0]))
+
+    # ------------------------------------------------------------------ planner
+    def reach_point(self, base_xy: np.ndarray, yaw: float, target_z: float, base_z: float) -> np.ndarray:
+        """(2,) where, for a base at ``base_xy``/``yaw``, a target at height ``target_z`` is best reached."""
+        cfg = self.cfg
+        dz = target_z - (base_z + self.hip_offset[2])
+        fwd = math.sqrt(max(cfg.reach_radius_m**2 - dz * dz, 0.0))
+        fwd = min(max(fwd, cfg.reach_fwd_min_m), cfg.reach_fwd_max_m)
+        side = -1.0 if self.hip_offset[1] < 0 else 1.0
+        local = self.hip_offset[:2] + np.array([fwd, side * cfg.reach_out_m])
+        return base_xy + yaw_rotation(yaw)[:2, :2] @ local
+
+    def reachable(self, state: RobotState, target_world: np.ndarray) -> bool:
+        """True if the target lies ``reachable_margin_m`` inside ``wbc_qp``'s reach ball, in front of the hip.
+
+        The ball is centred on RF's hip where ``wbc_qp`` starts (before its CoM shift): the current
+        hip on four feet, the hip at its start once it reaches.
+        """
+        cfg, r = self.cfg, self.robot
+        R = state.rotation_base_to_world
+        hip = state.base_pos_world + R @ self.hip_offset
+        if self.mode == "reach" and getattr(self.reach, "_begun", False):
+            hip = self.reach.hip_world
+        stance = [i for i in range(len(r.spec.legs)) if i != r.spec.swing_index]
+        ground = float(state.foot_pos_world[stance, 2].mean())
+        tz = max(float(target_world[2]), ground + cfg.wbc_reach.swing_min_height_m)
+        d = np.array([target_world[0] - hip[0], target_world[1] - hip[1], tz - hip[2]])
+        return bool(np.linalg.norm(d) <= cfg.wbc_reach.reach_radius_m - cfg.reachable_margin_m and (R.T @ d)[0] > 0.0)
+
+    def needs_walk(self, state: RobotState, target_world: np.ndarray) -> bool:
+        """True if the target is out of RF's reach here and walking would bring it materially closer."""
+        cfg, r = self.cfg, self.robot
+        if self.reachable(state, target_world):
+            return False
+        stance = [i for i in range(len(r.spec.legs)) if i != r.spec.swing_index]
+        ground = float(state.foot_pos_world[stance, 2].mean())
+        tz = max(float(target_world[2]), ground + cfg.wbc_reach.swing_min_height_m)
+        best = self.reach_point(state.base_pos_world[:2], self._yaw(state), tz, state.base_pos_world[2])
+        return bool(np.linalg.norm(best - target_world[:2]) > cfg.walk_min_m)
+
+    def plan(self, state: RobotState, target_world: np.ndarray) -> None:
+        """Pick the base goal pose for ``target_world``.
+
+        The goal heading is the bearing from the base to the goal itself, so the robot walks
+        straight ahead to it (a trot here tracks forward speed far better than sideways speed);
+        the goal puts the target at the reach point after ``wbc_qp``'s CoM shift.
+        """
+        base_xy = state.base_pos_world[:2]
+        tz, bz = float(target_world[2]), float(state.base_pos_world[2])
+        yaw = self._yaw(state)
+        d = target_world[:2] - base_xy
+        if np.linalg.norm(d) > 0.3:
+            yaw = math.atan2(d[1], d[0])
+        goal = base_xy
+        for _ in range(4):  # fixed point: heading toward the goal that this heading gives
+            rp = self.reach_point(np.zeros(2), yaw, tz, bz)
+            shift = yaw_rotation(yaw)[:2, :2] @ self.reach_shift_xy
+            goal = target_world[:2] - rp - shift
+            step = goal - base_xy
+            if np.linalg.norm(step) < 0.3:
+                break
+            yaw = math.atan2(step[1], step[0])
+        self.goal_xy, self.goal_yaw = goal, yaw
+
+    def _update_command(self, state: RobotState, dt: float) -> tuple[float, float]:
+        """Velocity/yaw-rate command toward the goal (acceleration limited); returns (distance, yaw error)."""
+        cfg = self.cfg
+        yaw = self._yaw(state)
+        e = self.goal_xy - state.base_pos_world[:2]
+        dist = float(np.linalg.norm(e))
+        # heading control: face the goal while far from it, then turn to the goal heading
+        yaw_goal = math.atan2(e[1], e[0]) if dist > cfg.heading_dist_m else self.goal_yaw
+        if dist > cfg.heading_dist_m and abs(_wrap(yaw_goal - yaw)) > 0.5 * math.pi:
+            yaw_goal = self.goal_yaw  # a goal behind: back up rather than turn around
+        e_yaw = _wrap(yaw_goal - yaw)
+        e_final = _wrap(self.goal_yaw - yaw)
+        Rh = yaw_rotation(yaw)[:2, :2]
+        e_h = Rh.T @ e
+        # trapezoid: cruise, then brake at dec_m_s2 so the robot arrives without overshoot
+        speed = min(cfg.pos_gain_1_s * dist, math.sqrt(2.0 * cfg.dec_m_s2 * max(dist - 0.5 * cfg.goal_tol_m, 0.0)))
+        v_h = e_h * (speed / dist) if dist > 1e-9 else np.zeros(2)
+        v_h[0] = np.clip(v_h[0], -cfg.v_lat_max_m_s, cfg.v_max_m_s)
+        v_h[1] = np.clip(v_h[1], -cfg.v_lat_max_m_s, cfg.v_lat_max_m_s)
+        if abs(e_yaw) > 0.6:  # turn first, mostly on the spot
+            v_h *= 0.3
+        v_des = Rh @ v_h
+        dv = v_des - self.v_cmd
+        n = np.linalg.norm(dv)
+        if n > cfg.acc_max_m_s2 * dt:
+            dv *= cfg.acc_max_m_s2 * dt / n
+        self.v_cmd = self.v_cmd + dv
+        w_des = float(np.clip(cfg.yaw_gain_1_s * e_yaw, -cfg.yaw_rate_max_rad_s, cfg.yaw_rate_max_rad_s))
+        self.yaw_rate_cmd += float(np.clip(w_des - self.yaw_rate_cmd, -2.0 * dt, 2.0 * dt))
+        return dist, e_final
+
+    # ------------------------------------------------------------------ control
+    def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
+        if not self._reset_done:
+            raise PedibenchError("mpc_wbc: compute() called before reset()")
+        cfg = self.cfg
+        target_world = self.frame.to_world(check_target(target))
+        t = state.time_s
+        dt = max(0.0, t - self.t_prev)
+        self.t_prev = t
+        moved = self.planned_target is None or np.linalg.norm(target_world - self.planned_target) > cfg.replan_tol_m
+        if moved:
+            self.planned_target = target_world.copy()
+            if self.needs_walk(state, target_world):
+                self.plan(state, target_world)
+                if self.mode != "walk":
+                    self._enter("walk", t)
+                    self.n_walks += 1
+                    self.com_des_xy = None
+                    self.gait.start(t, first_leg=self._first_swing_leg(state))
+            elif self.mode == "init":
+                self._enter_reach(state)
+            elif self.mode == "walk":  # a close target while walking: stop here, then reach
+                self.gait.stop()
+                self._enter("stopping", t)
+        if self.mode == "reach":
+            cmd = self.reach.compute(state, self.reach.frame.from_world(target_world))
+            info = dict(cmd.info or {})
+            info["mode"] = "reach"
+            return JointCommand(cmd.joint_pos_target_rad, cmd.joint_vel_target_rad_s, cmd.torque_ff_nm, info)
+        if self.mode == "walk":
+            dist, e_yaw = self._update_command(state, dt)
+            if dist < self.best_dist - 0.02:
+                self.best_dist, self.best_t = dist, t
+            arrived = dist < cfg.goal_tol_m and abs(e_yaw) < cfg.goal_yaw_tol_rad
+            # close enough: the target is well inside the reach ball (sideways steps are slow in a trot)
+            near = dist < cfg.near_m and abs(e_yaw) < 2 * cfg.goal_yaw_tol_rad and self.reachable(state, target_world)
+            stalled = dist < 2 * cfg.near_m and t - self.best_t > cfg.stall_s
+            if arrived or near or stalled:
+                self.gait.stop()
+                self._enter("stopping", t)
+        if self.mode in ("stopping", "settle"):
+            self._brake(dt)
+            if self.mode == "stopping" and self.gait.all_down:
+                self._enter("settle", t)
+            if self.mode == "settle" and t - self.mode_t0 >= cfg.settle_s:
+                self._enter_reach(state, after_walk=True)
+                return self.compute(state, target)
+        return self._locomotion_step(state)
+
+    def _first_swing_leg(self, state: RobotState) -> int:
+        """A leg of the gait group whose lift-off leaves the CoM closest to the remaining support."""
+        r = self.robot
+        m, d = r.pin_model, self.wbc.data
+        q = r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
+        com = pin.centerOfMass(m, d, q)[:2]
+        best, best_d = r.spec.swing_index, np.inf
+        for off in np.unique(self.gait.offsets):
+            group = np.flatnonzero(self.gait.offsets == off)
+            rest = state.foot_pos_world[self.gait.offsets != off, :2]
+            dist = _distance_to_hull(com, rest)
+            if dist < best_d - 1e-3:
+                best, best_d = int(group[0]), dist
+        return best
+
+    def _brake(self, dt: float) -> None:
+        a = self.cfg.acc_max_m_s2 * dt
+        n = np.linalg.norm(self.v_cmd)
+        self.v_cmd = self.v_cmd * (max(0.0, n - a) / n) if n > 0 else self.v_cmd
+        self.yaw_rate_cmd -= float(np.clip(self.yaw_rate_cmd, -2.0 * dt, 2.0 * dt))
+
+    def _enter(self, mode: str, t: float) -> None:
+        self.mode, self.mode_t0 = mode, t
+        self.best_dist, self.best_t = np.inf, t
+
+    def _enter_reach(self, state: RobotState, after_walk: bool = False) -> None:
+        self.reach.reset(self.robot, state)
+        if after_walk:
+            # wbc_qp's blind landing phase holds the nominal joint angles by default; after a walk the
+            # feet stand elsewhere, so it holds the posture the robot stands in instead
+            self.reach.landing.reset(state, joint_pos_rad=state.joint_pos_rad.copy())
+        self.gait.stop()
+        self._enter("reach", state.time_s)
+
+    def _locomotion_step(self, state: RobotState) -> JointCommand:
+        """One physics step of MPC (when due) + whole-body QP, following the gait."""
+        cfg, r = self.cfg, self.robot
+        t = state.time_s
+        if self.mode == "reach":
+            raise PedibenchError("mpc_wbc: locomotion step in reach mode")
+        stance = self.gait.update(t, state.foot_pos_world, state.foot_contact)
+        for i in np.flatnonzero(stance & state.foot_contact):
+            self.ground_z[i] = state.foot_pos_world[i, 2]
+        q = r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
+        v = r.pin_v(state.base_linvel_base, state.base_angvel_base, state.joint_vel_rad_s)
+        yaw = self._yaw(state)
+        self.gait.plan_footholds(
+            t, state.base_pos_world[:2], yaw, state.base_linvel_world[:2], self.v_cmd, self.yaw_rate_cmd
+        )
+        swinging = np.flatnonzero(self.gait.swinging)
+        for i in swinging:  # blind: a foothold is as high as the ground where the legs stand
+            self.gait.foothold[i, 2] = float(np.mean(self.ground_z))
+        info: dict = {"mode": self.mode, "mpc_failed": False, "qp_failed": False}
+        if t >= self.mpc_next_t - 1e-9:
+            self.mpc_next_t = t + cfg.mpc_period_s
+            self._solve_mpc(state, info)
+        forces = self._current_forces(t, stance)
+        contacts = tuple(int(i) for i in np.flatnonzero(stance))
+        self.wbc.swing_refs = {int(i): self.gait.swing_ref(int(i), t) for i in swinging}
+        self.wbc.force_refs = forces
+        refs = self._wbc_refs(state, yaw)
+        try:
+            sol = self.wbc.solve(q, v, refs, contacts)
+        except QPFailure as exc:
+            return self._safe_hold(state, q, contacts, info, exc)
+        self.last_wbc = sol
+        self.fail_streak = 0
+        self.hold_joint_pos = None
+        lim = cfg.wbc_walk.torque_limit_nm
+        tau = np.clip(sol.tau_nm, -lim, lim)
+        self.last_tau = tau
+        return JointCommand(torque_ff_nm=tau, info=info)
+
+    def _wbc_refs(self, state: RobotState, yaw: float) -> TaskRefs:
+        r = self.robot
+        stance_z = float(np.mean(self.ground_z))
+        posture = np.zeros(r.n_joints)
+        posture[r.pin_v_index - 6] = r.nominal_joint_pos_rad
+        com_xy = self.wbc.data.com[0][:2].copy() if self.wbc.last_problem is not None else state.base_pos_world[:2]
+        return TaskRefs(
+            com_xy=com_xy,  # no CoM position task while walking (com_kp = 0): velocity damping only
+            com_vel_xy=self.v_cmd.copy(),
+            base_z_m=stance_z + r.nominal_base_height_m,
+            rotation_ref=yaw_rotation(yaw + 0.02 * self.yaw_rate_cmd),
+            posture_pin=posture,
+        )
+
+    def _solve_mpc(self, state: RobotState, info: dict) -> None:
+        cfg, r = self.cfg, self.robot
+        mc = cfg.mpc
+        N, dt = mc.horizon_steps, mc.dt_s
+        t = state.time_s
+        m, d = r.pin_model, self.wbc.data
+        q = r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
+        v = r.pin_v(state.base_linvel_base, state.base_angvel_base, state.joint_vel_rad_s)
+        com = pin.centerOfMass(m, d, q, v)
+        vcom = d.vcom[0].copy()
+        R = state.rotation_base_to_world
+        rpy = rpy_from_rotation(R)
+        x0 = srb_state(rpy, com, R @ state.base_angvel_base, vcom)
+        contact = self.gait.contact_table(t, dt, N + 1)[1:]
+        # position reference: the integrated velocity command, kept within com_lead_max_m of the CoM
+        if self.com_des_xy is None:
+            self.com_des_xy = com[:2].copy()
+        else:
+            self.com_des_xy = self.com_des_xy + self.v_cmd * (t - self.mpc_t)
+        lag = self.com_des_xy - com[:2]
+        n = np.linalg.norm(lag)
+        if n > cfg.com_lead_max_m:
+            self.com_des_xy = com[:2] + lag * (cfg.com_lead_max_m / n)
+        x_ref = np.zeros((N, 13))
+        feet = np.empty((N, len(r.spec.legs), 3))
+        z_ref = float(np.mean(self.ground_z)) + self.com_height_m
+        for k in range(N):
+            tk = (k + 1) * dt
+            x_ref[k, 2] = rpy[2] + self.yaw_rate_cmd * tk
+            x_ref[k, 3:5] = self.com_des_xy + self.v_cmd * tk
+            x_ref[k, 5] = z_ref
+            x_ref[k, 8] = self.yaw_rate_cmd
+            x_ref[k, 9:11] = self.v_cmd
+            x_ref[k, 12] = x0[12]
+            for i in range(len(r.spec.legs)):
+                p = self.gait.foothold[i] if self.gait.swinging[i] else state.foot_pos_world[i]
+                feet[k, i] = p - x_ref[k, 3:6]
+        try:
+            sol = self.mpc.solve(x0, x_ref, feet, contact)
+            self.mpc_sol = sol
+            self.mpc_solve_times_s.append(sol.solve_time_s)
+        except MpcFailure:
+            # keep following the previous plan (indexed by its age) while it lasts, else the even split
+            self.n_mpc_failures += 1
+            info["mpc_failed"] = True
+            if self.mpc_sol is not None and t - self.mpc_t >= mc.dt_s * (N - 1):
+                self.mpc_sol = None
+            return
+        self.mpc_t = t
+
+    def _current_forces(self, t: float, stance: np.ndarray) -> np.ndarray:
+        """(n_legs, 3) desired forces now: the MPC plan's step for this instant, or an even weight split."""
+        n_legs = len(stance)
+        if self.mpc_sol is not None:
+            k = min(int((t - self.mpc_t) // self.cfg.mpc.dt_s), len(self.mpc_sol.forces_world_n) - 1)
+            f = self.mpc_sol.forces_world_n[k].copy()
+            f[~stance] = 0.0
+            if np.any(f[stance, 2] > 0):
+                return f
+        f = np.zeros((n_legs, 3))
+        if stance.any():
+            f[stance, 2] = self.robot.total_mass_kg * 9.81 / stance.sum()
+        return f
+
+    def _safe_hold(self, state, q, contacts, info, exc: QPFailure) -> JointCommand:
+        """Last torques for up to 3 steps, then PD at the held posture plus static gravity torques."""
+        self.n_qp_failures += 1
+        self.fail_streak += 1
+        info = dict(info, qp_failed=True, qp_status=exc.status)
+        if self.last_tau is not None and self.fail_streak <= 3:
+            return JointCommand(torque_ff_nm=self.last_tau, info=info)
+        if self.hold_joint_pos is None:
+            self.hold_joint_pos = state.joint_pos_rad.copy()
+        feet = tuple(i for i in contacts if state.foot_contact[i]) or contacts
+        tau = static_stance_torques(self.robot, q, feet)
+        return JointCommand(joint_pos_target_rad=self.hold_joint_pos, torque_ff_nm=tau, info=info)
+
+
+def parse_arg(arg: str | None) -> MpcWbcConfig:
+    """Config from ``field=value`` overrides (planner fields; ``gait=crawl`` picks the gait kind)."""
+    cfg = MpcWbcConfig()
+    if not arg:
+        return cfg
+    fields = {f.name: f for f in dataclasses.fields(MpcWbcConfig) if not dataclasses.is_dataclass(f.default)}
+    fields.pop("mpc", None)
+    changes: dict = {}
+    for tok in (t.strip() for t in arg.split(",") if t.strip()):
+        key, sep, val = tok.partition("=")
+        if key == "gait" and sep:
+            try:
+                changes["gait"] = replace(cfg.gait, kind=val)
+            except ValueError as exc:
+                raise PedibenchError(f"mpc_wbc: {exc}") from None
+            continue
+        if not sep or key not in fields or key in ("gait", "wbc_walk", "wbc_reach"):
+            raise UnknownNameError(
+                "mpc_wbc setting", key, ["gait", *(k for k in fields if k not in ("gait", "wbc_walk", "wbc_reach"))]
+            )
+        default = getattr(cfg, key)
+        try:
+            changes[key] = type(default)(val)
+        except ValueError:
+            raise PedibenchError(f"mpc_wbc setting {key}={val!r}: expected {type(default).__name__}") from None
+    try:
+        return replace(cfg, **changes)
+    except ValueError as exc:
+        raise PedibenchError(f"mpc_wbc: {exc}") from None
+
+
+def make_mpc_wbc(robot: RobotModel, arg: str | None = None) -> MpcWbcController:
+    """Factory: ``mpc_wbc`` or ``mpc_wbc:field=value,...`` (e.g. ``mpc_wbc:gait=crawl,v_max_m_s=0.3``)."""
+    ctrl = MpcWbcController(robot, parse_arg(arg))
+    if arg:
+        ctrl.name = f"mpc_wbc:{arg}"
+    return ctrl
+
+
+def bench(quick: bool = True) -> dict[str, float]:
+    """MPC build+solve time, controller step time and realtime factor over one walking episode (ms, x)."""
+    from pedibench.episode import EpisodeSpec, run_episode
+    from pedibench.robot_model import load_robot
+    from pedibench.world import Simulator, WorldConfig
+
+    robot = load_robot("anymal_c")
+    sim = Simulator(WorldConfig())
+    ctrl = make_mpc_wbc(robot)
+    duration = 4.0 if quick else 10.0
+    spec = EpisodeSpec(duration_s=duration, targets=((0.0, (1.6, -0.4, -0.1)),))
+    t0 = time.perf_counter()
+    rec = run_episode(sim, ctrl, spec)
+    wall = time.perf_counter() - t0
+    ms = 1e3 * np.asarray(ctrl.mpc_solve_times_s[1:] or [np.nan])
+    return {
+        "mpc_wbc_mpc_solve_ms_median": float(np.median(ms)),
+        "mpc_wbc_mpc_solve_ms_p99": float(np.percentile(ms, 99)),
+        "mpc_wbc_step_ms_median": float(np.median(rec.compute_s) * 1e3),
+        "mpc_wbc_realtime_factor": float(rec.t_s[-1] / wall),
+    }
