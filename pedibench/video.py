@@ -656,14 +656,14 @@ def bench(quick: bool = True) -> dict[str, float]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _bench_here() -> dict[str, float]:
+def _bench_here(duration_s: float = 6.0) -> dict[str, float]:
     import time
 
+    select_gl_backend()  # before the imports below bring in mujoco
     from pedibench.episode import EpisodeSpec
     from pedibench.world import WorldConfig
 
-    select_gl_backend()
-    spec = EpisodeSpec(world=WorldConfig(), duration_s=6.0)
+    spec = EpisodeSpec(world=WorldConfig(), duration_s=duration_s)
     cfg = VideoConfig()
     t0 = time.perf_counter()
     film = film_episode("stand", spec, cfg)

@@ -52,10 +52,10 @@ import json, sys
 from pedibench.cli import main
 from pedibench.video import _bench_here
 toml, gif, mp4 = sys.argv[1:4]
+print("BENCH " + json.dumps(_bench_here(duration_s=1.0)))  # first: it must choose the backend before importing mujoco
 size = ["--width", "{w}", "--height", "{h}", "--fps", "{fps}", "--no-progress"]
 rc_gif = main(["video", toml, "-c", "fixed_base_ik", "-c", "stand", "--out", gif, *size])
 rc_mp4 = main(["video", toml, "-c", "fixed_base_ik", "--out", mp4, *size])
-print("BENCH " + json.dumps(_bench_here()))
 sys.exit(10 * rc_gif + rc_mp4)
 """
 
