@@ -40,6 +40,22 @@ def _cmd_list(args) -> int:
 RERUN_HELP = "drop this controller's existing rows first and run it again (repeatable), e.g. after retraining"
 
 
+def _add_executor_args(s: argparse.ArgumentParser) -> None:
+    s.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where episodes run: local processes (default), or Ray tasks on a cluster (needs the [ray] extra; "
+        "docs/cluster.md). Rows are written by this process either way, so a killed run resumes the same",
+    )
+    s.add_argument(
+        "--address",
+        default=None,
+        help="with --executor ray: the cluster to join, 'auto' or HOST:PORT (default: start a local Ray "
+        "with --workers CPUs for this run)",
+    )
+
+
 def _controllers_or_all(names: list[str] | None) -> list[str]:
     from pedibench.controller import available_controllers
 
@@ -47,23 +63,31 @@ def _controllers_or_all(names: list[str] | None) -> list[str]:
 
 
 def _cmd_run(args) -> int:
+    from pedibench.executors import make_executor
     from pedibench.experiment import load_experiment
     from pedibench.summary import write_summary
-    from pedibench.sweep import run_experiment
+    from pedibench.sweep import check_run_settings, run_experiment
 
     exp = load_experiment(args.experiment, quick=args.quick)
     ctrls = args.controller or ["stand"]
+    check_run_settings(args.out, args.seed, args.workers)
     t0 = time.time()
-    run_dir = run_experiment(
-        exp,
-        ctrls,
-        args.out,
-        seed=args.seed,
-        workers=args.workers,
-        progress=not args.no_progress,
-        quick=args.quick,
-        rerun=tuple(args.rerun or ()),
-    )
+    executor = make_executor(args.executor, workers=args.workers, address=args.address)
+    try:
+        executor.start()  # a Ray address that does not answer fails here, before anything is written
+        run_dir = run_experiment(
+            exp,
+            ctrls,
+            args.out,
+            seed=args.seed,
+            workers=args.workers,
+            progress=not args.no_progress,
+            quick=args.quick,
+            rerun=tuple(args.rerun or ()),
+            executor=executor,
+        )
+    finally:
+        executor.close()
     summary = write_summary(run_dir)
     _print_summary(summary)
     print(f"wrote {run_dir}/ in {time.time() - t0:.1f} s")
@@ -151,7 +175,17 @@ def _cmd_reproduce(args) -> int:
         experiments=args.experiment,
         rerun=tuple(args.rerun or ()),
         videos=args.videos,
+        executor=args.executor,
+        address=args.address,
     )
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from pedibench.export import export
+
+    path, n = export(args.dir, args.out, fmt=args.format)
+    print(f"wrote {path} ({n} rows)")
     return 0
 
 
@@ -236,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", action="store_true", help="also draw this experiment's figures")
     s.add_argument("--rerun", action="append", metavar="CONTROLLER", help=RERUN_HELP)
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_executor_args(s)
     s.set_defaults(fn=_cmd_run)
 
     s = sub.add_parser("plot", help="rebuild summary.json and redraw figures from results files alone (no simulation)")
@@ -266,6 +301,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print the same report as one JSON object")
     s.set_defaults(fn=_cmd_compare)
 
+    s = sub.add_parser(
+        "export",
+        help="write results as one tidy table (one row per episode) for pandas, polars or a spreadsheet",
+        description="Flatten every results.jsonl under DIR into one table: one row per episode with its key "
+        "(experiment, controller, scenario, episode, seed), params.*, target_x_m/target_y_m/target_z_m, "
+        "error, and every metric (nested ones as metric.sub). Reads results files only. csv and jsonl need "
+        "nothing extra; parquet needs the [export] extra (pandas, pyarrow). See docs/export.md.",
+        epilog="example: pedibench export results --format parquet --out results.parquet",
+    )
+    s.add_argument("dir", help="a results folder (one experiment, or a tree such as results/)")
+    s.add_argument("--format", choices=("csv", "parquet", "jsonl"), default=None, help="default: from --out's suffix")
+    s.add_argument("--out", required=True, help="output file, e.g. results.csv")
+    s.set_defaults(fn=_cmd_export)
+
     s = sub.add_parser("export-model", help="write the generated MuJoCo model (MJCF) of a robot")
     s.add_argument("robot", help="robot name, e.g. anymal_c")
     s.add_argument("--out", required=True, help="output .xml path")
@@ -293,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rerun", action="append", metavar="CONTROLLER", help=RERUN_HELP)
     s.add_argument("--workers", type=int, default=None)
     s.add_argument("--seed", type=int, default=0)
+    _add_executor_args(s)
     s.add_argument(
         "--videos",
         action="store_true",

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from pedibench.controller import available_controllers, make_controller, registry
 from pedibench.errors import PedibenchError
+from pedibench.executors import make_executor
 from pedibench.experiment import list_experiments, load_experiment
 from pedibench.overview import plot_overview
 from pedibench.plots import figures_markdown, plot_run
@@ -49,8 +50,12 @@ def reproduce(
     experiments: list[str] | None = None,
     rerun: tuple[str, ...] = (),
     videos: bool = False,
+    executor: str = "local",
+    address: str | None = None,
 ) -> Path:
+    """``executor``/``address``: where the episodes run (``pedibench.executors``), one session for all experiments."""
     check_run_settings(out, seed, workers)
+    ex = make_executor(executor, workers=workers, address=address)  # an unknown name or missing extra fails now
     skipped: dict[str, str] = {}
     if controllers:
         ctrls = list(controllers)  # asked for by name: a controller that cannot be built is an error
@@ -78,18 +83,24 @@ def reproduce(
     ran: dict[str, list[str]] = {}
     t_start = time.time()
     timings = {}
-    for exp in defs:
-        run_ctrls = controllers_for(exp.name, ctrls)
-        if not run_ctrls:
-            continue
-        t0 = time.time()
-        again = tuple(c for c in rerun if c in run_ctrls)
-        run_dir = run_experiment(exp, run_ctrls, out, seed=seed, workers=workers, quick=quick, rerun=again)
-        write_summary(run_dir)
-        plot_run(run_dir)
-        timings[exp.name] = time.time() - t0
-        ran[exp.name] = run_ctrls
-        print(f"{exp.name}: {timings[exp.name]:.0f} s ({', '.join(run_ctrls)})", flush=True)
+    try:
+        ex.start()
+        for exp in defs:
+            run_ctrls = controllers_for(exp.name, ctrls)
+            if not run_ctrls:
+                continue
+            t0 = time.time()
+            again = tuple(c for c in rerun if c in run_ctrls)
+            run_dir = run_experiment(
+                exp, run_ctrls, out, seed=seed, workers=workers, quick=quick, rerun=again, executor=ex
+            )
+            write_summary(run_dir)
+            plot_run(run_dir)
+            timings[exp.name] = time.time() - t0
+            ran[exp.name] = run_ctrls
+            print(f"{exp.name}: {timings[exp.name]:.0f} s ({', '.join(run_ctrls)})", flush=True)
+    finally:
+        ex.close()
     if ran:
         plot_overview(out)  # out/overview.png: every controller at a glance
     if videos:

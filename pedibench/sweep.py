@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
-import multiprocessing as mp
-import os
 import traceback
 from pathlib import Path
 
@@ -21,6 +19,7 @@ from tqdm import tqdm
 from pedibench.controller import controller_fingerprint, make_controller
 from pedibench.episode import RECORD_DT_S, EpisodeSpec, episode_metrics, run_episode
 from pedibench.errors import PedibenchError
+from pedibench.executors import Executor, LocalExecutor
 from pedibench.experiment import Experiment, Scenario
 from pedibench.results import ResultsTable, RowKey, atomic_write_json, dumps, provenance
 from pedibench.robot_model import load_robot
@@ -82,12 +81,16 @@ def run_experiment(
     progress: bool = True,
     quick: bool = False,
     rerun: tuple[str, ...] = (),
+    executor: Executor | None = None,
 ) -> Path:
     """Run (or resume) ``exp`` for ``controllers``; returns the experiment's run directory.
 
     ``rerun``: controllers whose existing rows are dropped first (e.g. after retraining a policy).
+    ``executor``: where the episodes run (``pedibench.executors``; default: the local pool of
+    ``workers`` processes). Whichever it is, only this process writes rows, as they arrive.
     """
     check_run_settings(out_dir, seed, workers)
+    executor_name = executor.name if executor is not None else "local"
     robot = load_robot(exp.robot)
     _CONTROLLERS.clear()  # built afresh per run: a policy file may have changed since the last one
     # Fail fast, before any file is written: unknown names and timings that don't divide.
@@ -143,22 +146,20 @@ def run_experiment(
     )
     prov["controller_fingerprints"] = fingerprints
     # Every run that added rows to this table leaves its commit, time and command line here.
-    prov["history"] = [*history, {k: prov[k] for k in ("git_commit", "git_dirty", "time_utc", "argv")}]
+    prov["history"] = [
+        *history,
+        {**{k: prov[k] for k in ("git_commit", "git_dirty", "time_utc", "argv")}, "executor": executor_name},
+    ]
     atomic_write_json(prov_path, prov)
     todo = [j for j in jobs_for(exp, controllers, seed) if not table.has(j[0])]
-    workers = workers or os.cpu_count() or 1
+    executor = executor or LocalExecutor(workers)
     bar = tqdm(total=len(todo), desc=exp.name, disable=not progress, unit="ep")
-    if workers <= 1 or len(todo) <= 1:
-        for job in todo:
-            key, values = _run_one(job)
+    try:
+        for key, values in executor.map_unordered(_run_one, todo):
             table.append(key, values)
             bar.update()
-    else:
-        with mp.get_context("fork").Pool(workers) as pool:
-            for key, values in pool.imap_unordered(_run_one, todo, chunksize=1):
-                table.append(key, values)
-                bar.update()
-    bar.close()
+    finally:
+        bar.close()
     write_oracles(exp, robot, run_dir, seed)
     return run_dir
 
