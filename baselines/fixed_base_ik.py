@@ -55,6 +55,7 @@ from pedibench.frames import ControlFrame, Frame
 from pedibench.landing import Landing
 from pedibench.robot_model import RobotModel, load_robot
 from pedibench.stance import (
+    FootholdTransition,
     StanceTransition,
     ThreeLegStance,
     stance_transition,
@@ -391,7 +392,7 @@ class FixedBaseIKController:
         self.landing = Landing(robot)
         # The flat-ground posture: what the IK assumes until an episode has landed (and the oracle's).
         self.stance: ThreeLegStance = three_leg_stance(robot, cfg.lift_m, cfg.margin_m)
-        self.transition: StanceTransition = stance_transition(robot, cfg.lift_m, cfg.margin_m)
+        self.transition: StanceTransition | FootholdTransition = stance_transition(robot, cfg.lift_m, cfg.margin_m)
         self.swing_idx = list(robot.spec.leg_joint_indices(robot.spec.swing_leg))
         self.chain = LegChain.from_pinocchio(robot, robot.spec.swing_leg, self.stance.joint_pos_rad[self.swing_idx])
         self._scalar = self.chain.scalar()
@@ -580,7 +581,8 @@ def bench(quick: bool = True) -> dict[str, float]:
     for k in range(200):  # land, shift onto three legs, converge and let the rate limiter arrive
         state = dataclasses.replace(state, time_s=0.02 * k)
         ctrl.compute(state, held)
-    assert ctrl.compute(state, held).info["in_transition"] is False
+    if (ctrl.compute(state, held).info or {}).get("in_transition", True):
+        raise PedibenchError("fixed_base_ik bench: still in the stance transition after 4 s")
     m = 500 if quick else 5000
     ctimes = np.empty(m)
     for i in range(m):

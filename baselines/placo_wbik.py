@@ -46,6 +46,8 @@ from pedibench.frames import ControlFrame, Frame
 from pedibench.landing import Landing
 from pedibench.robot_model import RobotModel
 from pedibench.stance import (
+    FootholdTransition,
+    StanceTransition,
     ThreeLegStance,
     stance_transition,
     stance_transition_from,
@@ -239,7 +241,9 @@ class PlacoWbikController:
         self.robot = robot
         self.cfg = cfg or PlacoWbikConfig()
         self.control_dt_s: float | None = self.cfg.control_dt_s
-        self.transition = stance_transition(robot, margin_m=self.cfg.stance_margin_m)
+        self.transition: StanceTransition | FootholdTransition = stance_transition(
+            robot, margin_m=self.cfg.stance_margin_m
+        )
         self.ik = _Ik(robot, self.cfg, self.cfg.control_dt_s)
         self.landing = Landing(robot)
         self.solve_times_s: list[float] = []

@@ -147,6 +147,7 @@ def _solve_posture(
     com_target_xy: np.ndarray,
     rotation_ref: np.ndarray,
     q_init: np.ndarray,
+    base_z_world: float | None = None,
     max_iters: int = 200,
     tol: float = 1e-7,
 ) -> tuple[np.ndarray, float]:
@@ -187,6 +188,11 @@ def _solve_posture(
         jacs.append(J_rot)
         errs.append(com_target_xy - com[:2])
         jacs.append(Jcom[:2])
+        if base_z_world is not None:  # v[:3] is the base velocity in the base frame
+            J_z = np.zeros((1, m.nv))
+            J_z[0, :3] = data.oMi[1].rotation[2]
+            errs.append(np.array([base_z_world - q[2]]))
+            jacs.append(J_z)
         e = np.concatenate(errs)
         J = np.vstack(jacs)
         residual = float(np.linalg.norm(e))
@@ -225,9 +231,10 @@ def stance_on_feet(
 
     The stance feet stay exactly where they are, the base is level with heading ``yaw_rad``,
     and the CoM target is the point with ``margin_m`` (+5 mm) inside the actual triangle closest
-    to the CoM of the nominal pose placed over these feet. The remaining degree of freedom (base
-    height) follows the null-space pull toward the nominal joint angles, so the base stands at
-    the nominal leg length above the stance feet, wherever they are. Raises ``StanceSolveError``.
+    to the CoM of the nominal pose placed over these feet. The base stands as high above the mean
+    of the stance feet as the flat-ground posture stands above its own; where the legs cannot give that height
+    (joint limits on a steep footprint), the free height follows the null-space pull toward the
+    nominal joint angles. Raises ``StanceSolveError``.
     """
     spec = robot.spec
     feet = np.asarray(feet_world, float)
@@ -251,9 +258,12 @@ def stance_on_feet(
     # 5 mm buffer so that the achieved margin is >= the requested one despite solver tolerance.
     com_target = _closest_point_with_margin(com_nom[:2], tri, margin_m + 0.005)
     swing_target = feet[swing] + np.array([0.0, 0.0, lift_m])
-    q, residual = _solve_posture(
-        robot, swing, stance_legs, feet[list(stance_legs)], swing_target, com_target, R_ref, q_init
-    )
+    # base height relative to the stance feet: the flat-ground posture's height above their mean
+    base_z = float(feet[list(stance_legs), 2].mean() + _flat_base_height_m(spec.name, lift_m, margin_m))
+    args = (robot, swing, stance_legs, feet[list(stance_legs)], swing_target, com_target, R_ref, q_init)
+    q, residual = _solve_posture(*args, base_z)
+    if not residual <= 1e-5:  # the legs cannot give that height on this footprint: the nearest they can
+        q, residual = _solve_posture(*args, None)
     if not np.isfinite(residual) or residual > 1e-5:
         raise StanceSolveError(spec.name, residual, q, "did not converge")
     solved = robot.foot_positions(q)
@@ -276,6 +286,27 @@ def stance_on_feet(
         com_margin_m=float(margin),
         stance_legs=stance_legs,
     )
+
+
+@functools.cache
+def _flat_base_height_m(robot_name: str, lift_m: float, margin_m: float) -> float:
+    """Base height (m) above the mean stance foot of the flat-ground posture, its free height set by
+    the null-space pull toward the nominal joints (the reference for every other footprint)."""
+    robot = load_robot(robot_name)
+    spec = robot.spec
+    q_nom = robot.nominal_pin_q()
+    feet = robot.foot_positions(q_nom)
+    legs = list(spec.stance_indices)
+    data = robot.pin_model.createData()
+    com_nom = pin.centerOfMass(robot.pin_model, data, q_nom)
+    com_target = _closest_point_with_margin(com_nom[:2], feet[legs, :2], margin_m + 0.005)
+    swing_target = feet[spec.swing_index] + np.array([0.0, 0.0, lift_m])
+    q, residual = _solve_posture(
+        robot, spec.swing_index, spec.stance_indices, feet[legs], swing_target, com_target, np.eye(3), q_nom, None
+    )
+    if not residual <= 1e-5:
+        raise StanceSolveError(spec.name, residual, q, "flat-ground posture did not converge")
+    return float(q[2] - feet[legs, 2].mean())
 
 
 def _quat_xyzw_of_yaw(yaw_rad: float) -> tuple[float, float, float, float]:
@@ -363,6 +394,71 @@ def stance_transition(
     )
 
 
+@dataclass(frozen=True)
+class FootholdTransition:
+    """Like ``StanceTransition``, but the feet stay pinned to their footholds all the way.
+
+    Interpolating joint angles between two postures keeps the feet where they are only at
+    the two ends; in between they drift by up to ~1 cm, and a stiff PD turns that into
+    internal forces that push stance feet off the steep facets of rough ground. Here the
+    base pose follows a quintic path (shift, then lift) and every knot's joints are
+    solved by leg IK with the stance feet fixed and the swing foot lifted straight up.
+
+    Attributes:
+        t_s: (K,) knot times from the start, s.
+        q_rad: (K, 12) joint targets at the knots (linearly interpolated between them).
+        tau_nominal_nm, tau_shifted_nm, tau_stance_nm: (12,) static feed-forward at the
+            start (four feet), after the shift (four feet) and at the end (three feet).
+    """
+
+    t_s: np.ndarray
+    q_rad: np.ndarray
+    tau_nominal_nm: np.ndarray
+    tau_shifted_nm: np.ndarray
+    tau_stance_nm: np.ndarray
+    shift_s: float = 0.6
+    lift_s: float = 0.4
+
+    @property
+    def duration_s(self) -> float:
+        return self.shift_s + self.lift_s
+
+    def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(joint_pos_target_rad (12,), torque_ff_nm (12,)) at ``t_s`` seconds after the start."""
+        t = min(max(t_s, 0.0), float(self.t_s[-1]))
+        k = min(int(np.searchsorted(self.t_s, t, side="right")) - 1, len(self.t_s) - 2)
+        w = (t - self.t_s[k]) / (self.t_s[k + 1] - self.t_s[k])
+        q = (1 - w) * self.q_rad[k] + w * self.q_rad[k + 1]
+        if t_s < self.shift_s:
+            a = _smoothstep(t_s / self.shift_s)
+            return q, (1 - a) * self.tau_nominal_nm + a * self.tau_shifted_nm
+        a = _smoothstep((t_s - self.shift_s) / self.lift_s)
+        return q, (1 - a) * self.tau_shifted_nm + a * self.tau_stance_nm
+
+
+def _legs_ik(
+    robot: RobotModel, q_init: np.ndarray, feet_world: np.ndarray, iters: int = 30, tol_m: float = 1e-7
+) -> tuple[np.ndarray, float]:
+    """Joints that put every foot at ``feet_world`` (n_legs, 3) m for the base pose of ``q_init``."""
+    m = robot.pin_model
+    data = m.createData()
+    q = np.asarray(q_init, float).copy()
+    jv, jq = robot.pin_v_index, robot.pin_q_index
+    lower, upper = m.lowerPositionLimit, m.upperPositionLimit
+    err = np.inf
+    for _ in range(iters):
+        pin.computeJointJacobians(m, data, q)
+        pin.updateFramePlacements(m, data)
+        e = np.concatenate([feet_world[i] - data.oMf[f].translation for i, f in enumerate(robot.foot_frame_ids)])
+        err = float(np.abs(e).max())
+        if err < tol_m:
+            break
+        J = np.vstack([pin.getFrameJacobian(m, data, f, pin.LOCAL_WORLD_ALIGNED)[:3, jv] for f in robot.foot_frame_ids])
+        dq = np.linalg.solve(J.T @ J + 1e-8 * np.eye(len(jv)), J.T @ e)
+        q[jq] = np.clip(q[jq] + dq, lower[jq], upper[jq])
+    return q, err
+
+
 def stance_transition_from(
     robot: RobotModel,
     state,
@@ -371,12 +467,14 @@ def stance_transition_from(
     margin_m: float = 0.06,
     shift_s: float = 0.6,
     lift_s: float = 0.4,
-) -> tuple[StanceTransition, ThreeLegStance]:
+    knot_dt_s: float = 0.02,
+) -> tuple[FootholdTransition, ThreeLegStance]:
     """The transition from a landed ``state`` into the three-leg stance on the feet where they stand.
 
     ``state`` is a ``RobotState`` with every foot on the ground (see ``pedibench.landing``);
-    ``joint_pos_start_rad`` (12,) is the joint target held at that moment, so the command is
-    continuous. Returns the transition and its end posture (world frame, heading kept).
+    ``joint_pos_start_rad`` (12,) is the joint target held at that moment: the command starts
+    there (its offset from the measured joints, the PD's sag, fades out over the shift).
+    Returns the transition and its end posture (world frame, heading kept).
     """
     R = state.rotation_base_to_world
     yaw = float(np.arctan2(R[1, 0], R[0, 0]))
@@ -384,11 +482,29 @@ def stance_transition_from(
     feet = np.asarray(state.foot_pos_world, float)
     shifted = stance_on_feet(robot, feet, yaw, 0.0, margin_m, q_init=q_now)
     target = stance_on_feet(robot, feet, yaw, lift_m, margin_m, q_init=shifted.q_pin)
+    swing = robot.spec.swing_index
+    T = shift_s + lift_s
+    times = np.linspace(0.0, T, int(round(T / knot_dt_s)) + 1)
+    offset = np.asarray(joint_pos_start_rad, float) - np.asarray(state.joint_pos_rad, float)
+    # base pose path: position lerp and rotation geodesic between (q_now -> shifted -> target)
+    poses = [pin.XYZQUATToSE3(q_now[:7]), pin.XYZQUATToSE3(shifted.q_pin[:7]), pin.XYZQUATToSE3(target.q_pin[:7])]
+    q_knots = np.empty((len(times), len(offset)))
+    q = q_now.copy()
+    for k, t in enumerate(times):
+        seg, a = (0, _smoothstep(t / shift_s)) if t < shift_s else (1, _smoothstep((t - shift_s) / lift_s))
+        base = pin.SE3.Interpolate(poses[seg], poses[seg + 1], a)
+        q[:7] = pin.SE3ToXYZQUAT(base)
+        goal = feet.copy()
+        goal[swing, 2] += lift_m * (a if seg == 1 else 0.0)
+        q, err = _legs_ik(robot, q, goal)
+        if err > 1e-4:
+            raise StanceSolveError(robot.spec.name, err, q, f"foothold IK failed at t = {t:.2f} s of the transition")
+        fade = 1.0 - (_smoothstep(t / shift_s) if t < shift_s else 1.0)
+        q_knots[k] = robot.joints_from_pin_q(q) + fade * offset
     all_legs = tuple(range(len(robot.spec.legs)))
-    transition = StanceTransition(
-        q_nominal_rad=np.asarray(joint_pos_start_rad, float).copy(),
-        q_shifted_rad=shifted.joint_pos_rad,
-        q_stance_rad=target.joint_pos_rad,
+    transition = FootholdTransition(
+        t_s=times,
+        q_rad=q_knots,
         tau_nominal_nm=static_stance_torques(robot, q_now, all_legs),
         tau_shifted_nm=static_stance_torques(robot, shifted.q_pin, all_legs),
         tau_stance_nm=static_stance_torques(robot, target.q_pin, target.stance_legs),

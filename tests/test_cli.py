@@ -129,3 +129,41 @@ def test_grid_sampler(tmp_path):
     }
     pts = parse_experiment(raw, "g.toml").target_points(load_robot("anymal_c"), 0)
     assert pts.shape == (3 * 2 * 2, 3) and pts.max(0).tolist() == pytest.approx([0.2, 0.1, 0.1])
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (("-c", "wbc_qp:mu=-3"), "wbc_qp setting mu=-3.0: must be finite and > 0"),
+        (("-c", "wbc_qp:f_min_n=nan"), "wbc_qp setting f_min_n=nan: must be finite and >= 0"),
+        (("-c", "fixed_base_ik:fast"), "fixed_base_ik takes no argument"),
+        (("--seed", "-1"), "--seed -1: must be an integer in [0, 2^32)"),
+        (("--workers", "0"), "--workers 0: must be an integer in [1, 1024]"),
+    ],
+)
+def test_out_of_range_settings_refused(capsys, tmp_path, extra, message):
+    code, _, err = _run(capsys, "run", "stand_still", "--quick", "--out", str(tmp_path / "o"), *extra)
+    assert code == 2 and message in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_out_naming_a_file_is_refused(capsys, tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    for out in (f, f / "sub"):
+        code, _, err = _run(capsys, "run", "stand_still", "--quick", "--out", str(out))
+        assert code == 2 and f"{f} is a file, not a folder" in err and err.count("\n") == 1
+    assert f.read_text() == "x" and sorted(tmp_path.iterdir()) == [f]
+
+
+@pytest.mark.parametrize("name", ["../../x", "a/b", "..", "", "x y"])
+def test_experiment_name_must_be_a_plain_file_name(capsys, tmp_path, name):
+    exp = tmp_path / "e.toml"
+    exp.write_text(
+        f'name = "{name}"\nkind = "tracking"\n[episode]\nduration_s = 1.0\n'
+        '[targets]\nsampler = "none"\n[[scenario]]\nname = "flat"\n'
+    )
+    out = tmp_path / "deep" / "out"
+    code, _, err = _run(capsys, "run", str(exp), "--out", str(out))
+    assert code == 2 and "name: " in err and "plain file name" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["e.toml"]

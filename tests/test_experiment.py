@@ -97,3 +97,30 @@ def test_bad_toml_and_unknown_names(tmp_path):
         load_experiment(str(tmp_path / "missing.toml"))
     with pytest.raises(UnknownNameError, match="valid experiments: base_disturbance"):
         load_experiment("close_range")
+
+
+def test_target_stride_shares_out_targets():
+    exp = load_experiment("close_range_tracking")
+    eps = exp.episodes(load_robot("anymal_c"), seed=0)
+    by_scenario: dict[str, list[int]] = {}
+    for sc, i, _spec, _target in eps:
+        by_scenario.setdefault(sc.name, []).append(i)
+    rough = [by_scenario[f"rough_s{k}"] for k in (1, 2, 3)]
+    assert by_scenario["flat"] == list(range(100))
+    assert sorted(i for r in rough for i in r) == list(range(100))  # each target once on rough ground
+    assert all(i % 3 == k for k, r in enumerate(rough) for i in r)
+    worlds = {sc.name: spec.world for sc, _i, spec, _t in eps}
+    assert [(w.terrain.kind, w.terrain.seed, w.friction) for n, w in sorted(worlds.items())] == [
+        ("flat", 0, 1.0),
+        ("rough", 1, 0.6),
+        ("rough", 2, 0.8),
+        ("rough", 3, 1.0),
+    ]
+
+
+@pytest.mark.parametrize("bad", [[3], [3, 3], [0, 0], [3, -1], ["3", 0], [True, 0]])
+def test_target_stride_validated(bad):
+    raw = tomllib.loads((EXPERIMENTS_DIR / "close_range_tracking.toml").read_text())
+    raw["scenario"][1]["target_stride"] = bad
+    with pytest.raises(ExperimentFileError, match="target_stride"):
+        parse_experiment(raw, "x.toml")

@@ -181,3 +181,37 @@ def test_bench_keys():
         assert out[f"wbc_qp_solve_ms_median[{s}]"] > 0
         assert out[f"wbc_qp_solve_ms_p99[{s}]"] >= out[f"wbc_qp_solve_ms_median[{s}]"]
     assert out["wbc_qp_solve_ms_median"] == min(out[f"wbc_qp_solve_ms_median[{s}]"] for s in SOLVERS)
+
+
+@pytest.mark.parametrize("dz", [[0.06, -0.05, -0.07, 0.08], [-0.08, 0.08, 0.08, -0.08]])
+def test_qp_feasible_on_uneven_contacts(dz):
+    """Feet up to 16 cm apart in height (the paper's terrain): the QP on the stance posture solved for
+    that footprint is feasible, keeps the friction pyramid and balances gravity on three feet."""
+    from pedibench.stance import stance_on_feet
+
+    solver = "daqp" if "daqp" in SOLVERS else "osqp"
+    cfg = WbcConfig(solver=solver)
+    feet = ROBOT.foot_positions(ROBOT.nominal_pin_q()).copy()
+    feet[:, 2] += dz
+    st = stance_on_feet(ROBOT, feet)
+    posture = np.zeros(12)
+    posture[ROBOT.pin_v_index - 6] = st.joint_pos_rad
+    stance = ROBOT.spec.stance_indices
+    tri = st.stance_feet_world[:, :2]
+    refs = TaskRefs(
+        com_xy=st.com_world[:2],
+        com_vel_xy=np.zeros(2),
+        base_z_m=float(st.base_pos_world[2]),
+        rotation_ref=np.eye(3),
+        posture_pin=posture,
+        swing_pos=st.swing_foot_world + [0.1, 0.0, 0.05],
+        swing_vel=np.zeros(3),
+        swing_acc=np.zeros(3),
+        support_xy=tri,
+    )
+    sol = WholeBodyQP(ROBOT, cfg).solve(st.q_pin, np.zeros(ROBOT.pin_model.nv), refs, stance)
+    f = sol.forces_world_n
+    mu = cfg.mu / math.sqrt(2)
+    assert np.all(np.abs(f[:, :2]) <= mu * f[:, 2:3] + 1e-6) and np.all(f[:, 2] >= cfg.f_min_n - 1e-6)
+    assert np.sum(f[:, 2]) == pytest.approx(ROBOT.total_mass_kg * 9.81, rel=0.2)  # carries it (+ task accelerations)
+    assert np.all(np.abs(sol.tau_nm) <= cfg.torque_limit_nm + 1e-6)
