@@ -6,6 +6,7 @@
 - a legend covers a data point (line vertices and segments, scatter points, bars and boxes);
 - a legend has more than ``MAX_LEGEND_ENTRIES`` entries;
 - an axis label has no unit in brackets (``"error [m]"``, ``"fall rate [%]"``);
+- a text or legend reaches past the figure's edge (it would be cut off in the saved file);
 - the figure has no title (suptitle) saying what is compared.
 
 An empty list means the figure passes. The same check runs on every figure in the tests and can be run
@@ -137,6 +138,10 @@ def layout_problems(fig: Figure) -> list[str]:
         (f"{kind} {t.get_text()!r}", t.get_window_extent(renderer)) for kind, t in _texts(fig)
     ]
     boxes += [(f"legend ({len(leg.get_texts())} entries)", leg.get_window_extent(renderer)) for leg in legends]
+    fb = fig.bbox
+    for name, bb in boxes:
+        if bb.x0 < fb.x0 - 1 or bb.y0 < fb.y0 - 1 or bb.x1 > fb.x1 + 1 or bb.y1 > fb.y1 + 1:
+            problems.append(f"{name} is cut off at the figure's edge")
     for i, (na, a) in enumerate(boxes):
         for nb, b in boxes[i + 1 :]:
             if _overlap(a, b):

@@ -189,8 +189,9 @@ def draw_overview(runs: dict[str, Run]) -> Figure:
     p.set_title("(d) base push survived, per direction")
     _value_panel(m, runs.get("payload"), ctrls, "mean_error_m", paper=False)
     m.set_title("(e) 0-3 kg payload at the foot: mean error")
-    for ax in (a, b, w, p, m):
-        ax.set_xlim(left=0)
+    for ax in (a, b, w, p, m):  # from zero, with room for a dot at zero
+        ax.set_xlim(0, max(ax.get_xlim()[1], 1e-6))
+        ax.set_xlim(-0.04 * ax.get_xlim()[1], ax.get_xlim()[1])
     _fall_panel(f, runs, ctrls)
     styles: list = []
     if "sim" in drawn:

@@ -158,7 +158,7 @@ def save_figure(fig: Figure, out_dir: Path, name: str) -> list[Path]:
     out = []
     for ext in ("png", "pdf"):
         p = out_dir / f"{name}.{ext}"
-        fig.savefig(p, bbox_inches="tight")
+        fig.savefig(p)  # constrained layout keeps every text and legend inside the figure
         out.append(p)
     plt.close(fig)
     return out

@@ -299,7 +299,7 @@ def draw_workspace(run: Run) -> Figure:
                 if c in layers and c != "fixed_base_ik":
                     m = layers[c] & given
                     ax.scatter(
-                        targets[m, i], targets[m, j], s=20, marker="s", facecolors="none", edgecolors="0.35", lw=0.4
+                        targets[m, i], targets[m, j], s=20, marker="s", facecolors="none", edgecolors="0.55", lw=0.35
                     )
                 ax.scatter(pts[:, i], pts[:, j], s=10, c=color(c), lw=0, zorder=3, gid=gid(c, terrain=t))
                 _box_outline(ax, low, high, i, j)

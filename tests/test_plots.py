@@ -211,7 +211,7 @@ def test_committed_results_figures_pass_the_layout_check():
 
 
 def _fig_with_suptitle():
-    fig, ax = plt.subplots(figsize=(4, 3))
+    fig, ax = plt.subplots(figsize=(4, 3), layout="constrained")
     fig.suptitle("a title")
     return fig, ax
 
@@ -247,6 +247,15 @@ def test_layout_check_finds_missing_units_and_title():
     plt.close(fig)
     assert any("no [unit]" in p for p in probs), probs
     assert any("no title" in p for p in probs), probs
+
+
+def test_layout_check_finds_text_cut_off():
+    fig, ax = _fig_with_suptitle()
+    ax.set_xlabel("time [s]")
+    fig.text(0.8, 0.5, "a note that runs far past the right edge of the figure")
+    probs = layout_problems(fig)
+    plt.close(fig)
+    assert any("cut off" in p for p in probs), probs
 
 
 def test_layout_check_passes_a_clean_figure():
@@ -373,3 +382,12 @@ def test_captions_name_the_papers_figures(synthetic_root):
     assert "rough" in caps["close_range_tracking"]
     assert paper_reference("no reference here") is None
     assert json.dumps(caps)  # plain strings
+
+
+def test_a_new_experiment_kind_gets_the_common_figure(synthetic_root):
+    run = load_run(synthetic_root / "close_range_tracking")
+    run.summary = {**run.summary, "kind": "scene_door"}  # a kind no figure was written for
+    fig = draw_run(run)
+    assert {c for c, _, _ in _artist_colours(fig)} == set(CONTROLLERS)
+    assert layout_problems(fig) == []
+    plt.close(fig)
