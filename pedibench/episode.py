@@ -18,6 +18,8 @@ from pedibench import metrics
 from pedibench.controller import Controller
 from pedibench.errors import check_target
 from pedibench.frames import ControlFrame, Frame, express
+from pedibench.plant import make_plant
+from pedibench.profile import IDEAL, Profile
 from pedibench.state import RobotState
 from pedibench.world import ForceDisturbance, Simulator, TwistPushes, WorldConfig, steps_per_period
 
@@ -40,6 +42,7 @@ class EpisodeSpec:
     seed: int = 0
     settle_s: float = 1.0  # contact, slip and displacement metrics start here
     final_window_s: float = 0.2
+    profile: Profile = IDEAL  # what the controller sees and drives (pedibench.profile); metrics use ground truth
 
     def __post_init__(self):
         frame = Frame.parse(self.target_frame)
@@ -64,6 +67,9 @@ class EpisodeRecord:
     fall_time_s: float | None
     info_counts: dict[str, int]
     n_calls: int
+    # Under a non-ideal profile: the controller's view at the record samples, (K, 3) m world frame.
+    estimated_base_pos_world: np.ndarray | None = None
+    estimated_swing_foot_world: np.ndarray | None = None
 
     @property
     def error_m(self) -> np.ndarray:
@@ -85,7 +91,9 @@ def run_episode(
     robot = sim.robot
     swing = robot.spec.swing_index
     state = sim.reset(seed=spec.seed)
-    controller.reset(robot, state)
+    plant = make_plant(sim, spec.profile, spec.seed)  # None under the ideal profile: the controller sees `state`
+    seen = state if plant is None else plant.reset(state)
+    controller.reset(robot, seen)
     control = ControlFrame.lock(state)
     frame = Frame.parse(spec.target_frame)
     schedule = [
@@ -99,7 +107,7 @@ def run_episode(
     n_calls = int(round(spec.duration_s / (n_ctrl * dt)))
     ctrl_frame = controller.target_frame
 
-    rec = _Samples(-(-n_calls // n_rec) + 1, len(robot.spec.legs), swing)  # ceil(calls / n_rec) + the end sample
+    rec = _Samples(-(-n_calls // n_rec) + 1, len(robot.spec.legs), swing, plant is not None)  # ceil(calls/n_rec) + 1
     compute_s = np.empty(n_calls)
     info_counts: dict[str, int] = {}
     fallen, fall_time = False, None
@@ -113,28 +121,33 @@ def run_episode(
             target_world = schedule[i_sched][1]
         if on_control is not None:
             on_control(state, target_world)
+        seen = state if plant is None else plant.observe(state)
         if call % n_rec == 0:
-            rec.add(state, target_world)
+            rec.add(state, target_world, seen)
             if sim.fallen():
                 fallen, fall_time = True, state.time_s
                 break
-        target = express(target_world, ctrl_frame, state, control)
+        target = express(target_world, ctrl_frame, seen, control)
         t0 = perf()
-        cmd = controller.compute(state, target)
+        cmd = controller.compute(seen, target)
         compute_s[call] = perf() - t0
         if cmd.info:
             for key, value in cmd.info.items():
                 if value is True:
                     info_counts[key] = info_counts.get(key, 0) + 1
-        sim.apply(cmd)
-        sim.step(n_ctrl)
+        if plant is None:
+            sim.apply(cmd)
+            sim.step(n_ctrl)
+        else:
+            plant.apply(cmd)
+            plant.step(n_ctrl)
     else:
         call = n_calls
     if not fallen:  # one last sample at the end time
         state = sim.state()
         if on_control is not None:
             on_control(state, target_world)
-        rec.add(state, target_world)
+        rec.add(state, target_world, state if plant is None else plant.observe(state))
         if sim.fallen():
             fallen, fall_time = True, state.time_s
     s = slice(0, rec.k)
@@ -150,13 +163,17 @@ def run_episode(
         fall_time,
         info_counts,
         call,
+        rec.est_base[s] if rec.est_base is not None else None,
+        rec.est_foot[s] if rec.est_foot is not None else None,
     )
 
 
 class _Samples:
     """Preallocated record buffers, filled one sample at a time."""
 
-    def __init__(self, n: int, n_legs: int, swing: int):
+    def __init__(self, n: int, n_legs: int, swing: int, estimated: bool = False):
+        self.est_base = np.empty((n, 3)) if estimated else None
+        self.est_foot = np.empty((n, 3)) if estimated else None
         self.t = np.empty(n)
         self.foot = np.empty((n, 3))
         self.target = np.empty((n, 3))
@@ -165,8 +182,11 @@ class _Samples:
         self.contact = np.empty((n, n_legs), dtype=bool)
         self.swing, self.k = swing, 0
 
-    def add(self, state, target_world: np.ndarray) -> None:
+    def add(self, state, target_world: np.ndarray, seen=None) -> None:
         k = self.k
+        if self.est_base is not None and seen is not None:
+            self.est_base[k] = seen.base_pos_world
+            self.est_foot[k] = seen.foot_pos_world[self.swing]
         self.t[k] = state.time_s
         self.foot[k] = state.foot_pos_world[self.swing]
         self.target[k] = target_world
@@ -182,7 +202,7 @@ def episode_metrics(record: EpisodeRecord, spec: EpisodeSpec, stance: tuple[int,
     err = record.error_m
     kept, lost_leg, lost_t = metrics.stance_contact(record.foot_contact, t, stance, spec.settle_s)
     comp = record.compute_s
-    return {
+    row = {
         "final_error_m": metrics.final_error(err, t, spec.final_window_s),
         "fallen": bool(record.fallen),
         "fall_time_s": record.fall_time_s,
@@ -200,3 +220,11 @@ def episode_metrics(record: EpisodeRecord, spec: EpisodeSpec, stance: tuple[int,
         "info_counts": dict(record.info_counts),
         "duration_s": float(t[-1]) if len(t) else 0.0,
     }
+    if record.estimated_base_pos_world is not None and len(t):
+        # What the controller believed against the truth: the estimator's share of the error.
+        base_err = np.linalg.norm(record.estimated_base_pos_world - record.base_pos_world, axis=1)
+        foot_err = np.linalg.norm(record.estimated_swing_foot_world - record.swing_foot_world, axis=1)
+        row["estimator_base_error_max_m"] = float(base_err.max())
+        row["estimator_base_error_final_m"] = metrics.final_error(base_err, t, spec.final_window_s)
+        row["estimator_foot_error_final_m"] = metrics.final_error(foot_err, t, spec.final_window_s)
+    return row

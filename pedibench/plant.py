@@ -1,0 +1,155 @@
+"""The robot as a controller sees it under a fidelity profile (``pedibench.profile``).
+
+``Plant`` wraps a ``Simulator`` for one episode: at every physics step it samples the sensors
+(``pedibench.sensing``), passes them through the observation latency to the estimator
+(``pedibench.estimator``), and runs the drives (``pedibench.actuation``) on the command the
+command delay has released. The episode runner gives the controller ``observe()`` instead of the
+simulator's state; metrics keep the simulator's ground truth. Under the ``ideal`` profile no
+``Plant`` is built at all (``make_plant`` returns None), so ideal episodes are unchanged.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from pedibench.actuation import CommandDelay, Drive, set_joint_properties
+from pedibench.estimator import make_estimator
+from pedibench.profile import Profile
+from pedibench.sensing import Latency, Sensors
+from pedibench.state import JointCommand, RobotState, quat_to_rotation
+from pedibench.world import Simulator, steps_per_period
+
+
+def _steps(dt: float, period: float) -> int:
+    return 0 if period == 0 else steps_per_period(dt, period)
+
+
+class Plant:
+    def __init__(self, sim: Simulator, profile: Profile, seed: int):
+        self.sim, self.profile = sim, profile
+        dt = sim.cfg.physics_dt_s
+        self.dt = dt
+        robot = sim.robot
+        set_joint_properties(sim, profile.actuation)
+        self.per_step = not (profile.sensing.is_ideal and profile.estimator.is_ideal)
+        self.sensors = Sensors(profile.sensing, robot.n_joints, seed)
+        self.latency = Latency(_steps(dt, profile.sensing.latency_s))
+        self.estimator = make_estimator(robot, profile.estimator, dt, tuple(sim.model.opt.gravity))
+        self.drive = (
+            Drive(profile.actuation, sim.kp, sim.kd, robot.effort_limit_nm)
+            if profile.actuation.drive_in_python
+            else None
+        )
+        self._delay_steps = _steps(dt, profile.actuation.command_delay_s)
+        self.delay: CommandDelay | None = None
+        self._step = 0
+        self._sampled_step = -1
+        self._fresh = None  # the latest sample (what the drive's encoders read now)
+        self._prev_linvel = np.zeros(3)
+        self._g = np.asarray(sim.model.opt.gravity, float)
+
+    # --------------------------------------------------------------- episode
+    def reset(self, truth: RobotState) -> RobotState:
+        """After ``sim.reset()``: start the sensors, estimator and drives; the controller's first state."""
+        d = self.sim.data
+        self._step = 0
+        self._sampled_step = -1
+        self._prev_linvel = np.asarray(truth.base_linvel_world, float).copy()
+        initial = JointCommand(
+            joint_pos_target_rad=d.ctrl[self.sim.pd_ids].copy(), torque_ff_nm=d.ctrl[self.sim.ff_ids].copy()
+        )
+        self.delay = CommandDelay(self._delay_steps, initial)
+        if not self.per_step:
+            return truth
+        sample = self._sample(push=False)
+        self.estimator.reset(sample)
+        self.latency.push(self._step, sample)
+        self.latency.due(self._step)  # the first sample is the estimator's start, whatever the latency
+        return self.estimator.state(truth.time_s)
+
+    def observe(self, truth: RobotState) -> RobotState:
+        """The controller's view of the robot now (``truth`` is the simulator's state at this instant)."""
+        if not self.per_step:
+            return truth
+        self._sample()
+        return self.estimator.state(truth.time_s)
+
+    def apply(self, cmd: JointCommand) -> None:
+        assert self.delay is not None, "reset() first"
+        if self.drive is None and self._delay_steps == 0:
+            self.sim.apply(cmd)
+        else:
+            self.delay.push(self._step, cmd)
+
+    def step(self, n_steps: int) -> None:
+        sim = self.sim
+        if not self.per_step and self.drive is None:
+            sim.step(n_steps)
+            self._step += n_steps
+            return
+        for _ in range(n_steps):
+            if self.per_step:
+                self._sample()
+            if self.drive is not None:
+                cmd = self.delay.at(self._step)
+                q, qd = self._encoders()
+                tau = self.drive.torque(cmd, q, qd, sim.data.qvel[sim.joint_dof])
+                sim.apply(JointCommand(torque_ff_nm=tau))
+            sim.step(1)
+            self._step += 1
+
+    # -------------------------------------------------------------- internals
+    def _encoders(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._fresh is not None and self._sampled_step == self._step:
+            return self._fresh.joint_pos_rad, self._fresh.joint_vel_rad_s
+        d, sim = self.sim.data, self.sim
+        q, qd, _, _ = self.sensors.measure_joints(d.qpos[7:], d.qvel[sim.joint_dof], d.qfrc_actuator[sim.joint_dof])
+        return q, qd
+
+    def _true_feet(self) -> np.ndarray:
+        """Feet (4, 3) m at this instant (``mj_step`` leaves ``site_xpos`` at the pre-step pose)."""
+        mujoco.mj_kinematics(self.sim.model, self.sim.data)
+        return self.sim.data.site_xpos[self.sim.foot_sites].copy()
+
+    def _sample(self, push: bool = True):
+        """Take this physics step's sensor sample once; feed due samples to the estimator."""
+        if self._sampled_step == self._step:
+            return self._fresh
+        sim, d = self.sim, self.sim.data
+        qpos, qvel = d.qpos, d.qvel
+        quat = qpos[3:7].copy()
+        R = quat_to_rotation(quat)
+        linvel = qvel[0:3].copy()
+        acc_world = (linvel - self._prev_linvel) / self.dt if self._step > 0 else np.zeros(3)
+        self._prev_linvel = linvel
+        feet_now = sim.contacts()[0].copy()
+        dofs = sim.joint_dof
+        sample = self.sensors.sample(
+            float(d.time),
+            qpos[7:].copy(),
+            qvel[dofs].copy(),
+            d.qfrc_actuator[dofs].copy(),
+            qvel[3:6].copy(),
+            R.T @ (acc_world - self._g),
+            feet_now,
+            qpos[0:3].copy(),
+            quat,
+            linvel,
+            self._true_feet() if self.profile.estimator.kind != "kinematic_kf" else None,
+        )
+        self._fresh, self._sampled_step = sample, self._step
+        if push:
+            self.latency.push(self._step, sample)
+            for s in self.latency.due(self._step):
+                self.estimator.update(s)
+        return sample
+
+
+def make_plant(sim: Simulator, profile: Profile | None, seed: int) -> Plant | None:
+    """A ``Plant`` for a non-ideal profile; None (after undoing any earlier profile's joint
+    friction and damping on this simulator) for the ideal one."""
+    if profile is None or profile.is_ideal:
+        set_joint_properties(sim, Profile().actuation)
+        return None
+    return Plant(sim, profile, seed)
