@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.metadata
 import json
 import traceback
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from pedibench.episode import RECORD_DT_S, EpisodeSpec, episode_metrics, run_epi
 from pedibench.errors import PedibenchError
 from pedibench.executors import Executor, LocalExecutor
 from pedibench.experiment import Experiment, Scenario
+from pedibench.profile import IDEAL, Profile, load_profile
 from pedibench.results import ResultsTable, RowKey, atomic_write_json, dumps, provenance
 from pedibench.robot_model import load_robot
 from pedibench.world import Simulator, steps_per_period
@@ -62,11 +64,13 @@ def _run_one(job) -> tuple[RowKey, dict]:
     return key, values
 
 
-def jobs_for(exp: Experiment, controllers: list[str], seed: int):
+def jobs_for(exp: Experiment, controllers: list[str], seed: int, profile: Profile | None = None):
     robot = load_robot(exp.robot)
     eps = exp.episodes(robot, seed)
     for ctrl in controllers:
         for sc, i, spec, target in eps:
+            if profile is not None and not profile.is_ideal:
+                spec = replace(spec, profile=profile)
             key = RowKey(exp.name, ctrl, sc.name, i, seed)
             tgt = None if not np.all(np.isfinite(target)) else [float(x) for x in target]
             yield key, ctrl, spec, tgt, dict(sc.params), exp.record_series
@@ -82,13 +86,18 @@ def run_experiment(
     quick: bool = False,
     rerun: tuple[str, ...] = (),
     executor: Executor | None = None,
+    profile: Profile | None = None,
+    run_name: str | None = None,
 ) -> Path:
     """Run (or resume) ``exp`` for ``controllers``; returns the experiment's run directory.
 
     ``rerun``: controllers whose existing rows are dropped first (e.g. after retraining a policy).
     ``executor``: where the episodes run (``pedibench.executors``; default: the local pool of
     ``workers`` processes). Whichever it is, only this process writes rows, as they arrive.
+    ``profile``: what the controllers see and drive (``pedibench.profile``; default ``ideal``).
+    ``run_name``: the run directory's name under ``out_dir`` (default: the experiment's name).
     """
+    profile = load_profile(profile)
     check_run_settings(out_dir, seed, workers)
     executor_name = executor.name if executor is not None else "local"
     robot = load_robot(exp.robot)
@@ -99,7 +108,7 @@ def run_experiment(
         period = _controller(c, exp.robot).control_dt_s
         if period is not None:
             steps_per_period(exp.physics_dt_s, period)
-    run_dir = Path(out_dir) / exp.name
+    run_dir = Path(out_dir) / (run_name or exp.name)
     table = ResultsTable(run_dir / "results.jsonl")
     prov_path = run_dir / "provenance.json"
     old = json.loads(prov_path.read_text()) if prov_path.exists() else {}
@@ -108,6 +117,13 @@ def run_experiment(
         raise PedibenchError(
             f"{run_dir} holds a run with quick={old['config'].get('quick')}, seed={old['config'].get('seed')}; "
             f"this one has quick={quick}, seed={seed}: choose another --out"
+        )
+    old_profile = (old.get("config", {}).get("profile") or IDEAL.provenance()) if old else None
+    if old_profile is not None and old_profile["digest"] != profile.digest():
+        # Same keys, other sensing/estimation/actuation: one table never mixes profiles.
+        raise PedibenchError(
+            f"{run_dir} holds a run under profile {old_profile['name']!r} ({old_profile['digest']}); this one is "
+            f"{profile.name!r} ({profile.digest()}): choose another --out"
         )
     if old and old["config"].get("experiment") != json.loads(dumps(exp.raw)):
         # Same keys, edited definition: resuming would pass old rows off as the new experiment.
@@ -135,6 +151,7 @@ def run_experiment(
             "controllers": controllers,
             "seed": seed,
             "quick": quick,
+            "profile": profile.provenance(),
             "footprint_control": _footprint_control(robot),
             "resolved": {
                 "duration_s": exp.duration_s,
@@ -151,7 +168,7 @@ def run_experiment(
         {**{k: prov[k] for k in ("git_commit", "git_dirty", "time_utc", "argv")}, "executor": executor_name},
     ]
     atomic_write_json(prov_path, prov)
-    todo = [j for j in jobs_for(exp, controllers, seed) if not table.has(j[0])]
+    todo = [j for j in jobs_for(exp, controllers, seed, profile) if not table.has(j[0])]
     executor = executor or LocalExecutor(workers)
     bar = tqdm(total=len(todo), desc=exp.name, disable=not progress, unit="ep")
     try:
