@@ -387,8 +387,10 @@ def film_episode(
     spec: EpisodeSpec,
     cfg: VideoConfig = VideoConfig(),
     progress: Callable[[int], None] | None = None,
+    caption: str | None = None,
 ) -> Film:
-    """Run one episode of ``controller_name`` with ``run_episode`` and film it.
+    """Run one episode of ``controller_name`` with ``run_episode`` and film it (captioned with
+    ``caption``, default the controller's name).
 
     A frame is taken at the first control call at or after each frame time k * ``cfg.frame_dt_s``;
     an episode that ends early (a fall) holds its last frame, so every film of ``spec`` has
@@ -404,7 +406,7 @@ def film_episode(
     ctrl = make_controller(controller_name, sim.robot)
     swing = sim.robot.spec.swing_index
     n = cfg.n_frames(spec.duration_s)
-    cam = _Camera(sim, cfg, controller_name)
+    cam = _Camera(sim, cfg, caption or controller_name)
     frames = np.empty((n, cfg.height, cfg.width, 3), np.uint8)
     times = np.empty(n)
     k = 0
@@ -432,6 +434,11 @@ def film_episode(
         cam.close()
     final = metrics.final_error(rec.error_m, rec.t_s, spec.final_window_s)
     return Film(controller_name, frames, times, rec, float(final))
+
+
+def _caption_of(controller: str, exp: Experiment, choice: EpisodeChoice) -> str:
+    """The controller, and the scenario where the experiment has several (e.g. ``wbc_qp  push/+x/132N``)."""
+    return f"{controller}  {choice.scenario}" if len(exp.scenarios) > 1 else controller
 
 
 def tile(films: Sequence[Film]) -> np.ndarray:
@@ -550,7 +557,7 @@ def make_video(
     films = []
     with tqdm(total=n * len(controllers), unit="frame", desc=f"video {exp.name}", disable=not progress) as bar:
         for c in controllers:
-            films.append(film_episode(c, choice.spec, cfg, progress=bar.update))
+            films.append(film_episode(c, choice.spec, cfg, progress=bar.update, caption=_caption_of(c, exp, choice)))
     write_video(tile(films), out_path, cfg.fps)
     return out_path, films
 
@@ -563,7 +570,7 @@ REPRODUCE_MAX_VIDEO_S = 6.0  # longer episodes play faster
 # (scenario, episode) filmed per experiment; a scenario the run does not have falls back to the first
 REPRODUCE_EPISODES: dict[str, tuple[str | None, int]] = {
     "close_range_tracking": (None, 0),
-    "far_range_tracking": (None, 0),
+    "far_range_tracking": (None, 2),  # 1.3 m ahead, 0.6 m left, 0.6 m above the ground
     "close_range_workspace": (None, 0),
     "step_response": (None, 1),
     "base_disturbance": ("push/+x/132N", 0),
@@ -614,7 +621,10 @@ def reproduce_videos(
         cfg = VideoConfig(REPRODUCE_CFG.width, REPRODUCE_CFG.height, REPRODUCE_CFG.fps, speed)
         n = cfg.n_frames(choice.spec.duration_s)
         with tqdm(total=n * len(ctrls), unit="frame", desc=f"video {name}", disable=not progress) as bar:
-            films = [film_episode(c, choice.spec, cfg, progress=bar.update) for c in ctrls]
+            films = [
+                film_episode(c, choice.spec, cfg, progress=bar.update, caption=_caption_of(c, exp, choice))
+                for c in ctrls
+            ]
         written[name] = write_gif_within(tile(films), out / VIDEO_DIR / f"{name}.gif", cfg.fps)
         print(f"{name}: wrote {written[name]} ({written[name].stat().st_size / 1e6:.2f} MB)", flush=True)
     return written
