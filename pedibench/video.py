@@ -511,7 +511,7 @@ def read_video(path: str | os.PathLike) -> tuple[int, float]:
         from PIL import Image
 
         with Image.open(p) as im:
-            n = im.n_frames
+            n = int(getattr(im, "n_frames", 1))
             total_ms = 0.0
             for i in range(n):
                 im.seek(i)
