@@ -4,9 +4,10 @@ A periodic clock gives every leg a phase in [0, 1); a leg is scheduled in stance
 while its phase is below the duty factor. ``Gait`` turns that schedule into
 per-leg modes with what the robot state says about contacts:
 
-- a leg lifts off only when its clock crosses from stance into swing, and only
-  while walking is requested, so a stop lets every swing finish and then keeps
-  all feet down;
+- a leg lifts off only when its clock crosses from stance into swing, only
+  while walking is requested (a stop lets every swing finish and then keeps all
+  feet down), and only once every leg of the other groups stands: a late
+  touchdown delays the next lift-off instead of leaving too few feet down;
 - touchdown comes from ``RobotState.foot_contact``: a swing foot that touches
   the ground after ``touchdown_min_s`` and half of its swing is a stance foot at
   once (early touchdown); one that has not touched down when its swing ends keeps
@@ -40,12 +41,12 @@ class GaitConfig:
     kind: str = "trot"  # "trot" (diagonal pairs) or "crawl" (one leg at a time)
     period_s: float = 0.5
     duty: float = 0.6  # stance fraction of the period
-    swing_height_m: float = 0.08
+    swing_height_m: float = 0.1  # clears the paper's rough terrain (+-0.08 m) from a foot at mid height
     raibert_gain_s: float = 0.2
     max_step_m: float = 0.3  # foothold at most this far (horizontally) from the nominal foot position
     touchdown_min_s: float = 0.05  # contact earlier in a swing is ignored (the lift-off foot still touching)
     late_descent_m_s: float = 0.4
-    late_max_s: float = 0.15
+    late_max_s: float = 0.3  # late_descent_m_s x late_max_s = 12 cm below the expected ground
 
     def __post_init__(self):
         if self.kind not in ("trot", "crawl"):
@@ -135,6 +136,7 @@ class Gait:
         self.swing_p0 = np.zeros((self.n_legs, 3))
         self.foothold = np.zeros((self.n_legs, 3))
         self._prev_sched = np.ones(self.n_legs, bool)
+        self.pending = np.zeros(self.n_legs, bool)  # lift-offs due but waiting for the other legs to land
         self.n_early = 0
         self.n_late = 0
 
@@ -152,11 +154,13 @@ class Gait:
         first = float(np.min(self.offsets)) if first_leg is None else float(self.offsets[first_leg])
         self.t_clock0 = t_s - (self.cfg.duty - first) * self.cfg.period_s - 1e-9
         self._prev_sched = np.ones(self.n_legs, bool)
+        self.pending[:] = False
         self.walking = True
 
     def stop(self) -> None:
         """Stop walking: swings finish, no new lift-off."""
         self.walking = False
+        self.pending[:] = False
 
     @property
     def all_down(self) -> bool:
@@ -167,10 +171,16 @@ class Gait:
         """Advance the modes to ``t_s``; returns (n_legs,) bool, True = stance (a contact for the WBC)."""
         cfg = self.cfg
         sched = self.scheduled_stance(t_s)
-        lift = self._prev_sched & ~sched & ~self.swinging
+        self.pending |= self._prev_sched & ~sched & ~self.swinging
         self._prev_sched = sched
+        self.pending &= ~sched  # a lift-off postponed past its clock swing is skipped
         if self.walking:
-            for i in np.flatnonzero(lift):
+            for i in np.flatnonzero(self.pending):
+                # only while every leg of the other groups stands: a late touchdown delays the lift-off
+                others = self.offsets != self.offsets[i]
+                if self.swinging[others].any():
+                    continue
+                self.pending[i] = False
                 self.swinging[i] = True
                 self.swing_t0[i] = t_s
                 self.swing_p0[i] = foot_pos_world[i]

@@ -54,7 +54,7 @@ from pedibench.state import JointCommand, RobotState
 
 def _walk_wbc() -> WbcConfig:
     # While walking the MPC forces set the base motion: the CoM task only damps the velocity error.
-    return WbcConfig(f_min_n=5.0, w_com=5.0, com_kp=0.0, com_kd=10.0, w_posture=0.2, w_ori=1.0)
+    return WbcConfig(solver="daqp", f_min_n=5.0, w_com=5.0, com_kp=0.0, com_kd=10.0, w_posture=0.2, w_ori=1.0)
 
 
 @dataclass(frozen=True)
@@ -201,6 +201,7 @@ class MpcWbcController:
         self.hold_joint_pos: np.ndarray | None = None
         self.n_mpc_failures = 0
         self.n_qp_failures = 0
+        self.n_qp_retries = 0
         self.mpc_solve_times_s = []
         self.n_walks = 0
         self._reset_done = True
@@ -417,7 +418,23 @@ class MpcWbcController:
         try:
             sol = self.wbc.solve(q, v, refs, contacts)
         except QPFailure as exc:
-            return self._safe_hold(state, q, contacts, info, exc)
+            # retry once on the feet that really touch the ground, without the MPC forces (a foot
+            # held as a contact while it hangs in the air makes the QP inconsistent on rough ground)
+            touching = tuple(i for i in contacts if state.foot_contact[i])
+            if len(touching) < 2 or touching == contacts:
+                return self._safe_hold(state, q, contacts, info, exc)
+            self.wbc.force_refs = None
+            self.wbc.swing_refs = {
+                i: self.wbc.swing_refs.get(i) or self._hold_ref(state, i)
+                for i in range(len(stance))
+                if i not in touching
+            }
+            try:
+                sol = self.wbc.solve(q, v, refs, touching)
+            except QPFailure as exc2:
+                return self._safe_hold(state, q, touching, info, exc2)
+            self.n_qp_retries += 1
+            info["qp_retried"] = True
         self.last_wbc = sol
         self.fail_streak = 0
         self.hold_joint_pos = None
@@ -425,6 +442,11 @@ class MpcWbcController:
         tau = np.clip(sol.tau_nm, -lim, lim)
         self.last_tau = tau
         return JointCommand(torque_ff_nm=tau, info=info)
+
+    @staticmethod
+    def _hold_ref(state: RobotState, leg: int) -> SwingRef:
+        """A reference that keeps a foot where it is (a stance foot that lost its contact)."""
+        return SwingRef(state.foot_pos_world[leg].copy(), np.zeros(3), np.zeros(3))
 
     def _wbc_refs(self, state: RobotState, yaw: float) -> TaskRefs:
         r = self.robot

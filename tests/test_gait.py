@@ -62,11 +62,27 @@ def test_modes_follow_the_clock_and_contacts_and_stop_keeps_feet_down():
     assert not stance[2]
     stance = gait.update(cfg.swing_s + cfg.late_max_s + 1e-3, FEET, no_contact)
     assert stance[2]
-    gait.stop()
-    for tk in np.arange(cfg.swing_s + 0.2, 3.0, 0.0025):
+    t_stop = cfg.swing_s + cfg.late_max_s + 1e-3
+    gait.stop()  # a swing under way finishes (on contact), no new one starts
+    for tk in np.arange(t_stop, 3.0, 0.0025):
         stance = gait.update(tk, FEET, np.ones(4, bool))
-        assert stance.all()
+        if tk > t_stop + cfg.swing_s:
+            assert stance.all()
     assert gait.all_down
+
+
+def test_lift_off_waits_until_the_other_pair_has_landed():
+    cfg = GaitConfig()
+    gait = Gait(cfg, NOMINAL_XY)
+    gait.start(0.0, first_leg=1)
+    gait.update(0.0, FEET, np.ones(4, bool))  # RF + LH lift
+    air = np.array([True, False, False, True])  # RF, LH never touch down (late)
+    t = 0.0
+    while t < cfg.swing_s + 0.5 * cfg.late_max_s:
+        t += 0.0025
+        stance = gait.update(t, FEET, air)
+        assert stance[0] and stance[3]  # LF + RH stay down although their clock says swing
+    assert gait.pending[0] and gait.pending[3]
 
 
 def test_raibert_footholds_step_ahead_with_the_commanded_velocity():
