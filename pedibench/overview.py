@@ -30,7 +30,6 @@ from pedibench.plot_style import (  # noqa: E402
     color,
     controller_handles,
     controller_order,
-    direction_style,
     display_name,
     gid,
     paper_error_points,
@@ -74,7 +73,9 @@ def _rows(ax, run: Run, ctrls: list[str]) -> dict[tuple[str, str], float]:
     return pos
 
 
-def _dot(ax, y: float, v: float | None, c: str, t: str, ci: tuple[float, float] | None, marker: str | None = None):
+def _dot(
+    ax, y: float, v: float | None, c: str, t: str, ci: tuple[float, float] | None, marker: str | None = None, ms=6
+):
     if v is None or not np.isfinite(v):
         return
     xerr = None if ci is None else [[max(v - ci[0], 0.0)], [max(ci[1] - v, 0.0)]]
@@ -86,7 +87,7 @@ def _dot(ax, y: float, v: float | None, c: str, t: str, ci: tuple[float, float] 
         color=color(c),
         mfc=color(c) if t == "flat" else "white",
         mec=color(c),
-        ms=6,
+        ms=ms,
         capsize=3,
         lw=1.2,
         gid=gid(c, terrain=t),
@@ -107,31 +108,51 @@ def _value_panel(ax, run: Run | None, ctrls: list[str], key: str, paper: bool = 
         for who, where, v in paper_error_points(run.summary.get("paper", {})):
             if (who, run.terrains[0]) in pos:
                 style = PAPER_STYLE if where == "sim" else PAPER_REAL_STYLE
-                ax.plot([v], [pos[(who, run.terrains[0])] + 0.3], **style)
+                ax.plot([v], [pos[(who, run.terrains[0])] - 0.25], **style)  # just above its controller's dot
                 drawn.add(where)
     return drawn
 
 
-def _push_panel(ax, run: Run | None, ctrls: list[str]) -> list[str]:
+def _table(ax, rows: list[tuple[str, str]], cols: list[str], grid: np.ndarray, text, cmap: str, vmax: float) -> None:
+    """A table of shaded cells with their values written in; one row per (controller, ground type)."""
+    ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=vmax, aspect="auto")
+    for i in range(len(rows)):
+        for j in range(len(cols)):
+            ax.text(j, i, text(i, j), ha="center", va="center", fontsize=7, color="k")
+    several = len({t for _, t in rows}) > 1
+    ax.set_yticks(range(len(rows)), [display_name(c, 99) + (f" ({t})" if several else "") for c, t in rows])
+    for tick, (c, _) in zip(ax.get_yticklabels(), rows, strict=True):
+        tick.set_color(color(c))
+    ax.set_xticks(range(len(cols)), cols, rotation=90 if max((len(c) for c in cols), default=0) > 4 else 0)
+    ax.grid(False)
+
+
+def _push_panel(ax, run: Run | None, ctrls: list[str]) -> None:
+    """Largest constant base push survived, per controller (rows) and direction (columns), in newtons."""
     if run is None:
         _not_run(ax)
-        return []
-    pos = _rows(ax, run, ctrls)
+        return
+    rows = [(c, t) for c in ctrls if c in run.controllers for t in run.terrains]
     dirs = sorted(
-        {d for (c, t) in pos for d in (run.stats(c, t).get("max_force_survived_n") or {})},
+        {d for (c, t) in rows for d in (run.stats(c, t).get("max_force_survived_n") or {})},
         key=lambda d: (_DIR_ORDER.index(d) if d in _DIR_ORDER else 9, d),
     )
-    spread = 0.6 / max(1, len(run.terrains)) / max(1, len(dirs))
-    for (c, t), y0 in pos.items():
+    top = max((float(f) for f in run.experiment.get("sweep", {}).get("magnitudes_n", [])), default=None)
+    grid = np.full((len(rows), len(dirs)), np.nan)
+    for i, (c, t) in enumerate(rows):
         surv = run.stats(c, t).get("max_force_survived_n") or {}
-        for i, d in enumerate(dirs):
+        for j, d in enumerate(dirs):
             if surv.get(d) is not None:
-                y = y0 + (i - (len(dirs) - 1) / 2) * spread
-                _dot(ax, y, float(surv[d]), c, t, None, marker=direction_style(d)["marker"])
-    ref = (run.summary.get("paper") or {}).get("max_push_n")
-    if ref is not None:
-        ax.axvline(float(ref), color="k", ls=":", lw=0.9)
-    return dirs
+                grid[i, j] = float(surv[d])
+
+    def text(i, j):
+        v = grid[i, j]
+        if np.isnan(v):
+            return "–"
+        return f"≥{v:.0f}" if top is not None and v >= top else f"{v:.0f}"
+
+    ref = float((run.summary.get("paper") or {}).get("max_push_n") or 132)
+    _table(ax, rows, dirs, grid, text, "Greens", 2.2 * ref)
 
 
 def _fall_panel(ax, runs: dict[str, Run], ctrls: list[str]) -> None:
@@ -145,17 +166,18 @@ def _fall_panel(ax, runs: dict[str, Run], ctrls: list[str]) -> None:
             if c in runs[e].controllers and t in runs[e].terrains:
                 fr = runs[e].stats(c, t).get("fall_rate")
                 grid[i, j] = np.nan if fr is None else 100 * fr
-    ax.imshow(np.ma.masked_invalid(grid), cmap="Reds", vmin=0, vmax=130, aspect="auto")
-    for i in range(len(rows)):
-        for j in range(len(present)):
-            txt = "–" if np.isnan(grid[i, j]) else f"{grid[i, j]:.0f}"
-            ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="k")
-    labels = [display_name(c, 99) + ("" if len(terrains) == 1 else f" ({t})") for c, t in rows]
-    ax.set_yticks(range(len(rows)), labels)
-    ax.set_xticks(range(len(present)), [lab for _, lab in present], rotation=90)
-    for tick, (c, _) in zip(ax.get_yticklabels(), rows, strict=True):
-        tick.set_color(color(c))
-    ax.grid(False)
+    keep = ~np.all(np.isnan(grid), axis=1)  # no row for a controller on a ground it never ran on
+    rows = [r for r, k in zip(rows, keep, strict=True) if k]
+    grid = grid[keep]
+    _table(
+        ax,
+        rows,
+        [lab for _, lab in present],
+        grid,
+        lambda i, j: "–" if np.isnan(grid[i, j]) else f"{grid[i, j]:.0f}",
+        "Reds",
+        130,
+    )
     ax.set_title("(f) falls [%] per experiment")
 
 
@@ -184,12 +206,15 @@ def draw_overview(runs: dict[str, Run]) -> Figure:
     w.set_xlabel("workspace volume reached [m³]")
     w.set_title("(c) close-range workspace reached")
     push = runs.get("base_disturbance")
-    dirs = _push_panel(p, push, ctrls)
-    p.set_xlabel("largest constant push survived [N]")
-    p.set_title("(d) base push survived, per direction")
+    _push_panel(p, push, ctrls)
+    ref = (push.summary.get("paper") or {}).get("max_push_n") if push is not None else None
+    p.set_title(
+        "(d) largest constant base push survived [N]\nper direction"
+        + (f" (paper: {ref:g} N, real robot)" if ref else "")
+    )
     _value_panel(m, runs.get("payload"), ctrls, "mean_error_m", paper=False)
     m.set_title("(e) 0-3 kg payload at the foot: mean error")
-    for ax in (a, b, w, p, m):  # from zero, with room for a dot at zero
+    for ax in (a, b, w, m):  # from zero, with room for a dot at zero
         ax.set_xlim(0, max(ax.get_xlim()[1], 1e-6))
         ax.set_xlim(-0.04 * ax.get_xlim()[1], ax.get_xlim()[1])
     _fall_panel(f, runs, ctrls)
@@ -198,12 +223,8 @@ def draw_overview(runs: dict[str, Run]) -> Figure:
         styles.append(Line2D([], [], **{**PAPER_STYLE, "label": "paper, simulation"}))
     if "real" in drawn:
         styles.append(Line2D([], [], **{**PAPER_REAL_STYLE, "label": "paper, real robot"}))
-    if push is not None and (push.summary.get("paper") or {}).get("max_push_n") is not None:
-        styles.append(Line2D([], [], color="k", ls=":", lw=0.9, label="paper's largest push"))
     styles += ref_handles
-    marks = [
-        Line2D([], [], color="k", ls="none", marker=direction_style(d)["marker"], ms=5, label=f"push {d}") for d in dirs
-    ]
+    marks: list = []
     terrains = sorted({t for r in runs.values() for t in r.terrains}, key=lambda t: (t != "flat", t))
     if len(terrains) > 1:
         marks += [

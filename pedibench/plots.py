@@ -98,8 +98,8 @@ def _style_legend(fig: Figure, handles: list) -> None:
         fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 4), frameon=False)
 
 
-def _fell_handle() -> Line2D:
-    return Line2D([], [], color="k", marker="x", ls="none", ms=7, label="fell (× at the fall)")
+def _fell_handle(label: str = "fell (× where it fell)") -> Line2D:
+    return Line2D([], [], color="k", marker="x", ls="none", ms=7, label=label)
 
 
 def _no_data(ax, what: str) -> None:
@@ -478,7 +478,7 @@ def draw_disturbance(run: Run) -> Figure:
                     fell_any = True
                     for ax in (a_disp, a_err):
                         tr = blended_transform_factory(ax.transData, ax.transAxes)
-                        ax.plot([first_fall], [0.95 - 0.06 * k], "x", color=color(c), ms=6, mew=1.5, transform=tr)
+                        ax.plot([first_fall], [0.05 + 0.07 * k], "x", color=color(c), ms=6, mew=1.5, transform=tr)
                 for f, r in pts:
                     if f == f_series and r.get("series"):
                         s = r["series"]
@@ -510,7 +510,7 @@ def draw_disturbance(run: Run) -> Figure:
     if "displacement_m_at_132n" in paper or "error_increase_m_at_132n" in paper:
         styles.append(Line2D([], [], **{**PAPER_REAL_STYLE, "label": "paper, real robot (+x)"}))
     if fell_any:
-        styles.append(_fell_handle())
+        styles.append(_fell_handle("× fell: first push that toppled it (B), time of the fall (C)"))
     if force_start is not None:
         styles.append(Line2D([], [], color="gray", lw=0.6, label=f"push starts (t = {float(force_start):g} s)"))
     if len(terrains) > 1:
