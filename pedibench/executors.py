@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import socket
 import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol
@@ -81,6 +82,21 @@ class TasksLostError(PedibenchError):
         )
 
 
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse a ``HOST:PORT`` (or ``ray://HOST:PORT``) that accepts no TCP connection within ``timeout_s``."""
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise PedibenchError(f"--address {address!r}: expected 'auto' or HOST:PORT")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise PedibenchError(
+            f"--executor ray: could not start or join Ray at {address}: nothing answers there ({exc}); "
+            "is the head node up (`ray start --head`)?"
+        ) from None
+
+
 def _import_ray():
     try:
         import ray
@@ -127,6 +143,8 @@ class RayExecutor:
             kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if self.address is None:
                 kwargs["num_cpus"] = self.num_cpus or os.cpu_count() or 1
+            elif self.address != "auto":
+                _check_reachable(self.address)  # ray.init would retry a dead address for minutes
             try:
                 ray.init(address=self.address, **kwargs)
             except (ConnectionError, RuntimeError, ValueError) as exc:
