@@ -62,7 +62,7 @@ GROUND = "ground"  # legend/title word after a terrain name ("rough ground")
 
 
 def _title(name: str) -> str:
-    return name.replace("_", " ")
+    return name.replace("_", " ").replace("close range", "close-range").replace("far range", "far-range")
 
 
 def _terrain_note(run: Run) -> str:
@@ -195,7 +195,11 @@ def draw_tracking(run: Run) -> Figure:
     axf.set_xticks(range(len(ctrls)), [display_name(c) for c in ctrls])
     _legend_right(fig, handles)
     n = len(run.rows_of(ctrls[0], terrains[0])) if ctrls else 0
-    fig.suptitle(f"{_title(run.name)}: foot-tracking error per controller ({n} targets{_terrain_note(run)})")
+    ref = paper_reference(run.experiment.get("description", ""))
+    fig.suptitle(
+        f"{_title(run.name)}{f' (paper {ref})' if ref else ''}: foot-tracking error per controller"
+        f" ({n} targets{_terrain_note(run)})"
+    )
     return fig
 
 
