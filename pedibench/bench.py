@@ -60,6 +60,7 @@ GOALS = {
     "fixed_base_ik_solve_us_median": ("<=", 50.0),
     "wbc_qp_solve_ms_median": ("<=", 0.5),
     "train_env_vs_raw_ratio": (">=", 0.6),
+    "sweep_scaling_efficiency_2_workers": (">=", 0.9),
 }
 
 

@@ -220,9 +220,12 @@ def _timed_sweep(exp, controllers: list[str], executor: Executor, out) -> float:
 def bench(quick: bool = True) -> dict[str, float | str]:
     """Sweep figures: the speed-up from 1 to 2 local workers (/2), and a local Ray run against the pool.
 
-    The sweep is ``close_range_tracking --quick`` with ``fixed_base_ik`` (8 episodes of 6 s), timed
-    end to end through ``run_experiment`` (table, provenance and all), each into a fresh folder.
-    Runs alternate (1 worker, 2 workers, Ray) so that all three see the same load; medians are reported.
+    The sweep is ``close_range_tracking --quick`` with ``fixed_base_ik`` (16 episodes of 6 s), timed
+    end to end through ``run_experiment`` (table, provenance and all), each run into a fresh folder;
+    1- and 2-worker runs alternate so that both see the same load, medians are reported. Then a local
+    Ray instance with 2 CPUs is started (``ray_local_start_s``) and the same sweep runs on it twice:
+    ``_cold`` includes starting its workers (each imports pedibench and builds the controller),
+    ``ray_vs_local_overhead_ratio`` is the second run against the 2-worker pool.
     """
     import tempfile
     from pathlib import Path
@@ -232,34 +235,30 @@ def bench(quick: bool = True) -> dict[str, float | str]:
     exp = load_experiment("close_range_tracking", quick=True)
     ctrls = ["fixed_base_ik"]
     reps = 1 if quick else 3
-    one, two, on_ray = [], [], []
+    one, two = [], []
     out: dict[str, float | str] = {}
-    ray_ex: RayExecutor | None = None
-    try:
-        _import_ray()
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(reps):
+            one.append(_timed_sweep(exp, ctrls, LocalExecutor(1), Path(tmp) / f"w1_{r}"))
+            two.append(_timed_sweep(exp, ctrls, LocalExecutor(2), Path(tmp) / f"w2_{r}"))
+        t1, t2 = sorted(one)[len(one) // 2], sorted(two)[len(two) // 2]
+        out["sweep_s_1_worker"], out["sweep_s_2_workers"] = t1, t2
+        out["sweep_scaling_efficiency_2_workers"] = t1 / t2 / 2.0
+        try:
+            _import_ray()
+        except PedibenchError as exc:
+            out["sweep_ray_error"] = str(exc)
+            return out
         ray_ex = RayExecutor(num_cpus=2)
-        t0 = time.perf_counter()
-        ray_ex.cluster_cpus()  # starts the local instance
-        out["ray_local_start_s"] = time.perf_counter() - t0
-    except PedibenchError as exc:
-        out["sweep_ray_error"] = str(exc)
-        ray_ex = None
-    try:
-        with tempfile.TemporaryDirectory() as tmp:
-            for r in range(reps):
-                one.append(_timed_sweep(exp, ctrls, LocalExecutor(1), Path(tmp) / f"w1_{r}"))
-                two.append(_timed_sweep(exp, ctrls, LocalExecutor(2), Path(tmp) / f"w2_{r}"))
-                if ray_ex is not None:
-                    on_ray.append(_timed_sweep(exp, ctrls, ray_ex, Path(tmp) / f"ray_{r}"))
-    finally:
-        if ray_ex is not None:
+        try:
+            t0 = time.perf_counter()
+            ray_ex.start()
+            out["ray_local_start_s"] = time.perf_counter() - t0
+            out["sweep_s_ray_2_cpus_cold"] = _timed_sweep(exp, ctrls, ray_ex, Path(tmp) / "ray_cold")
+            warm = [_timed_sweep(exp, ctrls, ray_ex, Path(tmp) / f"ray_{r}") for r in range(reps)]
+        finally:
             ray_ex.close()
-    med = sorted(one)[len(one) // 2], sorted(two)[len(two) // 2]
-    out["sweep_s_1_worker"] = med[0]
-    out["sweep_s_2_workers"] = med[1]
-    out["sweep_scaling_efficiency_2_workers"] = med[0] / med[1] / 2.0
-    if on_ray:
-        ray_s = sorted(on_ray)[len(on_ray) // 2]
-        out["sweep_s_ray_2_cpus"] = ray_s
-        out["ray_vs_local_overhead_ratio"] = ray_s / med[1]
+        out["sweep_s_ray_2_cpus"] = sorted(warm)[len(warm) // 2]
+        out["ray_vs_local_overhead_ratio"] = out["sweep_s_ray_2_cpus"] / t2
+        out["ray_vs_local_overhead_ratio_cold"] = out["sweep_s_ray_2_cpus_cold"] / t2
     return out

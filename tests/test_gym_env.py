@@ -154,3 +154,24 @@ def test_random_rollout_example_runs():
     )
     assert r.returncode == 0, r.stderr
     assert "mean reward per step" in r.stdout
+
+
+def test_outside_policy_example_writes_a_file_the_onnx_controller_loads(tmp_path):
+    pytest.importorskip("onnxruntime")
+    from pedibench.controller import make_controller
+    from pedibench.robot_model import load_robot
+
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "gym_outside_policy_onnx.py"), "--out", str(tmp_path)]
+        + ["--steps", "20", "--no-benchmark"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    path = tmp_path / "my_policy.onnx"
+    assert (tmp_path / "my_policy.onnx.json").exists()
+    ctrl = make_controller(f"onnx:{path}", load_robot("anymal_c"))  # reads the side-car metadata
+    env = PedipulationGymEnv()
+    np.testing.assert_allclose(ctrl.meta.default_joint_pos_rad, env.inner.default_joint_pos, atol=1e-12)
+    env.close()
