@@ -254,11 +254,12 @@ def bench(quick: bool = True) -> dict[str, float | str]:
             t0 = time.perf_counter()
             ray_ex.start()
             out["ray_local_start_s"] = time.perf_counter() - t0
-            out["sweep_s_ray_2_cpus_cold"] = _timed_sweep(exp, ctrls, ray_ex, Path(tmp) / "ray_cold")
+            cold = _timed_sweep(exp, ctrls, ray_ex, Path(tmp) / "ray_cold")
             warm = [_timed_sweep(exp, ctrls, ray_ex, Path(tmp) / f"ray_{r}") for r in range(reps)]
         finally:
             ray_ex.close()
-        out["sweep_s_ray_2_cpus"] = sorted(warm)[len(warm) // 2]
-        out["ray_vs_local_overhead_ratio"] = out["sweep_s_ray_2_cpus"] / t2
-        out["ray_vs_local_overhead_ratio_cold"] = out["sweep_s_ray_2_cpus_cold"] / t2
+        t_ray = sorted(warm)[len(warm) // 2]
+        out["sweep_s_ray_2_cpus_cold"], out["sweep_s_ray_2_cpus"] = cold, t_ray
+        out["ray_vs_local_overhead_ratio"] = t_ray / t2
+        out["ray_vs_local_overhead_ratio_cold"] = cold / t2
     return out
