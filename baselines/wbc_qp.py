@@ -584,12 +584,20 @@ class WbcQPController:
     def _pin_v(self, s: RobotState) -> np.ndarray:
         return self.robot.pin_v(s.base_linvel_base, s.base_angvel_base, s.joint_vel_rad_s)
 
+    def _track_support(self, state: RobotState) -> None:
+        """The support triangle and CoM target follow the stance feet where they are now: on rough
+        ground a foot can slide a few cm on a steep facet, and the plan must move with it."""
+        feet = np.asarray(state.foot_pos_world, float)
+        self.triangle_xy = feet[list(self.stance), :2].copy()
+        self.com_ref_xy = _incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
+
     def references(self, state: RobotState, target_world: np.ndarray) -> tuple[TaskRefs, tuple[int, ...], str]:
         """Task references and contact set at ``state`` (advances the swing filter)."""
         cfg, r = self.cfg, self.robot
         t = state.time_s - self.t0
         dt = max(0.0, state.time_s - self.t_prev)
         self.t_prev = state.time_s
+        self._track_support(state)
         T = cfg.shift_duration_s
         s, ds = _min_jerk(t / (0.8 * T))
         com = self.com0_xy + s * (self.com_ref_xy - self.com0_xy)
