@@ -65,9 +65,9 @@ def _texts(fig: Figure) -> list[tuple[str, Text]]:
         if not ax.get_visible() or not ax.axison:
             out += [(f"text {t.get_text()!r}", t) for t in ax.texts if _shown(t)]
             continue
-        for t in (ax.title, ax._left_title, ax._right_title):  # noqa: SLF001
-            if _shown(t):
-                out.append(("title", t))
+        for title in (ax.title, getattr(ax, "_left_title", None), getattr(ax, "_right_title", None)):
+            if isinstance(title, Text) and _shown(title):
+                out.append(("title", title))
         for lab in (ax.xaxis.label, ax.yaxis.label):
             if _shown(lab):
                 out.append(("axis label", lab))
@@ -79,8 +79,9 @@ def _texts(fig: Figure) -> list[tuple[str, Text]]:
 def _legends(fig: Figure) -> list[Legend]:
     legs = list(fig.legends)
     for ax in fig.axes:
-        if ax.get_legend() is not None and ax.get_legend().get_visible():
-            legs.append(ax.get_legend())
+        leg = ax.get_legend()
+        if leg is not None and leg.get_visible():
+            legs.append(leg)
     return legs
 
 
@@ -107,22 +108,23 @@ def _data_points(ax) -> list[tuple[str, np.ndarray]]:
         pts = ln.get_transform().transform(np.asarray(ln.get_xydata(), float))
         if ln.get_linestyle() not in ("None", "none", " ", ""):
             pts = _densify(pts)
-        out.append((ln.get_label() or "line", pts))
+        out.append((str(ln.get_label() or "line"), pts))
     for c in ax.collections:
         if not c.get_visible():
             continue
-        if isinstance(c, PathCollection) and len(c.get_offsets()):
-            out.append((c.get_label() or "points", c.get_offset_transform().transform(np.asarray(c.get_offsets()))))
+        offsets = np.asarray(c.get_offsets()) if isinstance(c, PathCollection) else np.zeros((0, 2))
+        if isinstance(c, PathCollection) and len(offsets):
+            out.append((str(c.get_label() or "points"), c.get_offset_transform().transform(offsets)))
         elif isinstance(c, LineCollection):
             for seg in c.get_segments():
                 if len(seg):
-                    out.append((c.get_label() or "segments", _densify(c.get_transform().transform(seg))))
+                    out.append((str(c.get_label() or "segments"), _densify(c.get_transform().transform(seg))))
     return out
 
 
 def _data_patches(ax, renderer) -> list[tuple[str, Bbox]]:
     return [
-        (p.get_label() or "patch", p.get_window_extent(renderer))
+        (str(p.get_label() or "patch"), p.get_window_extent(renderer))
         for p in ax.patches
         if p.get_visible() and isinstance(p, Patch) and p.get_alpha() != 0
     ]
@@ -131,7 +133,7 @@ def _data_patches(ax, renderer) -> list[tuple[str, Bbox]]:
 def layout_problems(fig: Figure) -> list[str]:
     """What makes ``fig`` hard to read; empty when it passes (see the module docstring)."""
     fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]  # Agg canvas (matplotlib.use("Agg"))
     problems: list[str] = []
     legends = _legends(fig)
     boxes: list[tuple[str, Bbox]] = [

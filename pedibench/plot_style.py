@@ -14,6 +14,7 @@ from __future__ import annotations
 import zlib
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -38,12 +39,12 @@ EXTRA_COLORS = ["#56B4E9", "#882255", "#999933", "#332288", "#DDCC77", "#117733"
 CONTROLLER_ORDER = list(CONTROLLER_COLORS)
 
 # Terrains: line style, marker, and for boxes/bars a fill hatch.
-TERRAIN_STYLE: dict[str, dict] = {
+TERRAIN_STYLE: dict[str, dict[str, Any]] = {
     "flat": {"ls": "-", "marker": "o", "hatch": None, "fill_alpha": 0.55},
     "rough": {"ls": "--", "marker": "s", "hatch": "///", "fill_alpha": 0.25},
 }
 # Force directions (control frame): line style and a marker that points the same way.
-DIRECTION_STYLE: dict[str, dict] = {
+DIRECTION_STYLE: dict[str, dict[str, Any]] = {
     "+x": {"ls": "-", "marker": ">"},
     "-x": {"ls": "--", "marker": "<"},
     "+y": {"ls": "-.", "marker": "^"},
@@ -51,8 +52,24 @@ DIRECTION_STYLE: dict[str, dict] = {
     "+z": {"ls": (0, (5, 1, 1, 1)), "marker": "P"},
     "-z": {"ls": (0, (1, 1)), "marker": "X"},
 }
-PAPER_STYLE = {"marker": "*", "color": "black", "ms": 11, "mec": "white", "mew": 0.6, "ls": "none", "zorder": 6}
-PAPER_REAL_STYLE = {"marker": "D", "color": "none", "mec": "black", "ms": 6, "mew": 1.0, "ls": "none", "zorder": 6}
+PAPER_STYLE: dict[str, Any] = {
+    "marker": "*",
+    "color": "black",
+    "ms": 11,
+    "mec": "white",
+    "mew": 0.6,
+    "ls": "none",
+    "zorder": 6,
+}
+PAPER_REAL_STYLE: dict[str, Any] = {
+    "marker": "D",
+    "color": "none",
+    "mec": "black",
+    "ms": 6,
+    "mew": 1.0,
+    "ls": "none",
+    "zorder": 6,
+}
 MAX_LEGEND_ENTRIES = 8
 
 

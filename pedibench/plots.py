@@ -18,6 +18,7 @@ from __future__ import annotations
 import re
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -89,7 +90,8 @@ def _draw_paper_errors(ax, paper: dict, x_of: dict[str, float]) -> list:
 
 def _legend_right(fig: Figure, handles: list, title: str | None = None, loc: str = "outside right center") -> None:
     if handles:
-        fig.legend(handles=handles, loc=loc, title=title, frameon=False)
+        kw: dict[str, Any] = {"loc": loc, "frameon": False, **({"title": title} if title else {})}
+        fig.legend(handles=handles, **kw)
 
 
 def _style_legend(fig: Figure, handles: list) -> None:
@@ -221,7 +223,7 @@ def draw_stand(run: Run) -> Figure:
                     for r in run.rows
                     if r["key"]["controller"] == c and r["key"]["scenario"] == s
                 ]
-                v = [x.get(key) for x in m if x.get(key) is not None]
+                v = [float(x[key]) for x in m if x.get(key) is not None]
                 vals.append(1000 * max(v) if v else np.nan)
             xs = np.arange(len(scen)) + (k - (len(ctrls) - 1) / 2) * w
             ax.bar(xs, vals, w * 0.9, color=color(c), edgecolor=color(c), gid=gid(c))
@@ -430,7 +432,7 @@ def _sweep_points(rows: list[dict], direction: str | None, xkey: str) -> list[tu
 
 def _directions(rows: list[dict]) -> list[str]:
     order = ["+x", "-x", "+y", "-y", "+z", "-z"]
-    ds = {(r.get("params") or {}).get("direction") for r in rows} - {None}
+    ds = {str(d) for r in rows if (d := (r.get("params") or {}).get("direction")) is not None}
     return sorted(ds, key=lambda d: (order.index(d) if d in order else len(order), d))
 
 
@@ -541,7 +543,7 @@ def draw_by_param(run: Run) -> Figure:
     """Payload and slippery: error, falls and slip against the swept value; one column per force direction."""
     ctrls, terrains = run.controllers, run.terrains
     xkey, xlabel = _sweep_key(run)
-    dirs = _directions(run.rows) or [None]
+    dirs: list[str | None] = list(_directions(run.rows)) or [None]
     metrics = [
         ("mean final error [m]", "mean_error_m"),
         ("falls [%]", "fall_rate"),

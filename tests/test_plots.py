@@ -18,12 +18,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from matplotlib.container import ErrorbarContainer
+from matplotlib.figure import Figure
 
 from pedibench.experiment import EXPERIMENTS_DIR, list_experiments
 from pedibench.figure_check import layout_problems
 from pedibench.overview import OVERVIEW_NAME, draw_overview, load_runs
 from pedibench.plot_data import load_run, run_dirs
-from pedibench.plot_style import CONTROLLER_COLORS, EXTRA_COLORS, color, controller_order, display_name
+from pedibench.plot_style import CONTROLLER_COLORS, EXTRA_COLORS, color, controller_order, display_name, save_figure
 from pedibench.plots import draw_run, figure_caption, figures_markdown, paper_reference, plot_tree
 from pedibench.results import RowKey, atomic_write_json, dumps
 from pedibench.summary import summarize
@@ -171,18 +172,31 @@ def _artist_colours(fig):
 # ------------------------------------------------------------------------------------------------ files
 
 
-def test_plot_tree_writes_the_documented_files(synthetic_root, tmp_path):
+def test_plot_tree_writes_the_documented_files(synthetic_root, monkeypatch):
+    written = []
+
+    def fake_savefig(self, path, **kw):  # names only: rendering every file is slow and tested below
+        Path(path).write_bytes(b"%fake")
+        written.append(Path(path))
+
+    monkeypatch.setattr(Figure, "savefig", fake_savefig)
     paths = plot_tree(synthetic_root)
     expected = {synthetic_root / n / f"{n}.{ext}" for n in list_experiments() for ext in ("png", "pdf")}
     expected |= {synthetic_root / f"{OVERVIEW_NAME}.{ext}" for ext in ("png", "pdf")}
-    assert set(paths) == expected
-    assert all(p.stat().st_size > 5000 for p in paths)
+    assert set(paths) == expected == set(written)
     one = plot_tree(synthetic_root / "payload")  # a single run: its own figure, no overview
     assert {p.name for p in one} == {"payload.png", "payload.pdf"}
     md = figures_markdown(synthetic_root)  # SUMMARY.md's figures block: overview first, captions name the paper's
     assert md.index("![overview](overview.png)") < md.index("![step_response](step_response/step_response.png)")
     for name, ref in (("step_response", "Fig. 5"), ("close_range_workspace", "Fig. 6"), ("base_disturbance", "Fig. 7")):
         assert f"**{name}**: *Paper {ref}" in md
+
+
+def test_saved_files_are_real_png_and_pdf(synthetic_root, tmp_path):
+    run = load_run(synthetic_root / "stand_still")
+    paths = save_figure(draw_run(run), tmp_path, run.name)
+    assert [p.name for p in paths] == ["stand_still.png", "stand_still.pdf"]
+    assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and paths[1].read_bytes()[:5] == b"%PDF-"
 
 
 # ----------------------------------------------------------------------------------------------- layout
