@@ -37,6 +37,10 @@ def _cmd_list(args) -> int:
     return 0
 
 
+PROFILE_HELP = (
+    "fidelity profile: ideal (default: exact state, ideal PD joints), realistic (estimated state, noisy "
+    "sensors, latency, actuator limits), or the path of a profile .toml; see docs/realism.md"
+)
 RERUN_HELP = "drop this controller's existing rows first and run it again (repeatable), e.g. after retraining"
 
 
@@ -65,10 +69,12 @@ def _controllers_or_all(names: list[str] | None) -> list[str]:
 def _cmd_run(args) -> int:
     from pedibench.executors import make_executor
     from pedibench.experiment import load_experiment
+    from pedibench.profile import load_profile
     from pedibench.summary import write_summary
     from pedibench.sweep import check_run_settings, run_experiment
 
     exp = load_experiment(args.experiment, quick=args.quick)
+    profile = load_profile(args.profile)
     ctrls = args.controller or ["stand"]
     check_run_settings(args.out, args.seed, args.workers)
     t0 = time.time()
@@ -85,6 +91,7 @@ def _cmd_run(args) -> int:
             quick=args.quick,
             rerun=tuple(args.rerun or ()),
             executor=executor,
+            profile=profile,
         )
     finally:
         executor.close()
@@ -177,6 +184,7 @@ def _cmd_reproduce(args) -> int:
         videos=args.videos,
         executor=args.executor,
         address=args.address,
+        profile=args.profile,
     )
     return 0
 
@@ -269,6 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     s.add_argument("--plot", action="store_true", help="also draw this experiment's figures")
     s.add_argument("--rerun", action="append", metavar="CONTROLLER", help=RERUN_HELP)
+    s.add_argument("--profile", default="ideal", metavar="NAME|FILE", help=PROFILE_HELP)
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_executor_args(s)
     s.set_defaults(fn=_cmd_run)
@@ -342,6 +351,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rerun", action="append", metavar="CONTROLLER", help=RERUN_HELP)
     s.add_argument("--workers", type=int, default=None)
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument(
+        "--profile",
+        default="ideal",
+        metavar="NAME|FILE",
+        help=PROFILE_HELP + "; sim_to_real always runs under ideal and under this profile (realistic if ideal)",
+    )
     _add_executor_args(s)
     s.add_argument(
         "--videos",

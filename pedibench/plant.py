@@ -42,12 +42,22 @@ class Plant:
             else None
         )
         self._delay_steps = _steps(dt, profile.actuation.command_delay_s)
+        self._base_damping = sim.model.dof_damping[sim.joint_dof].copy()  # the profile's joint damping
+        self._jnt = sim.model.dof_jntid[sim.joint_dof]
+        self._effort = sim.model.jnt_actfrcrange[self._jnt, 1].copy()
+        self._line_range = self._effort
+        if self.drive is not None:
+            self._line_range = np.maximum(self._effort, self.drive.slope * profile.actuation.velocity_limit_rad_s)
         self.delay: CommandDelay | None = None
         self._step = 0
         self._sampled_step = -1
         self._fresh = None  # the latest sample (what the drive's encoders read now)
         self._prev_linvel = np.zeros(3)
         self._g = np.asarray(sim.model.opt.gravity, float)
+        self._unit: np.ndarray | None = None
+        self._w_prev: np.ndarray | None = None
+        self._tau_prev = np.zeros(robot.n_joints)
+        self._minv = np.zeros(0)
 
     # --------------------------------------------------------------- episode
     def reset(self, truth: RobotState) -> RobotState:
@@ -55,6 +65,7 @@ class Plant:
         d = self.sim.data
         self._step = 0
         self._sampled_step = -1
+        self._w_prev = None
         self._prev_linvel = np.asarray(truth.base_linvel_world, float).copy()
         initial = JointCommand(
             joint_pos_target_rad=d.ctrl[self.sim.pd_ids].copy(), torque_ff_nm=d.ctrl[self.sim.ff_ids].copy()
@@ -94,8 +105,25 @@ class Plant:
             if self.drive is not None:
                 cmd = self.delay.at(self._step)
                 q, qd = self._encoders()
-                tau = self.drive.torque(cmd, q, qd, sim.data.qvel[sim.joint_dof])
-                sim.apply(JointCommand(torque_ff_nm=tau))
+                d = sim.data
+                drift, gain = self._velocity_response()
+                plan = self.drive.plan(cmd, q, qd, d.qpos[7:], d.qvel[sim.joint_dof], drift, gain)
+                m = sim.model
+                m.dof_damping[sim.joint_dof] = self._base_damping + plan.extra_damping_nm_s_per_rad
+                # On the falling line the constant k * w_max exceeds the effort limit (the implicit
+                # damping takes it back): widen those joints' actuator-force clip for this step.
+                wide = np.where(plan.extra_damping_nm_s_per_rad > 0, self._line_range, self._effort)
+                m.jnt_actfrcrange[self._jnt, 0] = -wide
+                m.jnt_actfrcrange[self._jnt, 1] = wide
+                sim.apply_drive(plan.pd_on, plan.pd_target_rad, plan.torque_nm)
+                self._w_prev = d.qvel[sim.joint_dof].copy()
+                sim.step(1)
+                # The drive's effective torque over the step (the implicit line damping included).
+                self._tau_prev = (
+                    d.qfrc_actuator[sim.joint_dof] - plan.extra_damping_nm_s_per_rad * d.qvel[sim.joint_dof]
+                )
+                self._step += 1
+                continue
             sim.step(1)
             self._step += 1
 
@@ -106,6 +134,25 @@ class Plant:
         d, sim = self.sim.data, self.sim
         q, qd, _, _ = self.sensors.measure_joints(d.qpos[7:], d.qvel[sim.joint_dof], d.qfrc_actuator[sim.joint_dof])
         return q, qd
+
+    def _velocity_response(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each joint's end-of-step velocity as ``drift + gain * tau``: the last step's velocity change
+        without the drive's torque, plus the diagonal of M^-1 times this step's torque (MuJoCo's
+        factorisation of M from the last step is reused)."""
+        sim = self.sim
+        m, d, dofs, dt = sim.model, sim.data, sim.joint_dof, self.dt
+        if self._unit is None:
+            self._unit = np.zeros((len(dofs), m.nv))
+            self._unit[np.arange(len(dofs)), dofs] = 1.0
+            self._minv = np.zeros_like(self._unit)
+        if self._step == 0:
+            mujoco.mj_forward(m, d)  # M of the start state
+        mujoco.mj_solveM(m, d, self._minv, self._unit)
+        gain = dt * self._minv[np.arange(len(dofs)), dofs]
+        w = d.qvel[dofs]
+        if self._w_prev is None:
+            return w.copy(), gain
+        return 2 * w - self._w_prev - gain * self._tau_prev, gain
 
     def _true_feet(self) -> np.ndarray:
         """Feet (4, 3) m at this instant (``mj_step`` leaves ``site_xpos`` at the pre-step pose)."""

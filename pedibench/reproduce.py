@@ -17,7 +17,8 @@ from pedibench.executors import make_executor
 from pedibench.experiment import list_experiments, load_experiment
 from pedibench.overview import plot_overview
 from pedibench.plots import figures_markdown, plot_run
-from pedibench.results import atomic_write_text
+from pedibench.profile import IDEAL, Profile, load_profile
+from pedibench.results import ResultsTable, atomic_write_text
 from pedibench.robot_model import load_robot
 from pedibench.robot_spec import DEFAULT_ROBOT
 from pedibench.summary import write_summary
@@ -52,9 +53,17 @@ def reproduce(
     videos: bool = False,
     executor: str = "local",
     address: str | None = None,
+    profile: str | Profile | None = None,
 ) -> Path:
-    """``executor``/``address``: where the episodes run (``pedibench.executors``), one session for all experiments."""
+    """``executor``/``address``: where the episodes run (``pedibench.executors``), one session for all experiments.
+
+    ``profile`` (default ``ideal``) applies to every experiment but ``sim_to_real``, which is run twice, into
+    two tables (a table never mixes profiles): under ``ideal`` into ``OUT/sim_to_real`` and under ``profile``
+    (``realistic`` when that is ideal) into ``OUT/sim_to_real.PROFILE``.
+    """
     check_run_settings(out, seed, workers)
+    prof = load_profile(profile)
+    other = load_profile("realistic") if prof.is_ideal else prof
     ex = make_executor(executor, workers=workers, address=address)  # an unknown name or missing extra fails now
     skipped: dict[str, str] = {}
     if controllers:
@@ -91,11 +100,22 @@ def reproduce(
                 continue
             t0 = time.time()
             again = tuple(c for c in rerun if c in run_ctrls)
-            run_dir = run_experiment(
-                exp, run_ctrls, out, seed=seed, workers=workers, quick=quick, rerun=again, executor=ex
-            )
-            write_summary(run_dir)
-            plot_run(run_dir)
+            runs = [(IDEAL, None), (other, f"{exp.name}.{other.name}")] if exp.name == SIM_TO_REAL else [(prof, None)]
+            for run_profile, run_name in runs:
+                run_dir = run_experiment(
+                    exp,
+                    run_ctrls,
+                    out,
+                    seed=seed,
+                    workers=workers,
+                    quick=quick,
+                    rerun=again,
+                    executor=ex,
+                    profile=run_profile,
+                    run_name=run_name,
+                )
+                write_summary(run_dir)
+                plot_run(run_dir)
             timings[exp.name] = time.time() - t0
             ran[exp.name] = run_ctrls
             print(f"{exp.name}: {timings[exp.name]:.0f} s ({', '.join(run_ctrls)})", flush=True)
@@ -108,10 +128,89 @@ def reproduce(
 
         reproduce_videos(out, ran, seed=seed, quick=quick)
     md = summary_markdown(out, quick=quick, wall_s=time.time() - t_start, timings=timings, skipped=skipped)
+    if not prof.is_ideal:
+        md += f"\nEvery table above ran under the fidelity profile `{prof.name}` ({prof.path}, docs/realism.md).\n"
+    md += sim_to_real_block(out, other.name)
     md += videos_block(out)
     atomic_write_text(out / "SUMMARY.md", md)
     print(f"wrote {out / 'SUMMARY.md'} in {time.time() - t_start:.0f} s total")
     return out / "SUMMARY.md"
+
+
+SIM_TO_REAL = "sim_to_real"
+
+
+def _scenario_figures(run_dir: Path) -> dict[str, dict[str, dict]]:
+    """controller -> scenario group (close, push+x, push-x, payload) -> mean figures, from the rows alone."""
+    path = run_dir / "results.jsonl"
+    if not path.exists():
+        return {}
+    acc: dict[str, dict[str, dict[str, list]]] = {}
+    for r in ResultsTable(path, read_only=True).rows():
+        m = r.get("metrics")
+        c, sc = r["key"]["controller"], r["key"]["scenario"]
+        empty: dict = {"err": [], "fell": [], "est_foot": [], "est_base": [], "n_failed": 0}
+        cell = acc.setdefault(c, {}).setdefault(sc, empty)
+        if m is None:
+            cell["n_failed"] += 1
+            continue
+        cell["fell"].append(bool(m["fallen"]))
+        if not m["fallen"] and m.get("final_error_m") is not None:
+            cell["err"].append(m["final_error_m"])
+        for k, key in (("est_foot", "estimator_foot_error_final_m"), ("est_base", "estimator_base_error_max_m")):
+            if m.get(key) is not None:
+                cell[k].append(m[key])
+    out: dict[str, dict[str, dict]] = {}
+    for c, by_sc in acc.items():
+        for sc, v in by_sc.items():
+            out.setdefault(c, {})[sc] = {
+                "mean_error_m": sum(v["err"]) / len(v["err"]) if v["err"] else None,
+                "fall_rate": sum(v["fell"]) / len(v["fell"]) if v["fell"] else None,
+                "n": len(v["fell"]),
+                "n_failed": v["n_failed"],
+                "estimator_foot_error_m": sum(v["est_foot"]) / len(v["est_foot"]) if v["est_foot"] else None,
+                "estimator_base_error_max_m": max(v["est_base"]) if v["est_base"] else None,
+            }
+    return out
+
+
+def sim_to_real_block(out: Path, other: str) -> str:
+    """SUMMARY.md's ideal-beside-realistic table of ``sim_to_real``; empty if it was not run."""
+    ideal, real = _scenario_figures(out / SIM_TO_REAL), _scenario_figures(out / f"{SIM_TO_REAL}.{other}")
+    if not ideal and not real:
+        return ""
+    ctrls = sorted((set(ideal) | set(real)) - {"stand"})
+    scenarios = sorted({sc for d in (ideal, real) for c in d.values() for sc in c})
+
+    def cell(d, c, sc, k, digits=4):
+        return _fmt((d.get(c, {}).get(sc) or {}).get(k), digits=digits)
+
+    lines = [
+        "",
+        f"## sim_to_real: ideal beside {other}",
+        "",
+        f"The same episodes under the `ideal` profile (exact state, ideal PD joints) and under `{other}` "
+        "(docs/realism.md): mean final error of the episodes that stood [m] and fall rate, per scenario. "
+        "`estimator foot error` is how far the controller's belief of the swing foot was from the truth over the "
+        "final window (the estimator's share of the error); `base drift` the largest base-position error of the "
+        "estimator in any episode. Paper (learned policy, close range): 0.037 m in simulation, 0.057 m on the "
+        f"real robot. Tables: `{SIM_TO_REAL}/` and `{SIM_TO_REAL}.{other}/`; paired verdicts with "
+        f"`pedibench compare {out}/{SIM_TO_REAL} {out}/{SIM_TO_REAL}.{other} -c CONTROLLER`.",
+        "",
+        f"| controller | scenario | error ideal | error {other} | falls ideal | falls {other} "
+        "| estimator foot error | base drift | paper |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in ctrls:
+        for sc in scenarios:
+            paper = "0.037 sim / 0.057 real" if (c == "learned" and sc == "close") else "–"
+            lines.append(
+                f"| {c} | {sc} | {cell(ideal, c, sc, 'mean_error_m')} | {cell(real, c, sc, 'mean_error_m')} | "
+                f"{cell(ideal, c, sc, 'fall_rate', 2)} | {cell(real, c, sc, 'fall_rate', 2)} | "
+                f"{cell(real, c, sc, 'estimator_foot_error_m')} | {cell(real, c, sc, 'estimator_base_error_max_m')} | "
+                f"{paper} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def videos_block(out: Path) -> str:

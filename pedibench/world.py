@@ -184,6 +184,18 @@ class Simulator:
         m.actuator_biasprm[self.pd_ids, 2] = -self.kd if on else 0.0
         self._pd_on = on
 
+    def apply_drive(self, pd_on: np.ndarray, pd_target_rad: np.ndarray, torque_nm: np.ndarray) -> None:
+        """Actuation hook (``pedibench.actuation``): per joint, the PD actuator on (towards
+        ``pd_target_rad``) or off, plus ``torque_nm`` through the torque actuator, until the next call."""
+        m, d = self.model, self.data
+        on = np.asarray(pd_on, float)
+        m.actuator_gainprm[self.pd_ids, 0] = self.kp * on
+        m.actuator_biasprm[self.pd_ids, 1] = -self.kp * on
+        m.actuator_biasprm[self.pd_ids, 2] = -self.kd * on
+        self._pd_on = None  # mixed: the next apply() rewrites every gain
+        d.ctrl[self.pd_ids] = pd_target_rad
+        d.ctrl[self.ff_ids] = torque_nm
+
     def apply(self, cmd: JointCommand) -> None:
         """Hold ``cmd`` until the next call."""
         d = self.data

@@ -1,0 +1,141 @@
+"""Fidelity profiles: loading, validation (errors name the field), provenance and mixed-profile refusal."""
+
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pedibench.cli import main
+from pedibench.episode import EpisodeSpec, run_episode
+from pedibench.errors import PedibenchError, UnknownNameError
+from pedibench.experiment import load_experiment
+from pedibench.profile import IDEAL, ProfileFileError, list_profiles, load_profile
+from pedibench.stand import make_stand
+from pedibench.sweep import run_experiment
+from pedibench.world import Simulator, WorldConfig
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_builtin_profiles():
+    assert {"ideal", "realistic"} <= set(list_profiles())
+    ideal = load_profile("ideal")
+    assert ideal.is_ideal and ideal.values() == IDEAL.values() and ideal.digest() == IDEAL.digest()
+    real = load_profile("realistic")
+    assert not real.is_ideal
+    assert real.estimator.kind == "kinematic_kf"
+    assert real.actuation.velocity_limit_rad_s == 7.5  # the URDF's limit, now enforced
+    assert real.actuation.drive_in_python and real.digest() != IDEAL.digest()
+    assert load_profile(None) is IDEAL
+
+
+def test_profiles_are_package_data():
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "profiles/*.toml" in cfg["tool"]["setuptools"]["package-data"]["pedibench"]
+
+
+def test_a_copy_loads_from_a_path_with_the_same_digest(tmp_path):
+    src = ROOT / "pedibench" / "profiles" / "realistic.toml"
+    p = tmp_path / "mine.toml"
+    p.write_text(src.read_text().replace('name = "realistic"', 'name = "mine"'))
+    mine = load_profile(str(p))
+    assert mine.name == "mine" and mine.path == str(p)
+    assert mine.digest() == load_profile("realistic").digest()  # the values decide, not the name
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "reason"),
+    [
+        ('name = "x"\n[sensing]\ngyro_noise_rad_s = -1.0\n', "sensing.gyro_noise_rad_s", ">= 0"),
+        ('name = "x"\n[sensing]\nlatency_s = "5 ms"\n', "sensing.latency_s", "expected a number"),
+        ('name = "x"\n[actuation]\nvelocity_limit = 7.5\n', "actuation.velocity_limit", "unknown field"),
+        ('name = "x"\n[estimator]\nkind = "oracle"\n', "estimator.kind", "not one of"),
+        (
+            'name = "x"\n[actuation]\nvelocity_limit_rad_s = 7.5\nfull_torque_speed_rad_s = 8.0\n',
+            "actuation.full_torque_speed_rad_s",
+            "must be in",
+        ),
+        ('name = "x"\n[actuation]\nfull_torque_speed_rad_s = 2.0\n', "actuation.full_torque_speed_rad_s", "needs"),
+        ('name = "x"\nsensing = 3\n', "sensing", "must be a table"),
+        ('name = "x"\n[sensors]\n', "sensors", "unknown field"),
+        ("[sensing]\n", "name", "required"),
+        ('name = "x"\n[sensing]\naccel_bias_m_s2 = nan\n', "sensing.accel_bias_m_s2", "finite"),
+    ],
+)
+def test_profile_file_errors_name_the_field(tmp_path, text, field, reason):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ProfileFileError) as exc:
+        load_profile(str(p))
+    assert exc.value.field == field and exc.value.path == str(p)
+    assert reason in str(exc.value) and str(p) in str(exc.value)
+
+
+def test_unknown_names_and_files(tmp_path):
+    with pytest.raises(UnknownNameError, match="realistic"):
+        load_profile("nope")
+    with pytest.raises(ProfileFileError, match="file not found"):
+        load_profile(str(tmp_path / "missing.toml"))
+    (tmp_path / "broken.toml").write_text("name = \n")
+    with pytest.raises(ProfileFileError, match="not valid TOML"):
+        load_profile(str(tmp_path / "broken.toml"))
+
+
+def test_cli_bad_profile_is_one_line_exit_2(tmp_path, capsys):
+    assert main(["run", "stand_still", "--quick", "--profile", "nope", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown profile 'nope'" in err[0]
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_the_ideal_file_runs_the_default_episode_bit_identically():
+    spec = EpisodeSpec(world=WorldConfig(), duration_s=0.6, targets=((0.0, (0.6, -0.25, -0.25)),))
+    robot = Simulator(spec.world).robot
+    recs = []
+    for s in (spec, replace(spec, profile=load_profile("ideal"))):
+        recs.append(run_episode(Simulator(s.world), make_stand(robot), s))
+    a, b = recs
+    assert np.array_equal(a.swing_foot_world, b.swing_foot_world) and np.array_equal(a.base_pos_world, b.base_pos_world)
+    assert b.estimated_base_pos_world is None  # no plant at all under ideal
+
+
+TINY = """
+name = "tiny"
+kind = "tracking"
+[episode]
+duration_s = 0.2
+settle_s = 0.1
+[targets]
+sampler = "list"
+points = [[0.6, -0.25, -0.25]]
+[[scenario]]
+name = "flat"
+"""
+
+
+def test_a_results_table_refuses_mixed_profiles(tmp_path):
+    p = tmp_path / "tiny.toml"
+    p.write_text(TINY)
+    exp = load_experiment(str(p))
+    out = tmp_path / "out"
+    run_dir = run_experiment(exp, ["stand"], out, workers=1, progress=False)
+    import json
+
+    prov = json.loads((run_dir / "provenance.json").read_text())
+    assert prov["config"]["profile"]["name"] == "ideal" and prov["config"]["profile"]["digest"] == IDEAL.digest()
+    with pytest.raises(PedibenchError, match="profile 'ideal'.*'realistic'.*another --out"):
+        run_experiment(exp, ["stand"], out, workers=1, progress=False, profile=load_profile("realistic"))
+    run_experiment(exp, ["stand"], out, workers=1, progress=False)  # the same profile resumes
+    # One experiment, one table per profile: run_name keeps them apart.
+    real_dir = run_experiment(
+        exp, ["stand"], out, workers=1, progress=False, profile=load_profile("realistic"), run_name="tiny.realistic"
+    )
+    rows = [json.loads(line) for line in (real_dir / "results.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 and rows[0]["error"] is None
+    assert "estimator_base_error_max_m" in rows[0]["metrics"]  # the estimator's error is recorded
+    ideal_rows = [json.loads(line) for line in (run_dir / "results.jsonl").read_text().splitlines()]
+    assert "estimator_base_error_max_m" not in ideal_rows[0]["metrics"]  # ideal rows keep their old shape
+    with pytest.raises(PedibenchError, match="profile 'realistic'"):
+        run_experiment(exp, ["stand"], out, workers=1, progress=False, run_name="tiny.realistic")
