@@ -197,14 +197,20 @@ class RayExecutor:
 def make_executor(
     name: str = "local", workers: int | None = None, address: str | None = None, max_retries: int = 3
 ) -> Executor:
-    """The executor ``--executor NAME`` names; ``workers`` is the local pool size, or a local Ray's CPUs."""
+    """The executor ``--executor NAME`` names.
+
+    ``workers``: the local pool's processes; with Ray, the CPUs of the local instance it starts, or
+    with ``address`` the most tasks this run keeps on the cluster at once (default: twice its CPUs).
+    """
     if name == "local":
         if address is not None:
             raise PedibenchError("--address only applies to --executor ray")
         return LocalExecutor(workers)
     if name == "ray":
         _import_ray()  # fail before anything is written
-        return RayExecutor(address=address, num_cpus=workers, max_retries=max_retries, max_in_flight=None)
+        # A local Ray gets --workers CPUs; on a cluster --workers caps the tasks this run has in flight.
+        in_flight = workers if address is not None else None
+        return RayExecutor(address=address, num_cpus=workers, max_retries=max_retries, max_in_flight=in_flight)
     raise PedibenchError(f"unknown executor {name!r}; valid: {', '.join(EXECUTORS)}")
 
 

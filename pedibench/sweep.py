@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
+import platform
 import traceback
 from dataclasses import replace
 from pathlib import Path
@@ -31,18 +32,33 @@ SERIES_DT_S = 0.04  # down-sampling of stored time series
 _CONTROLLERS: dict[str, object] = {}
 
 
-def _controller(name: str, robot_name: str):
+_ANY = object()
+
+
+def _controller(name: str, robot_name: str, fingerprint=_ANY):
+    """The controller built once per process; ``fingerprint``: the one the run's driver recorded.
+
+    A worker that outlives a run (Ray) rebuilds a cached controller whose fingerprint is not the
+    run's; one that still differs (another policy file at the same path on this machine) raises.
+    """
     key = f"{robot_name}/{name}"
-    if key not in _CONTROLLERS:
+    stale = fingerprint is not _ANY and key in _CONTROLLERS and controller_fingerprint(_CONTROLLERS[key]) != fingerprint
+    if key not in _CONTROLLERS or stale:
         _CONTROLLERS[key] = make_controller(name, load_robot(robot_name))
+        got = controller_fingerprint(_CONTROLLERS[key])
+        if fingerprint is not _ANY and got != fingerprint:
+            raise PedibenchError(
+                f"controller {name} on {platform.node()} has fingerprint {got}, the run's is {fingerprint}: "
+                "every machine needs the same policy files"
+            )
     return _CONTROLLERS[key]
 
 
 def _run_one(job) -> tuple[RowKey, dict]:
-    key, ctrl_name, spec, target, params, record_series = job
+    key, ctrl_name, spec, target, params, record_series, *fingerprint = job
     try:
         sim = Simulator(spec.world, spec.disturbances)
-        ctrl = _controller(ctrl_name, spec.world.robot)
+        ctrl = _controller(ctrl_name, spec.world.robot, *fingerprint[:1])
         rec = run_episode(sim, ctrl, spec)
         stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
         values = {"metrics": episode_metrics(rec, spec, stance), "target": target, "params": params, "error": None}
@@ -64,7 +80,14 @@ def _run_one(job) -> tuple[RowKey, dict]:
     return key, values
 
 
-def jobs_for(exp: Experiment, controllers: list[str], seed: int, profile: Profile | None = None):
+def jobs_for(
+    exp: Experiment,
+    controllers: list[str],
+    seed: int,
+    profile: Profile | None = None,
+    fingerprints: dict | None = None,
+):
+    """Episode jobs; with ``fingerprints`` each job carries its controller's, checked where it runs."""
     robot = load_robot(exp.robot)
     eps = exp.episodes(robot, seed)
     for ctrl in controllers:
@@ -73,7 +96,8 @@ def jobs_for(exp: Experiment, controllers: list[str], seed: int, profile: Profil
                 spec = replace(spec, profile=profile)
             key = RowKey(exp.name, ctrl, sc.name, i, seed)
             tgt = None if not np.all(np.isfinite(target)) else [float(x) for x in target]
-            yield key, ctrl, spec, tgt, dict(sc.params), exp.record_series
+            fp = () if fingerprints is None else (fingerprints.get(ctrl),)
+            yield (key, ctrl, spec, tgt, dict(sc.params), exp.record_series, *fp)
 
 
 def run_experiment(
@@ -168,7 +192,7 @@ def run_experiment(
         {**{k: prov[k] for k in ("git_commit", "git_dirty", "time_utc", "argv")}, "executor": executor_name},
     ]
     atomic_write_json(prov_path, prov)
-    todo = [j for j in jobs_for(exp, controllers, seed, profile) if not table.has(j[0])]
+    todo = [j for j in jobs_for(exp, controllers, seed, profile, fingerprints) if not table.has(j[0])]
     executor = executor or LocalExecutor(workers)
     bar = tqdm(total=len(todo), desc=exp.name, disable=not progress, unit="ep")
     try:

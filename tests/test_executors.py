@@ -185,3 +185,26 @@ def test_ray_address_that_does_not_answer_fails_before_writing(exp_path, tmp_pat
     assert r.returncode == 2, r.stderr[-2000:]
     assert "pedibench: error: --executor ray: could not start or join Ray at 127.0.0.1:9" in r.stderr
     assert not out.exists()
+
+
+def test_a_worker_rebuilds_a_stale_controller_and_refuses_another_file(monkeypatch):
+    """Ray workers outlive a run: their cached controller must be the run's (checked by fingerprint)."""
+    from pedibench import sweep
+
+    class Fake:
+        def __init__(self, fp):
+            self.fingerprint = fp
+
+    on_disk = {"fp": "sha256:aaa"}
+    built = []
+    monkeypatch.setattr(sweep, "_CONTROLLERS", {})
+    monkeypatch.setattr(
+        sweep, "make_controller", lambda name, robot: built.append(on_disk["fp"]) or Fake(on_disk["fp"])
+    )
+    first = sweep._controller("learned", "anymal_c", "sha256:aaa")
+    assert sweep._controller("learned", "anymal_c", "sha256:aaa") is first and built == ["sha256:aaa"]
+    on_disk["fp"] = "sha256:bbb"  # the next run's driver saw a retrained policy
+    assert sweep._controller("learned", "anymal_c", "sha256:bbb").fingerprint == "sha256:bbb"
+    assert built == ["sha256:aaa", "sha256:bbb"]
+    with pytest.raises(PedibenchError, match="every machine needs the same policy files"):
+        sweep._controller("learned", "anymal_c", "sha256:ccc")  # this machine's file is not the driver's
