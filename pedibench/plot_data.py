@@ -56,6 +56,35 @@ class Run:
         ts = {self.terrain(r) for r in self.rows}
         return sorted(ts, key=lambda t: (t != "flat", t))
 
+    def condition(self, row: dict) -> str:
+        """What a row is compared under: its ground type, or its scenario when an experiment has several
+        flat scenarios (e.g. ``close``, ``push+x``, ``payload``); rough seeds pool as ``rough``."""
+        t = self.terrain(row)
+        flat = [sc.get("name") for sc in self.experiment.get("scenario", []) if sc.get("terrain", "flat") == "flat"]
+        if t != "flat" or len(flat) <= 1:
+            return t
+        return row["key"]["scenario"].split("/", 1)[0]
+
+    @property
+    def conditions(self) -> list[str]:
+        """Conditions in the definition's scenario order (flat ones first), then ground types."""
+        order = [sc.get("name") for sc in self.experiment.get("scenario", [])]
+        cs = {self.condition(r) for r in self.rows}
+        return sorted(cs, key=lambda c: (c != "flat", order.index(c) if c in order else len(order), c))
+
+    def rows_in(self, controller: str, condition: str) -> list[dict]:
+        return [r for r in self.rows if r["key"]["controller"] == controller and self.condition(r) == condition]
+
+    def condition_stats(self, controller: str, condition: str) -> dict:
+        """Like :meth:`stats`, for one condition (summarised here when conditions are not ground types)."""
+        if self.conditions == self.terrains:
+            return self.stats(controller, condition)
+        key = f"condition:{condition}"
+        if key not in self._cache:
+            rows = [r for r in self.rows if self.condition(r) == condition]
+            self._cache[key] = summarize(self.experiment or self.summary, rows, self.oracles)
+        return self._cache[key]["controllers"].get(controller, {})
+
     def rows_of(self, controller: str, terrain: str | None = None) -> list[dict]:
         return [
             r

@@ -96,8 +96,22 @@ def controller_order(names: Iterable[str]) -> list[str]:
     return sorted(names, key=key)
 
 
-def terrain_style(terrain: str) -> dict:
-    return TERRAIN_STYLE.get(terrain, {"ls": "-.", "marker": "D", "hatch": "xx", "fill_alpha": 0.3})
+# Further conditions (e.g. an experiment's scenarios): styles in the order the conditions come.
+CONDITION_STYLES: list[dict[str, Any]] = [
+    {"ls": "-.", "marker": "D", "hatch": "xx", "fill_alpha": 0.35},
+    {"ls": ":", "marker": "^", "hatch": "..", "fill_alpha": 0.3},
+    {"ls": (0, (5, 1, 1, 1)), "marker": "v", "hatch": "\\\\\\", "fill_alpha": 0.25},
+    {"ls": (0, (1, 1)), "marker": "P", "hatch": "++", "fill_alpha": 0.2},
+]
+
+
+def terrain_style(terrain: str, index: int = 0) -> dict:
+    """Style of a ground type (``flat``, ``rough``) or of the ``index``-th other condition."""
+    if terrain in TERRAIN_STYLE:
+        return TERRAIN_STYLE[terrain]
+    if index == 0:
+        return TERRAIN_STYLE["flat"]
+    return CONDITION_STYLES[(index - 1) % len(CONDITION_STYLES)]
 
 
 def direction_style(direction: str) -> dict:
@@ -128,17 +142,15 @@ def controller_handles(names: Iterable[str]) -> list[Line2D]:
 def terrain_handles(terrains: Iterable[str], kind: str = "line") -> list:
     """Legend entries for ground types: ``line`` (style and marker), ``plain`` (style only) or ``patch`` (fill)."""
     out: list = []
-    for t in terrains:
-        st = terrain_style(t)
+    for i, t in enumerate(terrains):
+        st = terrain_style(t, i)
+        word = f"{t} ground" if t in TERRAIN_STYLE else t
         if kind == "patch":
-            out.append(
-                Patch(
-                    facecolor=(0.5, 0.5, 0.5, st["fill_alpha"]), edgecolor="k", hatch=st["hatch"], label=f"{t} ground"
-                )
-            )
+            face = (0.5, 0.5, 0.5, st["fill_alpha"])
+            out.append(Patch(facecolor=face, edgecolor="k", hatch=st["hatch"], label=word))
         else:
             marker = st["marker"] if kind == "line" else None
-            out.append(Line2D([], [], color="k", ls=st["ls"], marker=marker, ms=4, label=f"{t} ground"))
+            out.append(Line2D([], [], color="k", ls=st["ls"], marker=marker, ms=4, label=word))
     return out
 
 

@@ -112,14 +112,15 @@ def _no_data(ax, what: str) -> None:
 
 
 def draw_tracking(run: Run) -> Figure:
-    """Close/far-range tracking (and any new kind): error boxes and fall rates, paired per ground type."""
-    ctrls, terrains = run.controllers, run.terrains
+    """Close/far-range tracking (and any new kind): error boxes and fall rates, paired per ground type
+    (or per scenario, when an experiment compares several flat scenarios)."""
+    ctrls, terrains = run.controllers, run.conditions
     n_t = len(terrains)
     width = 0.72 / n_t
     fig, (ax, axf) = plt.subplots(
         2,
         1,
-        figsize=(max(4.8, 1.0 + 0.85 * len(ctrls) * max(1, n_t * 0.8)) + 1.6, 4.6),
+        figsize=(min(11.0, max(4.8, 1.0 + 0.85 * len(ctrls) * max(1, n_t * 0.8))) + 1.6, 4.6),
         height_ratios=[3, 1.1],
         sharex=True,
         layout="constrained",
@@ -133,8 +134,8 @@ def draw_tracking(run: Run) -> Figure:
             pos = k + (j - (n_t - 1) / 2) * width
             if j == 0:
                 x_flat[c] = pos + width * 0.5  # the paper's value beside its controller's flat-ground box
-            rs = run.rows_of(c, t)
-            st = terrain_style(t)
+            rs = run.rows_in(c, t)
+            st = terrain_style(t, j)
             errs = standing_errors(rs)
             tag = gid(c, terrain=t)
             if len(errs):
@@ -153,7 +154,7 @@ def draw_tracking(run: Run) -> Figure:
                 jit = rng.uniform(-0.3, 0.3, len(errs)) * width * 0.8
                 ax.plot(pos + jit, errs, ".", color=color(c), ms=2.5, alpha=0.8, gid=tag)
                 mean = float(errs.mean())
-                ci = ci95(run.stats(c, t), "mean_error_m", mean)
+                ci = ci95(run.condition_stats(c, t), "mean_error_m", mean)
                 yerr = None if ci is None else [[max(mean - ci[0], 0.0)], [max(ci[1] - mean, 0.0)]]
                 ax.errorbar(
                     [pos], [mean], yerr=yerr, fmt="o", color="k", mfc="white", ms=4.5, capsize=3, lw=1, zorder=5
@@ -166,7 +167,7 @@ def draw_tracking(run: Run) -> Figure:
                         drew_reachable = True
             fr = fall_rate(rs)
             if fr is not None:
-                ci = ci95(run.stats(c, t), "fall_rate", fr)
+                ci = ci95(run.condition_stats(c, t), "fall_rate", fr)
                 axf.bar(
                     [pos],
                     [100 * fr],
@@ -195,12 +196,13 @@ def draw_tracking(run: Run) -> Figure:
     axf.set_yticks([0, 50, 100])
     axf.set_title("episodes that fell")
     axf.set_xticks(range(len(ctrls)), [display_name(c) for c in ctrls])
+    axf.set_xlim(-0.55, len(ctrls) - 0.45)
     _legend_right(fig, handles)
-    n = len(run.rows_of(ctrls[0], terrains[0])) if ctrls else 0
+    n = len(run.rows_in(ctrls[0], terrains[0])) if ctrls else 0
     ref = paper_reference(run.experiment.get("description", ""))
     fig.suptitle(
         f"{_title(run.name)}{f' (paper {ref})' if ref else ''}: foot-tracking error per controller"
-        f" ({n} targets{_terrain_note(run)})"
+        f" ({n} targets{', ' + ' vs '.join(terrains) if len(terrains) > 1 else ''})"
     )
     return fig
 
@@ -390,7 +392,16 @@ def draw_step_response(run: Run) -> Figure:
                         continue
                     s = r["series"]
                     st = terrain_style(t)
-                    ax.plot(s["t_s"], s["error_m"], color=color(c), ls=st["ls"], lw=1.3, gid=gid(c, terrain=t))
+                    flat = t == "flat"  # several rough seeds each draw a line: thinner, so the flat one stands out
+                    ax.plot(
+                        s["t_s"],
+                        s["error_m"],
+                        color=color(c),
+                        ls=st["ls"],
+                        lw=1.3 if flat else 0.9,
+                        alpha=1.0 if flat else 0.8,
+                        gid=gid(c, terrain=t),
+                    )
                     if r.get("metrics") and r["metrics"]["fallen"]:
                         ax.plot([s["t_s"][-1]], [s["error_m"][-1]], "x", color=color(c), ms=7, mew=1.5)
                         fell_any = True

@@ -405,3 +405,19 @@ def test_a_new_experiment_kind_gets_the_common_figure(synthetic_root):
     assert {c for c, _, _ in _artist_colours(fig)} == set(CONTROLLERS)
     assert layout_problems(fig) == []
     plt.close(fig)
+
+
+def test_several_flat_scenarios_are_compared_side_by_side(tmp_path):
+    """An experiment of several flat scenarios (e.g. sim_to_real: close, push+x, payload) pairs them per controller."""
+    d = _definition("close_range_tracking")
+    d["name"] = "two_scenarios"
+    d["scenario"] = [{"name": "close"}, {"name": "push+x", "base_force_n": [132.0, 0.0, 0.0]}]
+    _write_run(tmp_path, "two_scenarios", d, _rows("two_scenarios", d, np.random.default_rng(1)))
+    run = load_run(tmp_path / "two_scenarios")
+    assert run.conditions == ["close", "push+x"] and run.terrains == ["flat"]
+    fig = draw_run(run)
+    drawn = _artist_colours(fig)
+    for c in CONTROLLERS:
+        assert {tags.get("terrain") for cc, tags, _ in drawn if cc == c} == {"close", "push+x"}
+    assert layout_problems(fig) == []
+    plt.close(fig)
