@@ -247,7 +247,7 @@ def load_runs(root: Path) -> dict[str, Run]:
     for d in run_dirs(root):
         run = load_run(d)
         if run.rows:
-            runs[run.name] = run
+            runs[d.name] = run  # by folder: a second table of one experiment (e.g. NAME.realistic) keeps its own
     return runs
 
 

@@ -712,5 +712,5 @@ def figures_markdown(root: str | Path) -> str:
         png = d / f"{run.name}.png"
         if png.exists():
             rel = png.relative_to(root).as_posix()
-            lines += [f"**{run.name}**: *{figure_caption(run)}*", "", f"![{run.name}]({rel})", ""]
+            lines += [f"**{d.name}**: *{figure_caption(run)}*", "", f"![{d.name}]({rel})", ""]
     return "\n".join(lines)
