@@ -18,6 +18,7 @@ from pedibench.viewer import (
     KEY_FOOT_FORCE,
     KEY_PUSH,
     KEY_RESET,
+    TARGET_BODY,
     LiveSession,
     make_session,
     resolve_scenario,
@@ -66,6 +67,25 @@ def test_a_moved_target_changes_the_goal_and_the_foot_follows(ik_session):
         s.step()
     err1 = np.linalg.norm(s.sim.state().foot_pos_world[swing] - s.target_world)
     assert err0 > 0.12 and err1 < 0.03, (err0, err1)
+
+
+def test_the_target_is_dragged_the_way_the_viewer_drags_it(ik_session):
+    """The window's sync() moves a selected mocap body with mjv_applyPerturbPose(..., 0)."""
+    import mujoco
+
+    s = ik_session
+    s.reset()
+    m, d = s.sim.model, s.sim.data
+    pert = mujoco.MjvPerturb()
+    mujoco.mjv_defaultPerturb(pert)
+    pert.select = m.body(TARGET_BODY).id
+    pert.active = int(mujoco.mjtPertBit.mjPERT_TRANSLATE)
+    pert.refquat[:] = d.mocap_quat[s.mocap]
+    pert.refpos[:] = s.target_world + [0.1, -0.05, 0.2]
+    mujoco.mjv_applyPerturbPose(m, d, pert, 0)
+    assert np.allclose(s.target_world, pert.refpos)
+    s.step()
+    assert np.allclose(s.target_for_controller, s.control.from_world(pert.refpos), atol=1e-12)
 
 
 def test_the_target_reaches_a_base_frame_controller_in_its_frame():
@@ -170,8 +190,12 @@ KEYS = """
 {exe} -m pedibench.cli viewer -c fixed_base_ik --seconds 4 &
 P=$!
 if command -v xdotool >/dev/null; then
-  sleep 2.5
-  W=$(xdotool search --name MuJoCo | head -1)
+  for i in $(seq 120); do  # the window opens after the imports: up to a minute on a loaded machine
+    W=$(xdotool search --name MuJoCo 2>/dev/null | head -1)
+    [ -n "$W" ] && break
+    sleep 0.5
+  done
+  sleep 0.5
   xdotool key --window "$W" 7
   sleep 0.3
   xdotool key --window "$W" 9
