@@ -86,9 +86,11 @@ class MpcWbcConfig:
     reach_radius_m: float = 0.45
     reach_fwd_min_m: float = 0.15
     reach_fwd_max_m: float = 0.4
-    reach_out_m: float = 0.05
+    reach_out_m: float = 0.08
+    over_back_margin_m: float = 0.04  # high targets: at least this far from wbc_qp's over-the-back zone
     reachable_margin_m: float = 0.08  # a target this far inside wbc_qp's reach ball needs no walk
     walk_min_m: float = 0.15  # walking must bring the target at least this much closer
+    hang_s: float = 0.03  # a stance foot without contact this long probes down instead of being a contact
     w_force_track: float = 1.0  # WBC weight on |f - f_mpc|^2 (per N^2)
     w_swing: float = 100.0
     swing_kp: float = 600.0
@@ -195,6 +197,7 @@ class MpcWbcController:
         self.mpc_t = -np.inf  # time of the plan in use
         self.mpc_next_t = -np.inf
         self.ground_z = np.array(state.foot_pos_world[:, 2], float)  # last contact height per leg
+        self.last_contact_t = np.full(len(r.spec.legs), state.time_s)
         self.hold_yaw = self._yaw(state)
         self.last_tau: np.ndarray | None = None
         self.fail_streak = 0
@@ -237,7 +240,17 @@ class MpcWbcController:
         ground = float(state.foot_pos_world[stance, 2].mean())
         tz = max(float(target_world[2]), ground + cfg.wbc_reach.swing_min_height_m)
         d = np.array([target_world[0] - hip[0], target_world[1] - hip[1], tz - hip[2]])
-        return bool(np.linalg.norm(d) <= cfg.wbc_reach.reach_radius_m - cfg.reachable_margin_m and (R.T @ d)[0] > 0.0)
+        if np.linalg.norm(d) > cfg.wbc_reach.reach_radius_m - cfg.reachable_margin_m:
+            return False
+        d_h = yaw_rotation(self._yaw(state)).T @ d  # heading frame
+        if d_h[0] <= 0.0:
+            return False
+        # wbc_qp lowers goals high above and inward of / behind the hip (the leg would swing over the
+        # back): such a target is reachable only with a margin inside that zone
+        side = -1.0 if self.hip_offset[1] < 0 else 1.0
+        inward, behind = -side * d_h[1], -d_h[0]
+        lim = cfg.wbc_reach.over_back_m - cfg.over_back_margin_m
+        return not (d_h[2] > cfg.wbc_reach.over_back_m and (inward > lim or behind > lim))
 
     def needs_walk(self, state: RobotState, target_world: np.ndarray) -> bool:
         """True if the target is out of RF's reach here and walking would bring it materially closer."""
@@ -397,6 +410,11 @@ class MpcWbcController:
         stance = self.gait.update(t, state.foot_pos_world, state.foot_contact)
         for i in np.flatnonzero(stance & state.foot_contact):
             self.ground_z[i] = state.foot_pos_world[i, 2]
+        self.last_contact_t[state.foot_contact] = t
+        # a stance foot without contact for a while (stepped off a bump, released late) is no
+        # contact for the whole-body QP: it probes down instead
+        hanging = stance & (t - self.last_contact_t > self.cfg.hang_s)
+        stance = stance & ~hanging
         q = r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
         v = r.pin_v(state.base_linvel_base, state.base_angvel_base, state.joint_vel_rad_s)
         yaw = self._yaw(state)
@@ -413,6 +431,11 @@ class MpcWbcController:
         forces = self._current_forces(t, stance)
         contacts = tuple(int(i) for i in np.flatnonzero(stance))
         self.wbc.swing_refs = {int(i): self.gait.swing_ref(int(i), t) for i in swinging}
+        for i in np.flatnonzero(hanging):
+            down = self.cfg.gait.late_descent_m_s
+            self.wbc.swing_refs[int(i)] = SwingRef(
+                state.foot_pos_world[i] - np.array([0.0, 0.0, 0.01]), np.array([0.0, 0.0, -down]), np.zeros(3)
+            )
         self.wbc.force_refs = forces
         refs = self._wbc_refs(state, yaw)
         try:
