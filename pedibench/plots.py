@@ -263,12 +263,15 @@ def draw_workspace(run: Run) -> Figure:
     """Paper Fig. 6: targets reached (filled) in top view (A) and side view (B), one row per controller."""
     ctrls, terrains = run.controllers, run.terrains
     tol = run.experiment.get("reach_tol_m", 0.05)
-    targets = np.array((run.oracles or {}).get("targets") or [r["target"] for r in run.rows if r.get("target")])
-    targets = targets.reshape(-1, 3)
+    by_episode = {r["key"]["episode"]: r["target"] for r in run.rows if r.get("target")}
+    listed = (run.oracles or {}).get("targets")
+    if not listed:  # no oracle file: the targets by episode index, from the rows
+        listed = [by_episode.get(e, [np.nan] * 3) for e in range(max(by_episode, default=-1) + 1)]
+    targets = np.array(listed, float).reshape(-1, 3)
     layers = {k: np.array(v, bool) for k, v in ((run.oracles or {}).get("layers") or {}).items()}
     tgt = run.experiment.get("targets", {})
-    low = np.array(tgt.get("low", targets.min(axis=0) if len(targets) else [0, 0, 0]), float)
-    high = np.array(tgt.get("high", targets.max(axis=0) if len(targets) else [1, 1, 1]), float)
+    low = np.array(tgt.get("low", np.nanmin(targets, axis=0) if len(targets) else [0, 0, 0]), float)
+    high = np.array(tgt.get("high", np.nanmax(targets, axis=0) if len(targets) else [1, 1, 1]), float)
     feet = np.array(run.prov.get("config", {}).get("footprint_control") or [low])
     lo = np.minimum(low, feet.min(axis=0)) - 0.1
     hi = np.maximum(high, feet.max(axis=0)) + 0.1
