@@ -184,7 +184,7 @@ class _Samples:
 
     def add(self, state, target_world: np.ndarray, seen=None) -> None:
         k = self.k
-        if self.est_base is not None and seen is not None:
+        if self.est_base is not None and self.est_foot is not None and seen is not None:
             self.est_base[k] = seen.base_pos_world
             self.est_foot[k] = seen.foot_pos_world[self.swing]
         self.t[k] = state.time_s

@@ -93,7 +93,7 @@ class GroundTruthEstimator:
 
     def state(self, time_s: float) -> RobotState:
         s = self.last
-        assert s is not None, "reset() first"
+        assert s is not None and s.truth_foot_pos_world is not None, "reset() with a sample of the true feet first"
         return RobotState(
             time_s=time_s,
             base_pos_world=s.truth_base_pos_world,

@@ -16,7 +16,7 @@ import numpy as np
 from pedibench.actuation import CommandDelay, Drive, set_joint_properties
 from pedibench.estimator import make_estimator
 from pedibench.profile import Profile
-from pedibench.sensing import Latency, Sensors
+from pedibench.sensing import Latency, Sensors, SensorSample
 from pedibench.state import JointCommand, RobotState, quat_to_rotation
 from pedibench.world import Simulator, steps_per_period
 
@@ -51,7 +51,7 @@ class Plant:
         self.delay: CommandDelay | None = None
         self._step = 0
         self._sampled_step = -1
-        self._fresh = None  # the latest sample (what the drive's encoders read now)
+        self._fresh: SensorSample | None = None  # the latest sample (what the drive's encoders read now)
         self._prev_linvel = np.zeros(3)
         self._g = np.asarray(sim.model.opt.gravity, float)
         self._unit: np.ndarray | None = None
@@ -103,6 +103,7 @@ class Plant:
             if self.per_step:
                 self._sample()
             if self.drive is not None:
+                assert self.delay is not None, "reset() first"
                 cmd = self.delay.at(self._step)
                 q, qd = self._encoders()
                 d = sim.data

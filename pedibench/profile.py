@@ -198,7 +198,7 @@ def _section(raw: dict, path: str, name: str, cls):
     if not isinstance(table, dict):
         raise ProfileFileError(path, name, "must be a table")
     known = {f.name: f for f in fields(cls)}
-    values = {}
+    values: dict[str, object] = {}
     for key, v in table.items():
         where = f"{name}.{key}"
         if key not in known:

@@ -145,14 +145,14 @@ def _scenario_figures(run_dir: Path) -> dict[str, dict[str, dict]]:
     path = run_dir / "results.jsonl"
     if not path.exists():
         return {}
-    acc: dict[str, dict[str, dict[str, list]]] = {}
+    acc: dict[str, dict[str, dict]] = {}
     for r in ResultsTable(path, read_only=True).rows():
         m = r.get("metrics")
         c, sc = r["key"]["controller"], r["key"]["scenario"]
         empty: dict = {"err": [], "fell": [], "est_foot": [], "est_base": [], "n_failed": 0}
         cell = acc.setdefault(c, {}).setdefault(sc, empty)
         if m is None:
-            cell["n_failed"] += 1
+            cell["n_failed"] = cell["n_failed"] + 1
             continue
         cell["fell"].append(bool(m["fallen"]))
         if not m["fallen"] and m.get("final_error_m") is not None:

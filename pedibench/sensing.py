@@ -34,7 +34,7 @@ class SensorSample:
     truth_base_quat_wxyz: np.ndarray
     truth_base_linvel_world: np.ndarray
     truth_base_angvel_base: np.ndarray
-    truth_foot_pos_world: np.ndarray
+    truth_foot_pos_world: np.ndarray | None  # only the ground-truth estimator needs it
 
 
 class Sensors:
@@ -79,7 +79,7 @@ class Sensors:
         base_pos_world: np.ndarray,
         base_quat_wxyz: np.ndarray,
         base_linvel_world: np.ndarray,
-        foot_pos_world: np.ndarray,
+        foot_pos_world: np.ndarray | None,
     ) -> SensorSample:
         q, qd, tau, imu = self.measure_joints(joint_pos_rad, joint_vel_rad_s, joint_torque_nm)
         return SensorSample(

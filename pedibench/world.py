@@ -104,7 +104,7 @@ class Simulator:
         self.data = mujoco.MjData(self.model)
         self.disturbances = tuple(disturbances)
         self._index()
-        self._pd_on = True
+        self._pd_on: bool | None = True  # None: mixed per joint (apply_drive)
         self._next_push_s = math.inf
         self._push_rng = np.random.default_rng(0)
         self.reset()
