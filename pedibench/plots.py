@@ -57,6 +57,7 @@ plt.rcParams.update(
     }
 )
 GROUND = "ground"  # legend/title word after a terrain name ("rough ground")
+MIN_EPISODES_FOR_BARS = 5  # swept panels: a point of fewer episodes is drawn without its 95 % interval
 
 
 # ---------------------------------------------------------------------------------------------- helpers
@@ -591,7 +592,10 @@ def draw_by_param(run: Run) -> Figure:
                         label = ",".join(f"{kk}={vv}" for kk, vv in sorted((by_x[x][0].get("params") or {}).items()))
                         bp = (run.stats(c, t).get("by_param") or {}).get(label, {})
                         scale = 100.0 if key == "fall_rate" else 1.0
-                        ci = ci95(bp, key, v / scale) if key != "stance_foot_slip_m_max" else None
+                        # intervals of a point of a few episodes (one per force in slippery) span most of the
+                        # axis and hide the curves: drawn from MIN_EPISODES_FOR_BARS episodes on
+                        few = len(ms) < MIN_EPISODES_FOR_BARS or key == "stance_foot_slip_m_max"
+                        ci = None if few else ci95(bp, key, v / scale)
                         xs.append(x)
                         ys.append(v)
                         lo.append(v - scale * ci[0] if ci else 0.0)
@@ -601,7 +605,7 @@ def draw_by_param(run: Run) -> Figure:
                     # fall rates of several controllers often coincide (0 %, 100 %): a small dodge keeps them apart
                     dx = (k - (len(ctrls) - 1) / 2) * 0.012 * (max(by_x) - min(by_x) or 1) if key == "fall_rate" else 0
                     tag = gid(c, terrain=t, **({"direction": d} if d else {}))
-                    ax.errorbar(
+                    eb = ax.errorbar(
                         np.array(xs) + dx,
                         ys,
                         yerr=[lo, hi] if any(lo) or any(hi) else None,
@@ -610,9 +614,12 @@ def draw_by_param(run: Run) -> Figure:
                         marker=st["marker"],
                         ms=3,
                         lw=1.2,
-                        capsize=2,
+                        elinewidth=0.7,
+                        capsize=1.5,
                         gid=tag,
                     )
+                    for bar in (*eb.lines[1], *eb.lines[2]):  # intervals lighter than the curve they belong to
+                        bar.set_alpha(0.45)
             ax.set_xlabel(xlabel)
             if one_row or col == 0:
                 ax.set_ylabel(ylabel)
