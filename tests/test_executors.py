@@ -41,6 +41,7 @@ name = "flat"
 name = "rough"
 terrain = "rough"
 """
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # tests (and CI) report nothing anywhere
 CONTROLLERS = ["stand", "fixed_base_ik"]  # 2 x 2 x 5 = 20 episodes
 WALL_CLOCK = {"compute_us_median", "compute_us_p99"}
 
