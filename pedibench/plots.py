@@ -630,8 +630,14 @@ def draw_by_param(run: Run) -> Figure:
             what = ylabel.split(" [")[0]
             ax.set_title(what + (f", force {d}" if d else ""))
     handles = []
+    paper_x = (run.summary.get("paper") or {}).get(xkey)  # e.g. payload_kg = 2.0: the paper's backpack
+    if isinstance(paper_x, int | float):
+        for ax in fig.axes:
+            ax.axvline(float(paper_x), color="k", ls=":", lw=0.9)
+        unit = xlabel.rsplit("[", 1)[-1].rstrip("]")
+        handles.append(Line2D([], [], color="k", ls=":", lw=0.9, label=f"paper: {paper_x:g} {unit} (real robot)"))
     if len(terrains) > 1:
-        handles = terrain_handles(terrains)
+        handles += terrain_handles(terrains)
     _legend_right(fig, controller_handles(ctrls))
     _style_legend(fig, handles)
     mu = next((sc.get("friction") for sc in run.experiment.get("scenario", []) if sc.get("friction")), None)

@@ -421,3 +421,14 @@ def test_several_flat_scenarios_are_compared_side_by_side(tmp_path):
         assert {tags.get("terrain") for cc, tags, _ in drawn if cc == c} == {"close", "push+x"}
     assert layout_problems(fig) == []
     plt.close(fig)
+
+
+def test_a_swept_paper_value_is_marked(synthetic_root):
+    run = load_run(synthetic_root / "payload")
+    run.summary = {**run.summary, "paper": {"payload_kg": 2.0}}  # the paper's 2 kg backpack
+    fig = draw_run(run)
+    xs = {round(float(ln.get_xdata()[0]), 3) for ax in fig.axes for ln in ax.lines if ln.get_linestyle() == ":"}
+    labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    assert 2.0 in xs and "paper: 2 kg (real robot)" in labels
+    assert layout_problems(fig) == []
+    plt.close(fig)
