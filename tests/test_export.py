@@ -150,3 +150,15 @@ def test_cli_export_and_its_errors(results_tree, tmp_path, capsys):
     assert not (tmp_path / "q.csv").exists()
     with pytest.raises(PedibenchError, match="no results.jsonl"):
         tidy_rows(tmp_path)
+
+
+def test_parquet_without_the_extra_is_a_one_line_error(results_tree, tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pandas", None)  # `import pandas` now raises ImportError
+    with pytest.raises(PedibenchError, match=r"\[export\] extra"):
+        export(results_tree, tmp_path / "x.parquet")
+    with pytest.raises(PedibenchError, match=r"\[export\] extra"):
+        load_results(results_tree)
+    assert not (tmp_path / "x.parquet").exists()
+    assert export(results_tree, tmp_path / "x.csv")[1] > 0  # csv needs no extra
