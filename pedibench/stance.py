@@ -338,21 +338,14 @@ def _smoothstep(s: float) -> float:
     return s * s * s * (10 - 15 * s + 6 * s * s)  # quintic: zero velocity and acceleration at both ends
 
 
-@dataclass(frozen=True)
-class StanceTransition:
-    """Joint targets and gravity feed-forward from the nominal stance into a ``ThreeLegStance``.
+@dataclass(frozen=True, kw_only=True)
+class _TwoPhaseTransition:
+    """Shift the CoM with four feet down (``shift_s``), then lift the swing foot (``lift_s``);
+    the static feed-forward blends four-foot -> four-foot shifted -> three-foot, quintic in time."""
 
-    Phase 1 (``shift_s``): shift the CoM over the stance triangle, all four feet
-    down (four-foot feed-forward). Phase 2 (``lift_s``): lift the swing foot,
-    feed-forward blended to the three-foot one. Both with a quintic profile.
-    """
-
-    q_nominal_rad: np.ndarray  # (12,)
-    q_shifted_rad: np.ndarray  # (12,) CoM shifted, swing foot still down
-    q_stance_rad: np.ndarray  # (12,)
-    tau_nominal_nm: np.ndarray  # (12,)
-    tau_shifted_nm: np.ndarray  # (12,) on four feet
-    tau_stance_nm: np.ndarray  # (12,) on three feet
+    tau_nominal_nm: np.ndarray  # (12,) at the start, four feet
+    tau_shifted_nm: np.ndarray  # (12,) CoM shifted, four feet
+    tau_stance_nm: np.ndarray  # (12,) at the end, three feet
     shift_s: float = 0.6
     lift_s: float = 0.4
 
@@ -360,19 +353,33 @@ class StanceTransition:
     def duration_s(self) -> float:
         return self.shift_s + self.lift_s
 
+    def _phase(self, t_s: float) -> tuple[int, float]:
+        """(0 during the shift, 1 during the lift; quintic progress in [0, 1] within it)."""
+        if t_s < self.shift_s:
+            return 0, _smoothstep(t_s / self.shift_s)
+        return 1, _smoothstep((t_s - self.shift_s) / self.lift_s)
+
+    def _torque_at(self, t_s: float) -> np.ndarray:
+        phase, a = self._phase(t_s)
+        if phase == 0:
+            return (1 - a) * self.tau_nominal_nm + a * self.tau_shifted_nm
+        return (1 - a) * self.tau_shifted_nm + a * self.tau_stance_nm
+
+
+@dataclass(frozen=True, kw_only=True)
+class StanceTransition(_TwoPhaseTransition):
+    """Joint targets and gravity feed-forward from the nominal stance into a ``ThreeLegStance``,
+    interpolated in joint space (exact for the flat nominal footprint it was solved on)."""
+
+    q_nominal_rad: np.ndarray  # (12,)
+    q_shifted_rad: np.ndarray  # (12,) CoM shifted, swing foot still down
+    q_stance_rad: np.ndarray  # (12,)
+
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(joint_pos_target_rad (12,), torque_ff_nm (12,)) at ``t_s`` seconds after the start."""
-        if t_s < self.shift_s:
-            a = _smoothstep(t_s / self.shift_s)
-            return (
-                (1 - a) * self.q_nominal_rad + a * self.q_shifted_rad,
-                (1 - a) * self.tau_nominal_nm + a * self.tau_shifted_nm,
-            )
-        a = _smoothstep((t_s - self.shift_s) / self.lift_s)
-        return (
-            (1 - a) * self.q_shifted_rad + a * self.q_stance_rad,
-            (1 - a) * self.tau_shifted_nm + a * self.tau_stance_nm,
-        )
+        phase, a = self._phase(t_s)
+        q0, q1 = (self.q_nominal_rad, self.q_shifted_rad) if phase == 0 else (self.q_shifted_rad, self.q_stance_rad)
+        return (1 - a) * q0 + a * q1, self._torque_at(t_s)
 
 
 def stance_transition(
@@ -394,46 +401,30 @@ def stance_transition(
     )
 
 
-@dataclass(frozen=True)
-class FootholdTransition:
+@dataclass(frozen=True, kw_only=True)
+class FootholdTransition(_TwoPhaseTransition):
     """Like ``StanceTransition``, but the feet stay pinned to their footholds all the way.
 
     Interpolating joint angles between two postures keeps the feet where they are only at
     the two ends; in between they drift by up to ~1 cm, and a stiff PD turns that into
-    internal forces that push stance feet off the steep facets of rough ground. Here the
-    base pose follows a quintic path (shift, then lift) and every knot's joints are
-    solved by leg IK with the stance feet fixed and the swing foot lifted straight up.
+    internal forces on stance feet that stand on the steep facets of rough ground. Here the
+    base pose follows a quintic path (shift, then lift) and every knot's joints are solved
+    by leg IK with the stance feet fixed and the swing foot lifted straight up.
 
     Attributes:
         t_s: (K,) knot times from the start, s.
         q_rad: (K, 12) joint targets at the knots (linearly interpolated between them).
-        tau_nominal_nm, tau_shifted_nm, tau_stance_nm: (12,) static feed-forward at the
-            start (four feet), after the shift (four feet) and at the end (three feet).
     """
 
     t_s: np.ndarray
     q_rad: np.ndarray
-    tau_nominal_nm: np.ndarray
-    tau_shifted_nm: np.ndarray
-    tau_stance_nm: np.ndarray
-    shift_s: float = 0.6
-    lift_s: float = 0.4
-
-    @property
-    def duration_s(self) -> float:
-        return self.shift_s + self.lift_s
 
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(joint_pos_target_rad (12,), torque_ff_nm (12,)) at ``t_s`` seconds after the start."""
         t = min(max(t_s, 0.0), float(self.t_s[-1]))
         k = min(int(np.searchsorted(self.t_s, t, side="right")) - 1, len(self.t_s) - 2)
         w = (t - self.t_s[k]) / (self.t_s[k + 1] - self.t_s[k])
-        q = (1 - w) * self.q_rad[k] + w * self.q_rad[k + 1]
-        if t_s < self.shift_s:
-            a = _smoothstep(t_s / self.shift_s)
-            return q, (1 - a) * self.tau_nominal_nm + a * self.tau_shifted_nm
-        a = _smoothstep((t_s - self.shift_s) / self.lift_s)
-        return q, (1 - a) * self.tau_shifted_nm + a * self.tau_stance_nm
+        return (1 - w) * self.q_rad[k] + w * self.q_rad[k + 1], self._torque_at(t_s)
 
 
 def _legs_ik(
