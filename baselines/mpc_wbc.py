@@ -190,6 +190,8 @@ class MpcWbcController:
         self.goal_xy = state.base_pos_world[:2].copy()
         self.goal_yaw = self._yaw(state)
         self.v_cmd = np.zeros(2)  # world frame
+        self.final_approach = False
+        self.goal_local = (0.0, 0.0)
         self.com_des_xy: np.ndarray | None = None  # integrated command: the MPC's position reference
         self.yaw_rate_cmd = 0.0
         self.t_prev = state.time_s
@@ -276,16 +278,19 @@ class MpcWbcController:
         d = target_world[:2] - base_xy
         if np.linalg.norm(d) > 0.3:
             yaw = math.atan2(d[1], d[0])
+        # the target's offset from the base goal in the heading frame: the reach point, then wbc_qp's shift
+        local = self.reach_point(np.zeros(2), 0.0, tz, bz) + self.reach_shift_xy
         goal = base_xy
         for _ in range(4):  # fixed point: heading toward the goal that this heading gives
-            rp = self.reach_point(np.zeros(2), yaw, tz, bz)
-            shift = yaw_rotation(yaw)[:2, :2] @ self.reach_shift_xy
-            goal = target_world[:2] - rp - shift
+            goal = target_world[:2] - yaw_rotation(yaw)[:2, :2] @ local
             step = goal - base_xy
             if np.linalg.norm(step) < 0.3:
                 break
             yaw = math.atan2(step[1], step[0])
+        goal = target_world[:2] - yaw_rotation(yaw)[:2, :2] @ local
         self.goal_xy, self.goal_yaw = goal, yaw
+        self.goal_local = (float(local[0]), float(local[1]))
+        self.final_approach = False
 
     def _update_command(self, state: RobotState, dt: float) -> tuple[float, float]:
         """Velocity/yaw-rate command toward the goal (acceleration limited); returns (distance, yaw error)."""
@@ -293,14 +298,30 @@ class MpcWbcController:
         yaw = self._yaw(state)
         e = self.goal_xy - state.base_pos_world[:2]
         dist = float(np.linalg.norm(e))
-        # heading control: face the goal while far from it, then turn to the goal heading
-        yaw_goal = math.atan2(e[1], e[0]) if dist > cfg.heading_dist_m else self.goal_yaw
-        if dist > cfg.heading_dist_m and abs(_wrap(yaw_goal - yaw)) > 0.5 * math.pi:
-            yaw_goal = self.goal_yaw  # a goal behind: back up rather than turn around
-        e_yaw = _wrap(yaw_goal - yaw)
-        e_final = _wrap(self.goal_yaw - yaw)
+        self.final_approach |= dist <= cfg.heading_dist_m
         Rh = yaw_rotation(yaw)[:2, :2]
-        e_h = Rh.T @ e
+        if self.final_approach and self.planned_target is not None:
+            # Final approach without sideways steps (a trot follows them poorly): turn on the spot
+            # so the target lies at the reach point's lateral offset, and step only forward or back.
+            d = self.planned_target[:2] - state.base_pos_world[:2]
+            r = float(np.linalg.norm(d))
+            x_des, y_des = self.goal_local
+            if r > abs(y_des) + 1e-3:
+                aim = math.atan2(d[1], d[0]) - math.asin(y_des / r)
+                e_fwd = math.sqrt(r * r - y_des * y_des) - x_des
+            else:  # the target is (nearly) under the base: back straight off
+                aim, e_fwd = yaw, -x_des
+            e_yaw = e_final = _wrap(aim - yaw)
+            dist = abs(e_fwd)
+            e_h = np.array([e_fwd, 0.0])
+        else:
+            # heading control: face the goal while far from it
+            yaw_goal = math.atan2(e[1], e[0])
+            if abs(_wrap(yaw_goal - yaw)) > 0.5 * math.pi:
+                yaw_goal = self.goal_yaw  # a goal behind: back up rather than turn around
+            e_yaw = _wrap(yaw_goal - yaw)
+            e_final = _wrap(self.goal_yaw - yaw)
+            e_h = Rh.T @ e
         # trapezoid: cruise, then brake at dec_m_s2 so the robot arrives without overshoot
         speed = min(cfg.pos_gain_1_s * dist, math.sqrt(2.0 * cfg.dec_m_s2 * max(dist - 0.5 * cfg.goal_tol_m, 0.0)))
         v_h = e_h * (speed / dist) if dist > 1e-9 else np.zeros(2)
