@@ -21,10 +21,11 @@ from pedibench.episode import EpisodeSpec
 from pedibench.errors import ExperimentFileError, UnknownNameError
 from pedibench.robot_model import RobotModel
 from pedibench.robot_spec import ROBOTS
+from pedibench.scenes import SceneSpec, parse_scene_table, script
 from pedibench.world import ForceDisturbance, TerrainConfig, TwistPushes, WorldConfig
 
 EXPERIMENTS_DIR = Path(__file__).resolve().parent.parent / "experiments"
-KINDS = ("tracking", "workspace", "step_response", "disturbance", "slippery", "payload")
+KINDS = ("tracking", "workspace", "step_response", "disturbance", "slippery", "payload", "scene")
 SAMPLERS = ("none", "box", "grid", "list")
 SWEEP_PARAMS = ("base_force_n", "foot_force_n", "payload_kg", "friction")
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")  # the output folder: no path, no ".."
@@ -78,11 +79,14 @@ class Experiment:
     reach_tol_m: float = 0.05
     paper: dict = field(default_factory=dict)
     raw: dict = field(default_factory=dict)
+    scene: SceneSpec | None = None  # kind "scene": the [scene] table (pedibench.scenes)
 
     # ------------------------------------------------------------- expansion
     def target_points(self, robot: RobotModel, seed: int) -> np.ndarray:
         """(N, 3) m targets in ``targets.frame`` (control frame by default)."""
         t = self.targets
+        if self.scene is not None:  # scripted per episode (scene_episodes): one placeholder per episode
+            return np.full((self.scene.n_episodes, 3), np.nan)
         if t.sampler == "none":
             return np.zeros((1, 3)) * np.nan  # placeholder: hold the start foot position
         if t.sampler == "list":
@@ -99,6 +103,8 @@ class Experiment:
 
     def episodes(self, robot: RobotModel, seed: int) -> list[tuple[Scenario, int, EpisodeSpec, np.ndarray]]:
         """All (scenario, episode index, spec, target) of this experiment."""
+        if self.scene is not None:
+            return self._scene_episodes(robot, seed)
         points = self.target_points(robot, seed)
         out = []
         for sc in self.scenarios:
@@ -143,6 +149,39 @@ class Experiment:
                     final_window_s=self.final_window_s,
                 )
                 out.append((sc, i, spec, p))
+        return out
+
+    def _scene_episodes(self, robot: RobotModel, seed: int) -> list[tuple[Scenario, int, EpisodeSpec, np.ndarray]]:
+        """Scene episodes: a seeded object pose each, and the foot targets scripted relative to it (world frame).
+
+        The schedule depends on the object's pose and the robot's nominal start only: it is the same for
+        every controller. The target placeholder is NaN (the series and metrics hold the object's pose).
+        """
+        assert self.scene is not None
+        base_z = robot.standing_base_height(robot.nominal_joint_pos_rad) + 0.002  # as Simulator.reset on flat ground
+        foot0 = self.nominal_swing_foot_control(robot) + [0.0, 0.0, base_z]
+        out = []
+        for sc in self.scenarios:
+            for i in range(self.scene.n_episodes):
+                scene = self.scene.sample(seed, i)
+                world = WorldConfig(
+                    robot=self.robot,
+                    physics_dt_s=self.physics_dt_s,
+                    terrain=TerrainConfig(kind=sc.terrain, seed=sc.terrain_seed),
+                    friction=sc.friction,
+                    payload_kg=sc.payload_kg,
+                    scene=scene,
+                )
+                spec = EpisodeSpec(
+                    world=world,
+                    duration_s=self.duration_s,
+                    targets=script(scene, foot0, start_s=self.settle_s),
+                    target_frame="world",
+                    seed=seed + i,
+                    settle_s=self.settle_s,
+                    final_window_s=self.final_window_s,
+                )
+                out.append((sc, i, spec, np.full(3, np.nan)))
         return out
 
 
@@ -264,7 +303,7 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
     robot = top.get("robot", str, "anymal_c")
     if robot not in ROBOTS:
         raise ExperimentFileError(path, "robot", f"unknown robot {robot!r}; valid: {', '.join(ROBOTS)}")
-    record_series = top.get("record_series", bool, False)
+    record_series = top.get("record_series", bool, kind == "scene")
     reach_tol = top.positive("reach_tol_m", 0.05)
     paper = top.get("paper", dict, {})
     top.get("oracles", bool, False)  # read by sweep.write_oracles from the raw definition
@@ -278,7 +317,14 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
     if not 0 <= settle < duration:
         raise ExperimentFileError(path, "episode.settle_s", f"must be in [0, duration_s), got {settle}")
 
-    tr = _Reader(top.get("targets", dict), path, "targets.")
+    scene = parse_scene_table(top.get("scene", dict), path) if kind == "scene" else None
+    if scene is None and "scene" in merged:
+        raise ExperimentFileError(path, "scene", f"only experiments of kind 'scene' have a [scene] table, not {kind!r}")
+    if scene is not None and "targets" in merged:
+        raise ExperimentFileError(path, "targets", "a scene scripts its targets relative to its object: no [targets]")
+    if scene is not None and "sweep" in merged:
+        raise ExperimentFileError(path, "sweep", "a scene experiment cannot be swept")
+    tr = _Reader(top.get("targets", dict, {"sampler": "none"} if scene is not None else ...), path, "targets.")
     sampler = tr.choice("sampler", SAMPLERS)
     frame = tr.choice("frame", ("control", "world"), "control")
     tgt = TargetSet(sampler=sampler, frame=frame, step_time_s=tr.get("step_time_s", float, 0.0))
@@ -365,7 +411,7 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
         if not expanded:
             raise ExperimentFileError(path, "sweep", "expands to no scenario")
         scenarios = expanded
-    top.used |= {"sweep", "scenario", "episode", "targets"}
+    top.used |= {"sweep", "scenario", "episode", "targets", "scene"}
     top.finish()
     return Experiment(
         name=name,
@@ -383,4 +429,5 @@ def parse_experiment(raw: dict, path: str, quick: bool = False) -> Experiment:
         reach_tol_m=reach_tol,
         paper=paper,
         raw=raw,
+        scene=scene,
     )

@@ -26,6 +26,8 @@ from pedibench.experiment import Experiment, Scenario
 from pedibench.profile import IDEAL, Profile, load_profile
 from pedibench.results import ResultsTable, RowKey, atomic_write_json, dumps, provenance
 from pedibench.robot_model import load_robot
+from pedibench.scenes import row_series as scene_row_series
+from pedibench.scenes import score as scene_score
 from pedibench.world import Simulator, steps_per_period
 
 SERIES_DT_S = 0.04  # down-sampling of stored time series
@@ -59,9 +61,23 @@ def _run_one(job) -> tuple[RowKey, dict]:
     try:
         sim = Simulator(spec.world, spec.disturbances)
         ctrl = _controller(ctrl_name, spec.world.robot, *fingerprint[:1])
-        rec = run_episode(sim, ctrl, spec)
+        samples: list[tuple[float, dict]] = []  # scene episodes: (time s, object read-out) at every control call
+        on_control = None
+        if sim.scene is not None:
+            scene_rt = sim.scene
+
+            def on_control(state, _target, _rt=scene_rt, _data=sim.data):
+                samples.append((state.time_s, _rt.read(_data)))
+
+        rec = run_episode(sim, ctrl, spec, on_control=on_control)
         stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
         values = {"metrics": episode_metrics(rec, spec, stance), "target": target, "params": params, "error": None}
+        if sim.scene is not None and spec.world.scene is not None:
+            # success, time_to_success_s, peak_force_n (the per-physics-step peak), object pose
+            t_s = [t for t, _ in samples]
+            values["metrics"].update(
+                scene_score(spec.world.scene, t_s, [r for _, r in samples], rec.fallen, sim.scene.peak_force_n)
+            )
         if record_series:
             step = max(1, int(round(SERIES_DT_S / max(np.diff(rec.t_s).mean(), 1e-9)))) if len(rec.t_s) > 1 else 1
             values["series"] = {
@@ -69,6 +85,8 @@ def _run_one(job) -> tuple[RowKey, dict]:
                 "error_m": np.round(rec.error_m[::step], 5).tolist(),
                 "base_xy_m": np.round(rec.base_pos_world[::step, :2] - rec.base_pos_world[0, :2], 5).tolist(),
             }
+            if spec.world.scene is not None:
+                values["series"]["scene"] = scene_row_series(spec.world.scene, samples, SERIES_DT_S)
     except Exception as exc:  # noqa: BLE001 - a failing episode is a result, not a crash
         values = {
             "metrics": None,

@@ -15,7 +15,10 @@ import numpy as np
 
 from pedibench.errors import PedibenchError, TimingError
 from pedibench.robot_model import GROUND_CONAFFINITY, GROUND_CONTYPE, RobotModel, load_robot
+from pedibench.scene_objects import SCENE_PREFIX, SceneConfig, SceneRuntime, add_scene_objects
 from pedibench.state import JointCommand, RobotState
+
+SCENE_GEOM = 20  # geom category of task-scene objects (Simulator.contacts ignores them)
 
 
 def steps_per_period(physics_dt_s: float, period_s: float) -> int:
@@ -51,6 +54,7 @@ class WorldConfig:
     terrain: TerrainConfig = field(default_factory=TerrainConfig)
     friction: float = 1.0  # ground sliding friction coefficient
     payload_kg: float = 0.0  # point mass rigidly attached at the swing foot
+    scene: SceneConfig | None = None  # task-scene objects (pedibench.scene_objects), posed for this episode
 
 
 @dataclass(frozen=True)
@@ -104,6 +108,12 @@ class Simulator:
         self.data = mujoco.MjData(self.model)
         self.disturbances = tuple(disturbances)
         self._index()
+        # Task-scene object logic (latch, release, contact force), run after every physics step.
+        self.scene: SceneRuntime | None = None
+        if cfg.scene is not None:
+            swing_site = int(self.foot_sites[self.robot.spec.swing_index])
+            robot_geoms = (self.geom_category >= 0) & (self.geom_category < SCENE_GEOM)
+            self.scene = SceneRuntime(self.model, cfg.scene, robot_geoms, swing_site)
         self._pd_on: bool | None = True  # None: mixed per joint (apply_drive)
         self._next_push_s = math.inf
         self._push_rng = np.random.default_rng(0)
@@ -113,7 +123,7 @@ class Simulator:
     def _index(self) -> None:
         m, spec = self.model, self.robot.spec
         jn = self.robot.joint_names
-        if [m.joint(i + 1).name for i in range(len(jn))] != list(jn) or list(m.jnt_dofadr[1:]) != list(
+        if [m.joint(i + 1).name for i in range(len(jn))] != list(jn) or list(m.jnt_dofadr[1 : 1 + len(jn)]) != list(
             range(6, 6 + len(jn))
         ):
             raise PedibenchError("MuJoCo joint order does not match the robot spec")
@@ -125,15 +135,21 @@ class Simulator:
         self.kp = m.actuator_gainprm[self.pd_ids, 0].copy()
         self.kd = -m.actuator_biasprm[self.pd_ids, 2].copy()
         self.joint_dof = np.array([m.joint(n).dofadr[0] for n in jn])
-        # geom category: -1 not robot, 0..3 foot sphere of that leg, 10 base, 11 other leg link
+        self.nq_robot, self.nv_robot = 7 + len(jn), 6 + len(jn)  # scene objects' coordinates follow the robot's
+        # geom category: -1 not robot, 0..3 foot sphere of that leg, 10 base, 11 other leg link, 20 scene object
+        # (a foot touching a scene object is not a foot contact)
         cat = np.full(m.ngeom, -1)
         foot_geom_names = {}
         for i, _fg in enumerate(self.robot.foot_geoms):
             for gi in range(m.ngeom):
                 if m.geom_bodyid[gi] == self.foot_bodies[i] and m.geom_type[gi] == mujoco.mjtGeom.mjGEOM_SPHERE:
                     foot_geom_names[gi] = i
+        scene_geoms = {gi for gi in range(m.ngeom) if (m.geom(gi).name or "").startswith(SCENE_PREFIX)}
         for gi in range(m.ngeom):
             b = m.geom_bodyid[gi]
+            if gi in scene_geoms:
+                cat[gi] = SCENE_GEOM
+                continue
             if b == 0:
                 continue
             if gi in foot_geom_names:
@@ -153,7 +169,7 @@ class Simulator:
         mujoco.mj_resetData(self.model, d)
         self._contacts_time = -1.0
         q = r.nominal_joint_pos_rad if joint_pos_rad is None else np.asarray(joint_pos_rad, float)
-        d.qpos[7:] = q
+        d.qpos[7 : self.nq_robot] = q
         d.qpos[3:7] = (1, 0, 0, 0)
         feet_xy = r.foot_positions(r.pin_q([0, 0, 0], [1, 0, 0, 0], q))[:, :2]
         mujoco.mj_kinematics(self.model, d)  # places the ground geom for the ray casts
@@ -165,6 +181,8 @@ class Simulator:
         self._push_rng = np.random.default_rng(seed)
         pushes = [x for x in self.disturbances if isinstance(x, TwistPushes)]
         self._next_push_s = pushes[0].interval_s if pushes else math.inf
+        if self.scene is not None:
+            self.scene.reset(d)
         mujoco.mj_forward(self.model, d)
         return self.state()
 
@@ -212,7 +230,12 @@ class Simulator:
     def step(self, n_steps: int = 1) -> None:
         """Advance ``n_steps`` physics steps; disturbances update once per call."""
         self._apply_disturbances(self.data.time)
-        mujoco.mj_step(self.model, self.data, nstep=n_steps)
+        if self.scene is None:
+            mujoco.mj_step(self.model, self.data, nstep=n_steps)
+            return
+        for _ in range(n_steps):
+            mujoco.mj_step(self.model, self.data)
+            self.scene.after_step(self.data)
 
     def _apply_disturbances(self, t: float) -> None:
         d = self.data
@@ -255,9 +278,9 @@ class Simulator:
             base_quat_wxyz=qpos[3:7],
             base_linvel_world=qvel[:3],
             base_angvel_base=qvel[3:6],
-            joint_pos_rad=qpos[7:],
-            joint_vel_rad_s=qvel[6:],
-            joint_torque_nm=d.qfrc_actuator[6:].copy(),  # joint dofs follow the 6 free-joint dofs
+            joint_pos_rad=qpos[7 : self.nq_robot],
+            joint_vel_rad_s=qvel[6 : self.nv_robot],
+            joint_torque_nm=d.qfrc_actuator[6 : self.nv_robot].copy(),  # joint dofs follow the 6 free-joint dofs
             foot_pos_world=d.site_xpos[self.foot_sites],
             foot_contact=self.contacts()[0].copy(),
             base_rotation=d.xmat[self.base_body].reshape(3, 3).copy(),
@@ -387,6 +410,8 @@ def build_world_spec(robot: RobotModel, cfg: WorldConfig) -> mujoco.MjSpec:
         body.add_geom(
             type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.03, 0, 0], contype=0, conaffinity=0, rgba=[0.2, 0.2, 0.9, 1]
         )
+    if cfg.scene is not None:
+        add_scene_objects(spec, cfg.scene, robot.spec.foot_frames[robot.spec.swing_index])
     return spec
 
 
