@@ -42,7 +42,7 @@ SCENE_PARAMS: dict[str, dict[str, float]] = {
         "force_limit_n": 40.0,  # success: the peak robot-button/wall contact force stays below this
     },
     "door_push": {
-        "handle_height_m": 0.40,  # handle pivot above the ground
+        "handle_height_m": 0.28,  # handle pivot above the ground (within the foot's reach from above)
         "width_m": 0.7,
         "hinge_stiffness_nm_rad": 4.0,  # door closer spring
         "hinge_damping_nms_rad": 2.0,
@@ -151,6 +151,8 @@ def _button(spec, root, sc: SceneConfig, _site) -> None:
     _inertial(b, 0.02, (0.01, 0.015, 0.025), (-0.01, 0, 0))
     # 0.03 m wide (y) x 0.05 m tall (z), standing 0.02 m out of the wall face.
     _geom(b, "button", (0.01, 0.015, 0.025), (-0.01, 0, 0), (0.9, 0.1, 0.1, 1))
+    # It slides into the wall: the pair never collides (a static parent is not filtered by MuJoCo).
+    spec.add_exclude(bodyname1=root.name, bodyname2=b.name)
 
 
 def _door(spec, root, sc: SceneConfig, _site) -> None:

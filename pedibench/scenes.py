@@ -140,16 +140,17 @@ def script(sc: SceneConfig, foot_start_world: np.ndarray, start_s: float = 1.0):
     up = FOOT_TO_SPHERE_M
     if sc.kind == "button_press":
         z = sc.p("height_m") - up  # sphere centre at the button's height
-        face = -0.02 - SPHERE_R_M  # sphere centre x touching the button face (it stands 0.02 m out)
-        press = face + sc.p("travel_m") + 0.003  # aim a little past the end stop, short of the wall
+        # The button face stands 0.02 m out of the wall. Pressing forward the shank points at it, so the
+        # FOOT frame is about the sphere's tip: aim it 3 mm past the end stop, short of the wall.
+        press = -0.02 + sc.p("travel_m") + 0.003
         wp = [(0.0, f0), (t, f0), (t + 0.8, f0 + [0, 0, 0.15]), (t + 2.0, W([-0.15, 0, z]))]
         wp += [(t + 3.0, W([press, 0, z])), (t + 4.0, W([press, 0, z])), (t + 5.0, W([-0.15, 0, z]))]
     elif sc.kind == "door_push":
         hh, r = sc.p("handle_height_m"), sc.p("push_radius_m")
         on_lever = hh + 0.012 + SPHERE_R_M - up  # FOOT frame with the sphere resting on the lever top
-        wp = [(0.0, f0), (t, f0), (t + 0.8, [f0[0], f0[1], hh + 0.12]), (t + 1.8, W([-0.04, r, hh + 0.1]))]
+        wp = [(0.0, f0), (t, f0), (t + 1.0, W([-0.20, r, hh + 0.08])), (t + 1.8, W([-0.04, r, hh + 0.08]))]
         wp += [(t + 3.0, W([-0.04, r, on_lever - 0.09])), (t + 3.5, W([-0.04, r, on_lever - 0.09]))]
-        wp += [(t + 6.5, W([0.30, r, on_lever - 0.09]))]
+        wp += [(t + 6.5, W([0.20, r, on_lever - 0.09]))]
     elif sc.kind == "box_push":
         s, h = sc.p("side_m"), sc.p("height_m")
         z = 0.55 * h - up  # push below the box's centre: it slides rather than tips
