@@ -151,6 +151,7 @@ class MpcWbcController:
 
     target_frame = Frame.CONTROL
     control_dt_s: float | None = None  # every physics step (torques)
+    walks = True  # it steps to far targets (task scenes that need walking are attempted: pedibench.controller)
 
     def __init__(self, robot: RobotModel, cfg: MpcWbcConfig | None = None):
         self.robot = robot

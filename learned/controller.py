@@ -49,6 +49,7 @@ class PolicyController:
     """
 
     target_frame = Frame.WORLD
+    walks = True  # the paper's policy steps towards far targets (pedibench.controller: task scenes that need walking)
 
     def __init__(self, policy, meta, name: str, robot: RobotModel, fingerprint: str | None = None):
         validate_meta(meta.raw, name)  # the loaders check too; this covers policies built in memory

@@ -38,6 +38,11 @@ class Controller(Protocol):
     Optional attribute ``fingerprint: str``: what the controller runs besides
     the code (e.g. a hash of a policy file). Results tables refuse to mix rows
     of one controller name made with different fingerprints.
+
+    Optional attribute ``walks: bool`` (default False): the controller steps to
+    targets out of its stance's reach. Task scenes that need walking
+    (``backpack_transport``) run only controllers with ``walks = True``; the
+    others are listed as not applicable there (``controller_walks``).
     """
 
     name: str
@@ -62,6 +67,11 @@ def controller_fingerprint(ctrl) -> str | None:
     """The controller's optional ``fingerprint`` (see ``Controller``), or None."""
     fp = getattr(ctrl, "fingerprint", None)
     return None if fp is None else str(fp)
+
+
+def controller_walks(ctrl) -> bool:
+    """The controller's optional ``walks`` declaration (see ``Controller``); False without one."""
+    return bool(getattr(ctrl, "walks", False))
 
 
 ControllerFactory = Callable[[RobotModel, "str | None"], Controller]

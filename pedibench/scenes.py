@@ -27,6 +27,7 @@ from pedibench.scene_objects import SCENE_KINDS, SCENE_PARAMS, SceneConfig
 FOOT_TO_SPHERE_M = 0.02  # FOOT frame to foot-sphere centre, vertically
 SPHERE_R_M = 0.03
 SCRIPT_DT_S = 0.05  # ramps between waypoints are sampled this finely
+BAG_OVER_AFTER_S = 8.0  # backpack_transport: the target moves from in front of the box to over it this late
 WALKING_KINDS = ("backpack_transport",)  # only controllers that walk attempt these
 NOMINAL_POSE = {  # (x m, y m, yaw deg) in the world frame; the robot starts at the origin facing +x
     "button_press": (0.75, -0.2, 0.0),
@@ -158,8 +159,10 @@ def script(sc: SceneConfig, foot_start_world: np.ndarray, start_s: float = 1.0):
         wp = [(0.0, f0), (t, f0), (t + 0.8, [f0[0], f0[1], h + 0.08]), (t + 1.8, W([0, side, h + 0.08]))]
         wp += [(t + 2.6, W([0, side, z])), (t + 5.6, W([0, -0.23, z]))]
     elif sc.kind == "backpack_transport":
-        over = W([0, 0, sc.p("box_height_m") + sc.p("carry_height_m")])
-        wp = [(0.0, f0), (t, over)]
+        # Like the paper's joystick waypoints: first up in front of the box, clear of its rim, then over it.
+        z = sc.p("box_height_m") + sc.p("carry_height_m")
+        front = W([-(sc.p("box_inner_m") / 2 + 0.15), 0, z])
+        wp = [(0.0, f0), (t, front), (t + BAG_OVER_AFTER_S, W([0, 0, z]))]
         return tuple((tt, tuple(float(v) for v in p)) for tt, p in wp)
     else:  # pragma: no cover - SceneConfig validates the kind
         raise ValueError(sc.kind)
