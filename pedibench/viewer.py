@@ -62,14 +62,9 @@ def resolve_scenario(name: str, robot: str) -> tuple[WorldConfig, tuple]:
     return replace(spec.world, robot=robot), spec.disturbances
 
 
-def viewer_simulator(world: WorldConfig, disturbances: tuple = ()) -> tuple[Simulator, int]:
-    """A ``Simulator`` of ``world`` whose model also has the draggable target (a mocap body that
-    neither collides nor has joints, so the robot's physics is that of the plain world).
-
-    Returns (simulator, mocap index of the target).
-    """
-    sim = Simulator(world, disturbances)
-    spec = build_world_spec(sim.robot, world)
+def _world_model_with_target(robot, cfg: WorldConfig) -> mujoco.MjModel:
+    """``build_world_model`` plus the target: a mocap body with one sphere that collides with nothing."""
+    spec = build_world_spec(robot, cfg)
     body = spec.worldbody.add_body(name=TARGET_BODY, mocap=True)
     body.add_geom(
         type=mujoco.mjtGeom.mjGEOM_SPHERE,
@@ -78,12 +73,25 @@ def viewer_simulator(world: WorldConfig, disturbances: tuple = ()) -> tuple[Simu
         conaffinity=0,
         rgba=list(TARGET_RGBA),
     )
-    # Swap in the model with the target; the simulator re-derives its indices (names, PD gains) from it.
-    sim.model = spec.compile()
-    sim.data = mujoco.MjData(sim.model)
-    sim._pd_on = True  # the fresh model has the PD gains on
-    sim._index()
-    sim.reset()
+    return spec.compile()
+
+
+def viewer_simulator(world: WorldConfig, disturbances: tuple = ()) -> tuple[Simulator, int]:
+    """A ``Simulator`` of ``world`` whose model also has the draggable target (a mocap body that
+    neither collides nor has joints, so the robot's physics is that of the plain world).
+
+    ``Simulator`` has no hook for extra bodies, so its model builder is swapped for the length of
+    the constructor: everything else (indices, task-scene runtime, reset) is the simulator's own.
+    Returns (simulator, mocap index of the target).
+    """
+    import pedibench.world as world_module
+
+    plain = world_module.build_world_model
+    world_module.build_world_model = _world_model_with_target
+    try:
+        sim = Simulator(world, disturbances)
+    finally:
+        world_module.build_world_model = plain
     return sim, int(sim.model.body_mocapid[sim.model.body(TARGET_BODY).id])
 
 

@@ -144,13 +144,17 @@ def test_a_pushed_robot_moves_more_than_an_unpushed_one():
     assert drift[True] > drift[False] + 0.01, drift
 
 
-def test_the_target_body_does_not_change_the_physics():
-    plain = Simulator(WorldConfig())
-    with_target, _ = viewer_simulator(WorldConfig())
+@pytest.mark.parametrize("scenario", ["flat", "door_push"])  # door_push: a task scene with its own runtime
+def test_the_target_body_does_not_change_the_physics(scenario):
+    world, dist = resolve_scenario(scenario, "anymal_c")
+    plain = Simulator(world, dist)
+    with_target, _ = viewer_simulator(world, dist)
+    assert (plain.scene is None) == (with_target.scene is None) == (scenario == "flat")
     cmd = JointCommand(joint_pos_target_rad=plain.robot.nominal_joint_pos_rad + 0.05)
     for sim in (plain, with_target):
         sim.apply(cmd)
-        sim.step(200)
+        for _ in range(25):
+            sim.step(8)
     assert np.array_equal(plain.data.qpos, with_target.data.qpos)
 
 
