@@ -21,7 +21,7 @@ PAPER_EXPERIMENTS = {
 
 
 def test_all_experiments_listed():
-    assert set(list_experiments()) == PAPER_EXPERIMENTS
+    assert set(list_experiments()) == PAPER_EXPERIMENTS | {"sim_to_real"}  # + issue 13's ideal-vs-realistic
 
 
 @pytest.mark.parametrize("name", sorted(PAPER_EXPERIMENTS))
