@@ -21,6 +21,8 @@ world frame at the start of an episode, as a robot's is where it boots).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -41,6 +43,11 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             aw * bz + ax * by - ay * bx + az * bw,
         ]
     )
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    """(3, 3) matrix S with S @ x = w x x."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
 def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
@@ -115,6 +122,7 @@ class KinematicKF:
         self.cfg = cfg
         self.dt = float(dt_s)
         self.g = np.asarray(gravity_m_s2, float)
+        self._g_norm = float(np.linalg.norm(self.g))
         self.legs = LegKinematics(robot)
         self.n_feet = len(robot.foot_frame_ids)
         nf = self.n_feet
@@ -126,6 +134,8 @@ class KinematicKF:
             H[3 * i : 3 * i + 3, 6 + 3 * i : 9 + 3 * i] = np.eye(3)
             H[3 * nf + 3 * i : 3 * nf + 3 * i + 3, 3:6] = np.eye(3)
         self.H = H
+        self._diag = np.diag_indices(6 + 3 * nf)
+        self._diag_m = np.diag_indices(6 * nf)
         F = np.eye(self.nx)
         F[0:3, 3:6] = self.dt * np.eye(3)
         self.F = F
@@ -160,9 +170,9 @@ class KinematicKF:
         R = quat_to_rotation(self.quat)
         up_est = R[2]  # world z in the base frame (R.T @ e_z)
         a = s.accel_m_s2
-        norm = float(np.linalg.norm(a))
-        g = float(np.linalg.norm(self.g))
-        e = np.cross(a / norm, up_est) if 0.5 * g < norm < 1.5 * g else np.zeros(3)
+        norm = math.sqrt(float(a @ a))
+        g = self._g_norm
+        e = _skew(a / norm) @ up_est if 0.5 * g < norm < 1.5 * g else np.zeros(3)
         self.gyro_bias -= c.gyro_bias_gain_1_s2 * e * dt
         self.omega = s.gyro_rad_s - self.gyro_bias
         self.quat = _quat_mul(self.quat, _quat_exp((self.omega + c.attitude_gain_1_s * e) * dt))
@@ -177,18 +187,21 @@ class KinematicKF:
         q_acc = (c.accel_process_noise_m_s2 * dt) ** 2
         foot_sd = np.where(contact, c.stance_foot_noise_m_s, c.swing_foot_noise_m_s)
         Q = np.concatenate([np.full(3, 0.25 * q_acc * dt * dt), np.full(3, q_acc), np.repeat(foot_sd**2 * dt, 3)])
-        self.P = self.F @ self.P @ self.F.T + np.diag(Q)
+        P = self.F @ self.P @ self.F.T
+        P[self._diag] += Q
+        self.P = P
         # --- correction from the legs
         r, dr = self.legs.feet(s.joint_pos_rad, s.joint_vel_rad_s)
         self.r_base = r
         rel_world = r @ R.T
-        v_from_leg = -(np.cross(self.omega, r) + dr) @ R.T
+        v_from_leg = -(r @ _skew(self.omega).T + dr) @ R.T
         z = np.concatenate([rel_world.reshape(-1), v_from_leg.reshape(-1)])
         vel_var = np.where(contact, c.leg_velocity_noise_m_s**2, 1e4)
         Rm = np.concatenate([np.full(3 * nf, c.kinematics_noise_m**2), np.repeat(vel_var, 3)])
         H, P = self.H, self.P
         PHt = P @ H.T
-        S = H @ PHt + np.diag(Rm)
+        S = H @ PHt
+        S[self._diag_m] += Rm
         K = np.linalg.solve(S, PHt.T).T
         self.x = x + K @ (z - H @ x)
         P = (self._I - K @ H) @ P
