@@ -34,6 +34,11 @@ def _cmd_list(args) -> int:
     print("experiments:")
     for name in list_experiments():
         print(f"  {name:24s} {load_experiment(name).kind}")
+    from pedibench.profile import list_profiles, load_profile
+
+    print("profiles (--profile NAME or a .toml path; docs/realism.md):")
+    for name in list_profiles():
+        print(f"  {name:24s} {load_profile(name).description}")
     return 0
 
 
