@@ -11,7 +11,7 @@ import json
 import time
 from pathlib import Path
 
-from pedibench.controller import available_controllers, make_controller, registry
+from pedibench.controller import available_controllers, controller_walks, make_controller, registry
 from pedibench.errors import PedibenchError
 from pedibench.executors import make_executor
 from pedibench.experiment import list_experiments, load_experiment
@@ -25,10 +25,17 @@ from pedibench.summary import write_summary
 from pedibench.sweep import check_run_settings, run_experiment
 
 
-def controllers_for(experiment: str, ctrls: list[str]) -> list[str]:
+def controllers_for(experiment: str, ctrls: list[str], needs_walking: bool = False, walkers=()) -> list[str]:
+    """Who runs ``experiment``; a task scene that ``needs_walking`` runs only the ``walkers`` (``walks = True``)."""
     if experiment == "stand_still":
         return [c for c in ctrls if c == "stand"]
-    return [c for c in ctrls if c != "stand"]
+    return [c for c in ctrls if c != "stand" and (not needs_walking or c in walkers)]
+
+
+def _walkers(ctrls: list[str], robot_name: str) -> set[str]:
+    """The controllers that declare ``walks = True`` (pedibench.controller.controller_walks)."""
+    robot = load_robot(robot_name)
+    return {c for c in ctrls if c != "stand" and controller_walks(make_controller(c, robot))}
 
 
 # The paper's numbers (simulation unless marked), for the comparison table.
@@ -90,12 +97,17 @@ def reproduce(
 
         select_gl_backend()
     ran: dict[str, list[str]] = {}
+    walking = [e for e in defs if e.scene is not None and e.scene.needs_walking]
+    walkers = _walkers(ctrls, walking[0].robot) if walking else set()
+    # task scenes a controller cannot attempt (it does not walk): listed as not applicable, not run
+    not_applicable = {e.name: [c for c in controllers_for(e.name, ctrls) if c not in walkers] for e in walking}
     t_start = time.time()
     timings = {}
     try:
         ex.start()
         for exp in defs:
-            run_ctrls = controllers_for(exp.name, ctrls)
+            needs_walking = exp.scene is not None and exp.scene.needs_walking
+            run_ctrls = controllers_for(exp.name, ctrls, needs_walking, walkers)
             if not run_ctrls:
                 continue
             t0 = time.time()
@@ -131,6 +143,7 @@ def reproduce(
     if not prof.is_ideal:
         md += f"\nEvery table above ran under the fidelity profile `{prof.name}` ({prof.path}, docs/realism.md).\n"
     md += sim_to_real_block(out, other.name)
+    md += scenes_block(out, not_applicable)
     md += videos_block(out)
     atomic_write_text(out / "SUMMARY.md", md)
     print(f"wrote {out / 'SUMMARY.md'} in {time.time() - t_start:.0f} s total")
@@ -172,6 +185,44 @@ def _scenario_figures(run_dir: Path) -> dict[str, dict[str, dict]]:
                 "estimator_base_error_max_m": max(v["est_base"]) if v["est_base"] else None,
             }
     return out
+
+
+def scenes_block(out: Path, not_applicable: dict[str, list[str]]) -> str:
+    """SUMMARY.md's task-scene table (issue 14): per scene and controller, success rate with its Wilson
+    interval, median time to success, median peak robot-object force and fall rate; "n/a" where the
+    controller cannot attempt the scene (it does not walk)."""
+    scenes = [n for n in list_experiments() if _load(out, n).get("kind") == "scene"]
+    if not scenes:
+        return ""
+    s = {n: _load(out, n) for n in scenes}
+    ctrls = sorted({c for v in s.values() for c in v["controllers"]} | {c for v in not_applicable.values() for c in v})
+
+    def n_eps(n: str) -> int:
+        return max((v.get("n_episodes") or 0 for v in s[n]["controllers"].values()), default=0)
+
+    def cell(n: str, c: str) -> str:
+        if c in not_applicable.get(n, []):
+            return "n/a (does not walk)"
+        f = s[n]["controllers"].get(c)
+        if not f:
+            return "–"
+        rate = _fmt_ci(f.get("success_rate"), f.get("success_rate_ci95"), digits=2)
+        t = _fmt(f.get("time_to_success_s"), " s", 2)
+        return f"{rate}; {t}; {_fmt(f.get('peak_force_n'), ' N', 3)}; falls {_fmt(f.get('fall_rate'), digits=2)}"
+
+    lines = [
+        "",
+        "## Task scenes",
+        "",
+        "The paper's real-robot demos as scored tasks (docs/scenes.md). Each cell: success rate [95 % Wilson]; "
+        "median time to success; median peak robot-object contact force; fall rate.",
+        "",
+        "| scene | " + " | ".join(ctrls) + " |",
+        "|" + "---|" * (len(ctrls) + 1),
+        *[f"| {n} ({n_eps(n)} episodes) | " + " | ".join(cell(n, c) for c in ctrls) + " |" for n in scenes],
+        "",
+    ]
+    return "\n".join(lines)
 
 
 def sim_to_real_block(out: Path, other: str) -> str:

@@ -213,6 +213,8 @@ def _figures(experiment: dict, rs: list[dict], layers: dict, vol: float | None, 
         )
     if kind == "disturbance":
         s.update(_disturbance(rs))
+    if kind == "scene":
+        s.update(scene_figures(rs))
     if kind == "slippery":
         m = [r["metrics"] for r in rs if r.get("metrics")]
         n_up = sum(not x["fallen"] for x in m)
@@ -316,6 +318,28 @@ def _by_param(rs: list[dict]) -> dict:
             )
         }
         for k, g in sorted(groups.items())
+    }
+
+
+def scene_figures(rs: list[dict]) -> dict:
+    """Task scenes: success rate (Wilson interval), time to success and peak robot-object force.
+
+    ``time_to_success_s``: median over the successful episodes (s from the episode start);
+    ``peak_force_n``: median over episodes of each episode's peak contact force, ``peak_force_n_max``
+    the largest. A failed (raising) episode counts as an unsuccessful attempt.
+    """
+    m = [r.get("metrics") or {} for r in rs]
+    n, k = len(m), sum(bool(x.get("success")) for x in m)
+    times = [x["time_to_success_s"] for x in m if x.get("success") and x.get("time_to_success_s") is not None]
+    peaks = [x.get("peak_force_n") for x in m]
+    return {
+        "n_success": k,
+        "success_rate": k / n if n else None,
+        "success_rate_ci95": _wilson(k, n),
+        "time_to_success_s": _median(times),
+        "time_to_success_s_max": _max(times),
+        "peak_force_n": _median(peaks),
+        "peak_force_n_max": _max(peaks),
     }
 
 

@@ -21,7 +21,8 @@ PAPER_EXPERIMENTS = {
 
 
 def test_all_experiments_listed():
-    assert set(list_experiments()) == PAPER_EXPERIMENTS | {"sim_to_real"}  # + issue 13's ideal-vs-realistic
+    scenes = {"box_push", "door_push", "button_press", "button_press_low", "backpack_transport"}  # issue 14
+    assert set(list_experiments()) == PAPER_EXPERIMENTS | {"sim_to_real"} | scenes  # + issue 13's ideal-vs-realistic
 
 
 @pytest.mark.parametrize("name", sorted(PAPER_EXPERIMENTS))
@@ -95,7 +96,7 @@ def test_bad_toml_and_unknown_names(tmp_path):
         load_experiment(str(p))
     with pytest.raises(ExperimentFileError, match="file not found"):
         load_experiment(str(tmp_path / "missing.toml"))
-    with pytest.raises(UnknownNameError, match="valid experiments: base_disturbance"):
+    with pytest.raises(UnknownNameError, match="valid experiments: backpack_transport, base_disturbance"):
         load_experiment("close_range")
 
 

@@ -19,6 +19,10 @@ EXTRA = {
     "slippery": {"standing_rate", "stance_foot_slip_m_max"},
     "payload": {"by_param"},
     "step_response": {"by_target"},
+    **{
+        n: {"success_rate", "success_rate_ci95", "time_to_success_s", "peak_force_n"}
+        for n in ("box_push", "door_push", "button_press", "button_press_low", "backpack_transport")
+    },
 }
 
 
@@ -26,10 +30,13 @@ def _tiny(name):
     raw = tomllib.loads((EXPERIMENTS_DIR / f"{name}.toml").read_text())
     raw["episode"]["duration_s"] = 0.6
     raw["episode"]["settle_s"] = min(raw["episode"].get("settle_s", 0.1), 0.1)
-    if raw["targets"].get("step_time_s"):
-        raw["targets"]["step_time_s"] = 0.2
-    if "n" in raw["targets"]:
-        raw["targets"]["n"] = 3
+    tg = raw.get("targets", {})  # task scenes (issue 14) have none
+    if tg.get("step_time_s"):
+        tg["step_time_s"] = 0.2
+    if "n" in tg:
+        tg["n"] = 3
+    if "scene" in raw:
+        raw["scene"]["n_episodes"] = 1
     for sc in raw["scenario"]:
         if "force_start_s" in sc:
             sc["force_start_s"] = 0.2
