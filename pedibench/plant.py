@@ -108,7 +108,7 @@ class Plant:
                 q, qd = self._encoders()
                 d = sim.data
                 drift, gain = self._velocity_response()
-                plan = self.drive.plan(cmd, q, qd, d.qpos[7:], d.qvel[sim.joint_dof], drift, gain)
+                plan = self.drive.plan(cmd, q, qd, d.qpos[7 : sim.nq_robot], d.qvel[sim.joint_dof], drift, gain)
                 m = sim.model
                 m.dof_damping[sim.joint_dof] = self._base_damping + plan.extra_damping_nm_s_per_rad
                 # On the falling line the constant k * w_max exceeds the effort limit (the implicit
@@ -133,7 +133,8 @@ class Plant:
         if self._fresh is not None and self._sampled_step == self._step:
             return self._fresh.joint_pos_rad, self._fresh.joint_vel_rad_s
         d, sim = self.sim.data, self.sim
-        q, qd, _, _ = self.sensors.measure_joints(d.qpos[7:], d.qvel[sim.joint_dof], d.qfrc_actuator[sim.joint_dof])
+        q_true = d.qpos[7 : sim.nq_robot]  # task-scene objects' coordinates follow the robot's
+        q, qd, _, _ = self.sensors.measure_joints(q_true, d.qvel[sim.joint_dof], d.qfrc_actuator[sim.joint_dof])
         return q, qd
 
     def _velocity_response(self) -> tuple[np.ndarray, np.ndarray]:
@@ -175,7 +176,7 @@ class Plant:
         dofs = sim.joint_dof
         sample = self.sensors.sample(
             float(d.time),
-            qpos[7:].copy(),
+            qpos[7 : sim.nq_robot].copy(),  # task-scene objects' coordinates follow the robot's
             qvel[dofs].copy(),
             d.qfrc_actuator[dofs].copy(),
             qvel[3:6].copy(),

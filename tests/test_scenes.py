@@ -301,3 +301,14 @@ def test_scene_summary_figures():
         s["n_success"] == 2 and s["success_rate"] == 0.5 and s["success_rate_ci95"][0] < 0.5 < s["success_rate_ci95"][1]
     )
     assert s["time_to_success_s"] == 3.0 and s["peak_force_n"] == 30.0 and s["peak_force_n_max"] == 50.0
+
+
+def test_a_scene_runs_under_the_realistic_profile():
+    """The plant reads the robot's coordinates only, not the scene objects' that follow them."""
+    from pedibench.profile import load_profile
+    from pedibench.sweep import _run_one, jobs_for
+
+    exp = load_experiment("box_push", quick=True)
+    _, values = _run_one(next(iter(jobs_for(exp, ["fixed_base_ik"], 0, profile=load_profile("realistic")))))
+    assert values["error"] is None
+    assert values["metrics"]["success"] and not values["metrics"]["fallen"]
