@@ -272,7 +272,9 @@ def score(sc: SceneConfig, t_s, reads: list[dict], fallen: bool, peak_force_n: f
         "time_to_success_s": out.time_to_success_s,
         "peak_force_n": float(peak_force_n),
         "scene_kind": sc.kind,
-        "object_pose": [sc.x_m, sc.y_m, sc.yaw_rad],
+        "object_x_m": sc.x_m,  # the episode's (randomised) object pose, world frame
+        "object_y_m": sc.y_m,
+        "object_yaw_rad": sc.yaw_rad,
     }
 
 
