@@ -697,7 +697,10 @@ def draw_scene(run: Run) -> Figure:
     ax.set_xlim(0, 105)
     ax.set_xlabel("success [%]")
     ax.set_title("success (95 % Wilson)")
-    handles = controller_handles(ctrls) + [Line2D([], [], color="gray", ls="--", lw=0.8, label="success threshold")]
+    handles = controller_handles(ctrls) + [
+        Line2D([], [], color="gray", ls="--", lw=0.8, label="success threshold"),
+        Line2D([], [], color="gray", ls=":", lw=0.8, label="80 % (issue 14's goal)"),
+    ]
     if any((r.get("metrics") or {}).get("fallen") for r in run.rows):
         handles.append(_fell_handle())
     _legend_right(fig, handles)
