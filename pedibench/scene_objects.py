@@ -10,7 +10,8 @@ Object frame: origin at the object's reference point on the ground, x pointing a
 (into the wall or door, the direction of a push), z up; ``yaw_rad`` turns it about the world z axis.
 Reference points: ``button_press`` the button centre on the wall face (at ground height),
 ``door_push`` the hinge axis on the door's robot-side face, ``box_push`` the box centre,
-``backpack_transport`` the container's centre.
+``backpack_transport`` the container's centre, ``fridge_pull`` the hinge axis on the door's front face
+(the door extends to -y and opens towards the robot).
 
 Collision bits: the robot has contype 2 / conaffinity 1, the ground 1 / 2 (``robot_model``). Scene
 objects use contype 1 / conaffinity 1|2|4, so they touch the robot, the ground and each other. The
@@ -57,6 +58,16 @@ SCENE_PARAMS: dict[str, dict[str, float]] = {
         "height_m": 0.24,
         "friction": 0.4,  # box-ground sliding friction
         "out_of_path_m": 0.3,  # success: moved this far sideways, out of the robot's path (world -y)
+    },
+    "fridge_pull": {
+        "width_m": 0.3,  # door width, hinge to free edge (a narrow door: wider ones swing into the robot)
+        "thickness_m": 0.06,
+        "hinge_stiffness_nm_rad": 2.0,
+        "hinge_damping_nms_rad": 1.0,
+        "seal_torque_nm": 2.0,  # the magnetic seal: a preloaded spring holds the closed door shut
+        "friction": 0.8,  # foot-door sliding friction: all the foot can pull with
+        "pull_height_m": 0.25,  # where the foot presses on the free edge's side face
+        "open_deg": 30.0,  # success: door opened this far
     },
     "backpack_transport": {
         "mass_kg": 2.0,  # the paper's backpack
@@ -136,7 +147,13 @@ def add_scene_objects(spec: mujoco.MjSpec, scene: SceneConfig, swing_foot_site: 
     """Add ``scene``'s bodies to the world ``spec`` (after the robot, so its qpos stays first)."""
     pos = [scene.x_m, scene.y_m, 0.0]
     root = spec.worldbody.add_body(name=SCENE_PREFIX + "root", pos=pos, quat=scene.quat_wxyz())
-    build = {"button_press": _button, "door_push": _door, "box_push": _box, "backpack_transport": _backpack}
+    build = {
+        "button_press": _button,
+        "door_push": _door,
+        "box_push": _box,
+        "backpack_transport": _backpack,
+        "fridge_pull": _fridge,
+    }
     build[scene.kind](spec, root, scene, swing_foot_site)
 
 
@@ -181,6 +198,31 @@ def _door(spec, root, sc: SceneConfig, _site) -> None:
     _geom(hd, "handle", (0.015, 0.075, 0.012), (0, -0.075, 0), (0.75, 0.75, 0.8, 1))
     _geom(hd, "handle_neck", (0.01, 0.01, 0.01), (0.025, 0, 0), (0.75, 0.75, 0.8, 1))
     _inertial(hd, 0.1, (0.015, 0.075, 0.012), (0, -0.075, 0))
+
+
+def _fridge(spec, root, sc: SceneConfig, _site) -> None:
+    w, t, h = sc.p("width_m"), sc.p("thickness_m"), 1.0
+    col = (0.92, 0.92, 0.95, 1)
+    # The cabinet behind the door (static), 5 mm behind it.
+    _geom(root, "fridge_cabinet", (0.3, w / 2, h / 2), (t + 0.005 + 0.3, -w / 2, h / 2), col)
+    d = root.add_body(name=SCENE_PREFIX + "fridge_door", pos=[0, 0, 0])
+    k = sc.p("hinge_stiffness_nm_rad")
+    # +angle (about -z) swings the free edge towards the robot; springref < 0 preloads it shut (the seal)
+    _joint(
+        d,
+        "fridge_door",
+        mujoco.mjtJoint.mjJNT_HINGE,
+        (0, 0, -1),
+        (0.0, math.radians(100)),
+        k,
+        -sc.p("seal_torque_nm") / k,
+        sc.p("hinge_damping_nms_rad"),
+    )
+    _geom(d, "fridge_door", (t / 2, w / 2, h / 2 - 0.02), (t / 2, -w / 2, h / 2 + 0.02), col)
+    spec.geom(SCENE_PREFIX + "fridge_door").friction = [sc.p("friction"), 0.005, 0.0001]
+    spec.geom(SCENE_PREFIX + "fridge_door").priority = 2
+    _inertial(d, 6.0, (t / 2, w / 2, h / 2 - 0.02), (t / 2, -w / 2, h / 2 + 0.02))
+    spec.add_exclude(bodyname1=root.name, bodyname2=d.name)
 
 
 def _box(spec, root, sc: SceneConfig, _site) -> None:
@@ -246,9 +288,8 @@ class SceneRuntime:
         self._obj = obj.tolist()
         self._robot = np.asarray(robot_geoms, bool).tolist()
         self._force6 = np.zeros(6)
-        j = {
-            n: model.joint(SCENE_PREFIX + n) for n in ("button", "door", "handle", "box", "backpack") if _has(model, n)
-        }
+        names = ("button", "door", "handle", "box", "backpack", "fridge_door")
+        j = {n: model.joint(SCENE_PREFIX + n) for n in names if _has(model, n)}
         self.qadr = {n: int(v.qposadr[0]) for n, v in j.items()}
         self.jid = {n: int(v.id) for n, v in j.items()}
         if self.kind == "door_push":
@@ -319,6 +360,8 @@ class SceneRuntime:
             out["handle_rad"] = float(q[self.qadr["handle"]])
             out["door_rad"] = float(q[self.qadr["door"]])
             out["latched"] = float(self.latched)
+        elif self.kind == "fridge_pull":
+            out["door_rad"] = float(q[self.qadr["fridge_door"]])
         elif self.kind == "box_push":
             a = self.qadr["box"]
             out["box_x_m"], out["box_y_m"] = float(q[a]), float(q[a + 1])

@@ -34,6 +34,7 @@ NOMINAL_POSE = {  # (x m, y m, yaw deg) in the world frame; the robot starts at 
     "door_push": (0.65, -0.45, 0.0),
     "box_push": (0.58, -0.25, 0.0),
     "backpack_transport": (1.5, -0.25, 0.0),
+    "fridge_pull": (0.8, 0.15, 0.0),
 }
 
 
@@ -158,6 +159,16 @@ def script(sc: SceneConfig, foot_start_world: np.ndarray, start_s: float = 1.0):
         side = s / 2 + 0.06  # start beside the +y face (object frame), clear of it
         wp = [(0.0, f0), (t, f0), (t + 0.8, [f0[0], f0[1], h + 0.08]), (t + 1.8, W([0, side, h + 0.08]))]
         wp += [(t + 2.6, W([0, side, z])), (t + 5.6, W([0, -0.23, z]))]
+    elif sc.kind == "fridge_pull":
+        w, th = sc.p("width_m"), sc.p("thickness_m")
+        z = sc.p("pull_height_m") - up
+        x_mid, y_press = th / 2, -w - SPHERE_R_M + 0.04  # sphere centre 4 cm into the free edge side face
+        wp = [(0.0, f0), (t, f0), (t + 1.0, W([-0.15, -w - 0.08, z])), (t + 2.0, W([x_mid, -w - 0.08, z]))]
+        wp += [(t + 2.8, W([x_mid, y_press, z]))]
+        # then along the arc the pressed point takes as the door swings open to 40 deg (about -z)
+        for k, a in enumerate(np.radians(np.linspace(4, 40, 10)), 1):
+            c, s_ = math.cos(a), math.sin(a)
+            wp.append((t + 2.8 + 0.35 * k, W([x_mid * c + y_press * s_, -x_mid * s_ + y_press * c, z])))
     elif sc.kind == "backpack_transport":
         # Like the paper's joystick waypoints: first up in front of the box, clear of its rim, then over it.
         z = sc.p("box_height_m") + sc.p("carry_height_m")
@@ -198,6 +209,12 @@ def door_success(t_s, handle_rad, door_rad, latch_rad: float, open_rad: float) -
     return Outcome(t is not None, t)
 
 
+def fridge_success(t_s, door_rad, open_rad: float) -> Outcome:
+    """The fridge door, pulled by friction alone (it has no handle), opened at least ``open_rad``."""
+    t = _first(t_s, np.asarray(door_rad) >= open_rad)
+    return Outcome(t is not None, t)
+
+
 def box_success(t_s, out_of_path_m, need_m: float) -> Outcome:
     """The box moved at least ``need_m`` out of the robot's path (sideways, world -y)."""
     t = _first(t_s, np.asarray(out_of_path_m) >= need_m)
@@ -230,6 +247,7 @@ PLOTTED = {
     "button_press": [("travel_m", "button travel [mm]", 1e3)],
     "door_push": [("handle_rad", "handle angle [deg]", 180 / math.pi), ("door_rad", "door angle [deg]", 180 / math.pi)],
     "box_push": [("out_of_path_m", "box moved out of the path [m]", 1.0)],
+    "fridge_pull": [("door_rad", "fridge door angle [deg]", 180 / math.pi)],
     "backpack_transport": [
         ("bag_to_box_m", "backpack to box centre [m]", 1.0),
         ("bag_z_m", "backpack height [m]", 1.0),
@@ -245,6 +263,8 @@ def thresholds(sc: SceneConfig) -> dict[str, float]:
         return {"handle_rad": sc.p("latch_deg"), "door_rad": sc.p("open_deg")}
     if sc.kind == "box_push":
         return {"out_of_path_m": sc.p("out_of_path_m")}
+    if sc.kind == "fridge_pull":
+        return {"door_rad": sc.p("open_deg")}
     return {"bag_z_m": sc.p("box_height_m")}
 
 
@@ -256,6 +276,8 @@ def score(sc: SceneConfig, t_s, reads: list[dict], fallen: bool, peak_force_n: f
         out = Outcome(False, None)
     elif sc.kind == "button_press":
         out = button_success(t_s, col["travel_m"], col["force_n"], sc.p("click_depth_m"), sc.p("force_limit_n"))
+    elif sc.kind == "fridge_pull":
+        out = fridge_success(t_s, col["door_rad"], math.radians(sc.p("open_deg")))
     elif sc.kind == "door_push":
         out = door_success(
             t_s, col["handle_rad"], col["door_rad"], math.radians(sc.p("latch_deg")), math.radians(sc.p("open_deg"))

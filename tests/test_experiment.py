@@ -21,8 +21,9 @@ PAPER_EXPERIMENTS = {
 
 
 def test_all_experiments_listed():
-    scenes = {"box_push", "door_push", "button_press", "button_press_low", "backpack_transport"}  # issue 14
-    assert set(list_experiments()) == PAPER_EXPERIMENTS | {"sim_to_real"} | scenes  # + issue 13's ideal-vs-realistic
+    scenes = {"box_push", "door_push", "button_press", "button_press_low", "backpack_transport", "fridge_pull"}
+    # + issue 13's ideal-vs-realistic, issue 14's task scenes
+    assert set(list_experiments()) == PAPER_EXPERIMENTS | {"sim_to_real"} | scenes
 
 
 @pytest.mark.parametrize("name", sorted(PAPER_EXPERIMENTS))

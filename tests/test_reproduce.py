@@ -21,7 +21,7 @@ EXTRA = {
     "step_response": {"by_target"},
     **{
         n: {"success_rate", "success_rate_ci95", "time_to_success_s", "peak_force_n"}
-        for n in ("box_push", "door_push", "button_press", "button_press_low", "backpack_transport")
+        for n in ("box_push", "door_push", "button_press", "button_press_low", "backpack_transport", "fridge_pull")
     },
 }
 

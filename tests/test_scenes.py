@@ -20,13 +20,14 @@ from pedibench.scenes import (
     box_success,
     button_success,
     door_success,
+    fridge_success,
     parse_scene_table,
     score,
 )
 from pedibench.summary import scene_figures
 from pedibench.world import Simulator, WorldConfig
 
-SCENE_FILES = ("box_push", "door_push", "button_press", "button_press_low", "backpack_transport")
+SCENE_FILES = ("box_push", "door_push", "button_press", "button_press_low", "backpack_transport", "fridge_pull")
 T = np.linspace(0.0, 5.0, 101)  # 0.05 s steps
 
 
@@ -60,6 +61,15 @@ def test_door_detector_needs_the_latch_first():
     # opened (e.g. forced) before the handle passed the latch, then closed again: no success
     early = np.where(T < 1.0, math.radians(35), 0.0)
     assert not door_success(T, ramp(3.0, 3.5, math.radians(35)), early, latch, open_).success
+
+
+def test_fridge_detector():
+    ok = fridge_success(T, ramp(2.0, 4.0, math.radians(45)), math.radians(30))
+    assert ok.success and ok.time_to_success_s == pytest.approx(2.0 + 2.0 * 30 / 45, abs=0.051)
+    assert not fridge_success(T, ramp(2.0, 4.0, math.radians(29)), math.radians(30)).success
+    sc = SceneConfig("fridge_pull", 0.8, 0.15)
+    reads = [{"force_n": 3.0, "door_rad": float(a)} for a in ramp(2.0, 4.0, math.radians(45))]
+    assert score(sc, T, reads, fallen=False, peak_force_n=3.0)["success"]
 
 
 def test_box_detector():
