@@ -112,7 +112,10 @@ def _cmd_run(args) -> int:
 
 
 def _print_summary(summary: dict) -> None:
-    cols = ("n_episodes", "mean_error_m", "median_error_m", "p90_error_m", "fall_rate", "stance_kept_rate")
+    cols: tuple[str, ...] = ("n_episodes", "mean_error_m", "median_error_m", "p90_error_m", "fall_rate")
+    cols += ("stance_kept_rate",)
+    if summary.get("kind") == "scene":  # task scenes (issue 14): the task's own figures
+        cols = ("n_episodes", "success_rate", "time_to_success_s", "peak_force_n", "fall_rate")
     print(f"{summary['experiment']}:")
     print("  " + f"{'controller':16s}" + "".join(f"{c:>17s}" for c in cols))
     for name, s in summary["controllers"].items():
