@@ -117,9 +117,10 @@ def _print_summary(summary: dict) -> None:
     if summary.get("kind") == "scene":  # task scenes (issue 14): the task's own figures
         cols = ("n_episodes", "success_rate", "time_to_success_s", "peak_force_n", "fall_rate")
     print(f"{summary['experiment']}:")
-    print("  " + f"{'controller':16s}" + "".join(f"{c:>17s}" for c in cols))
+    w = max(17, *(len(c) + 2 for c in cols))
+    print("  " + f"{'controller':16s}" + "".join(f"{c:>{w}s}" for c in cols))
     for name, s in summary["controllers"].items():
-        vals = "".join(f"{s[c]:17.4f}" if isinstance(s.get(c), float) else f"{str(s.get(c)):>17s}" for c in cols)
+        vals = "".join(f"{s[c]:{w}.4f}" if isinstance(s.get(c), float) else f"{str(s.get(c)):>{w}s}" for c in cols)
         print(f"  {name:16s}{vals}")
         if s.get("n_failed_episodes"):
             print(f"    {s['n_failed_episodes']} episodes raised: {s['errors']}")
