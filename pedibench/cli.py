@@ -117,7 +117,7 @@ def _print_summary(summary: dict) -> None:
     if summary.get("kind") == "scene":  # task scenes (issue 14): the task's own figures
         cols = ("n_episodes", "success_rate", "time_to_success_s", "peak_force_n", "fall_rate")
     print(f"{summary['experiment']}:")
-    w = max(17, *(len(c) + 2 for c in cols))
+    w = max(17, *(len(c) + 1 for c in cols))  # 17 for the common columns
     print("  " + f"{'controller':16s}" + "".join(f"{c:>{w}s}" for c in cols))
     for name, s in summary["controllers"].items():
         vals = "".join(f"{s[c]:{w}.4f}" if isinstance(s.get(c), float) else f"{str(s.get(c)):>{w}s}" for c in cols)
