@@ -186,6 +186,8 @@ class MpcWbcController:
         self.gait.reset(state.time_s)
         self.reach = WbcQPController(r, cfg.wbc_reach)
         self.mode = "init"
+        self.best_dist: float = np.inf  # walking progress, for the stall check
+        self.best_t: float = state.time_s
         self.mode_t0 = state.time_s
         self.planned_target: np.ndarray | None = None
         self.goal_xy = state.base_pos_world[:2].copy()
@@ -406,7 +408,7 @@ class MpcWbcController:
 
     def _brake(self, dt: float) -> None:
         a = self.cfg.acc_max_m_s2 * dt
-        n = np.linalg.norm(self.v_cmd)
+        n = float(np.linalg.norm(self.v_cmd))
         self.v_cmd = self.v_cmd * (max(0.0, n - a) / n) if n > 0 else self.v_cmd
         self.yaw_rate_cmd -= float(np.clip(self.yaw_rate_cmd, -2.0 * dt, 2.0 * dt))
 

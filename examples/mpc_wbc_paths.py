@@ -73,7 +73,7 @@ def main() -> None:
     err.set_ylabel("foot error [m]")
     err.set_title("far step response (1.6, -0.4, -0.1) at t = 1 s; shaded: stepping")
     fig.tight_layout()
-    fig.savefig(args.out, dpi=120)
+    fig.savefig(args.out, dpi=110, bbox_inches="tight")
     print("wrote", args.out)
 
 
