@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -119,18 +120,27 @@ def parse_scene_table(table: object, path: str) -> SceneSpec:
 
 
 # ------------------------------------------------------------------------------------------- scripts
-def _ramps(waypoints: list[tuple[float, np.ndarray]]) -> tuple[tuple[float, tuple[float, float, float]], ...]:
+Point = tuple[float, float, float]
+Schedule = tuple[tuple[float, Point], ...]
+
+
+def _point(p) -> Point:
+    a = np.asarray(p, float)
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _ramps(waypoints: list[tuple[float, np.ndarray]]) -> Schedule:
     """Piecewise-linear moves between (time s, world point) waypoints, as a piecewise-constant schedule."""
-    out = [(waypoints[0][0], tuple(float(v) for v in waypoints[0][1]))]
+    out = [(waypoints[0][0], _point(waypoints[0][1]))]
     for (t0, p0), (t1, p1) in zip(waypoints, waypoints[1:], strict=False):
         n = max(1, int(round((t1 - t0) / SCRIPT_DT_S)))
         for k in range(1, n + 1):
             a = k / n
-            out.append((round(t0 + a * (t1 - t0), 6), tuple(float(v) for v in (1 - a) * p0 + a * p1)))
+            out.append((round(t0 + a * (t1 - t0), 6), _point((1 - a) * p0 + a * p1)))
     return tuple(out)
 
 
-def script(sc: SceneConfig, foot_start_world: np.ndarray, start_s: float = 1.0):
+def script(sc: SceneConfig, foot_start_world: np.ndarray, start_s: float = 1.0) -> Schedule:
     """The scene's foot-target schedule ((time s, (3,) m world), ...), scripted relative to the object.
 
     Until ``start_s`` the target is the foot's start; then each kind's waypoints follow, with linear
@@ -145,7 +155,7 @@ def script(sc: SceneConfig, foot_start_world: np.ndarray, start_s: float = 1.0):
         # The button face stands 0.02 m out of the wall. Pressing forward the shank points at it, so the
         # FOOT frame is about the sphere's tip: aim it 3 mm past the end stop, short of the wall.
         press = -0.02 + sc.p("travel_m") + 0.003
-        wp = [(0.0, f0), (t, f0), (t + 0.8, f0 + [0, 0, 0.15]), (t + 2.0, W([-0.15, 0, z]))]
+        wp: list[tuple[float, Any]] = [(0.0, f0), (t, f0), (t + 0.8, f0 + [0, 0, 0.15]), (t + 2.0, W([-0.15, 0, z]))]
         wp += [(t + 3.0, W([press, 0, z])), (t + 4.0, W([press, 0, z])), (t + 5.0, W([-0.15, 0, z]))]
     elif sc.kind == "door_push":
         hh, r = sc.p("handle_height_m"), sc.p("push_radius_m")
@@ -174,7 +184,7 @@ def script(sc: SceneConfig, foot_start_world: np.ndarray, start_s: float = 1.0):
         z = sc.p("box_height_m") + sc.p("carry_height_m")
         front = W([-(sc.p("box_inner_m") / 2 + 0.15), 0, z])
         wp = [(0.0, f0), (t, front), (t + BAG_OVER_AFTER_S, W([0, 0, z]))]
-        return tuple((tt, tuple(float(v) for v in p)) for tt, p in wp)
+        return tuple((tt, _point(p)) for tt, p in wp)
     else:  # pragma: no cover - SceneConfig validates the kind
         raise ValueError(sc.kind)
     return _ramps([(tt, np.asarray(p, float)) for tt, p in wp])
