@@ -272,7 +272,7 @@ class MpcWbcController:
         """Pick the base goal pose for ``target_world``.
 
         The goal heading is the bearing from the base to the goal itself, so the robot walks
-        straight ahead to it (a trot here tracks forward speed far better than sideways speed);
+        straight ahead to it;
         the goal puts the target at the reach point after ``wbc_qp``'s CoM shift.
         """
         base_xy = state.base_pos_world[:2]
@@ -304,7 +304,7 @@ class MpcWbcController:
         self.final_approach |= dist <= cfg.heading_dist_m
         Rh = yaw_rotation(yaw)[:2, :2]
         if self.final_approach and self.planned_target is not None:
-            # Final approach without sideways steps (a trot follows them poorly): turn on the spot
+            # Final approach without sideways steps (no heading error becomes a placement error): turn on the spot
             # so the target lies at the reach point's lateral offset, and step only forward or back.
             d = self.planned_target[:2] - state.base_pos_world[:2]
             r = float(np.linalg.norm(d))
@@ -376,7 +376,7 @@ class MpcWbcController:
             if dist < self.best_dist - 0.02:
                 self.best_dist, self.best_t = dist, t
             arrived = dist < cfg.goal_tol_m and abs(e_yaw) < cfg.goal_yaw_tol_rad
-            # close enough: the target is well inside the reach ball (sideways steps are slow in a trot)
+            # close enough: the target is well inside the reach ball
             near = dist < cfg.near_m and abs(e_yaw) < 2 * cfg.goal_yaw_tol_rad and self.reachable(state, target_world)
             stalled = dist < 2 * cfg.near_m and t - self.best_t > cfg.stall_s
             if arrived or near or stalled:
@@ -543,9 +543,10 @@ class MpcWbcController:
             x_ref[k, 8] = self.yaw_rate_cmd
             x_ref[k, 9:11] = self.v_cmd
             x_ref[k, 12] = x0[12]
+            com_pred = np.array([*(com[:2] + self.v_cmd * tk), com[2]])
             for i in range(len(r.spec.legs)):
                 p = self.gait.foothold[i] if self.gait.swinging[i] else state.foot_pos_world[i]
-                feet[k, i] = p - x_ref[k, 3:6]
+                feet[k, i] = p - com_pred  # lever arms from the CoM's predicted path, not the reference's lead
         try:
             sol = self.mpc.solve(x0, x_ref, feet, contact)
             self.mpc_sol = sol

@@ -55,7 +55,7 @@ def test_close_target_needs_no_walk_and_is_exactly_wbc_qp():
 
 def test_short_walk_moves_the_base_toward_the_goal_at_walking_speed():
     ctrl = make_mpc_wbc(ROBOT)
-    sim, states, cmds = _run(ctrl, FAR, 2.5)
+    sim, states, cmds = _run(ctrl, np.array([2.6, -0.3, -0.2]), 2.5)  # a goal about 1.8 m away
     assert ctrl.n_walks == 1 and ctrl.mode == "walk"
     start, end = states[0].base_pos_world[:2], states[-1].base_pos_world[:2]
     goal_dir = ctrl.goal_xy - start
