@@ -207,8 +207,8 @@ def scenes_block(out: Path, not_applicable: dict[str, list[str]]) -> str:
         if not f:
             return "–"
         rate = _fmt_ci(f.get("success_rate"), f.get("success_rate_ci95"), digits=2)
-        t = _fmt(f.get("time_to_success_s"), " s", 2)
-        return f"{rate}; {t}; {_fmt(f.get('peak_force_n'), ' N', 3)}; falls {_fmt(f.get('fall_rate'), digits=2)}"
+        t = _fmt(f.get("time_to_success_s"), " s", 1)
+        return f"{rate}; {t}; {_fmt(f.get('peak_force_n'), ' N', 0)}; falls {_fmt(f.get('fall_rate'), digits=2)}"
 
     lines = [
         "",
