@@ -15,7 +15,8 @@ Reference points: ``button_press`` the button centre on the wall face (at ground
 
 Collision bits: the robot has contype 2 / conaffinity 1, the ground 1 / 2 (``robot_model``). Scene
 objects use contype 1 / conaffinity 1|2|4, so they touch the robot, the ground and each other. The
-carried backpack uses 4 / 4 (it touches only the container) until it is released, then 5 / 7.
+carried backpack uses 4 / 4 (it touches only the container) until it is released, then 4 / 5: the
+ground too, never the robot (it starts inside the shank it hung on).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ SCENE_PREFIX = "scene_"
 BAG_CLEARANCE_M = 0.03  # the carried backpack's bottom above the FOOT frame (along the shank)
 OBJ_CONTYPE, OBJ_CONAFFINITY = 1, 7
 CARRIED_CONTYPE, CARRIED_CONAFFINITY = 4, 4
-RELEASED_CONTYPE, RELEASED_CONAFFINITY = 5, 7
+RELEASED_CONTYPE, RELEASED_CONAFFINITY = 4, 5
 
 # Per kind: every parameter with its default (SI units in the name). The [scene] table of an
 # experiment may override any of them; nothing else.
@@ -308,8 +309,7 @@ class SceneRuntime:
         if self.kind == "door_push":
             self.model.jnt_range[self.jid["door"]] = (0.0, 0.005)  # latched: the bolt lets it move 0.3 deg
         if self.kind == "backpack_transport":
-            self.model.geom_contype[self.bp_geom] = CARRIED_CONTYPE
-            self.model.geom_conaffinity[self.bp_geom] = CARRIED_CONAFFINITY
+            self._set_bag_collisions(CARRIED_CONTYPE, CARRIED_CONAFFINITY)
             if data is not None:
                 data.eq_active[self.eq] = 1
                 _place_backpack(self.model, data, self.qadr["backpack"], self.eq)
@@ -326,17 +326,23 @@ class SceneRuntime:
         if self.kind == "backpack_transport" and not self.released and self._over_container(data):
             self.released = True
             data.eq_active[self.eq] = 0
-            self.model.geom_contype[self.bp_geom] = RELEASED_CONTYPE
-            self.model.geom_conaffinity[self.bp_geom] = RELEASED_CONAFFINITY
+            self._set_bag_collisions(RELEASED_CONTYPE, RELEASED_CONAFFINITY)
+
+    def _set_bag_collisions(self, contype: int, conaffinity: int) -> None:
+        """The bag's collision bits; MuJoCo's broad phase filters on the body's aggregate bits, so set both."""
+        m, g = self.model, self.bp_geom
+        m.geom_contype[g], m.geom_conaffinity[g] = contype, conaffinity
+        b = m.geom_bodyid[g]
+        m.body_contype[b], m.body_conaffinity[b] = contype, conaffinity
 
     def _over_container(self, data) -> bool:
-        """The foot is over the opening (far enough in for the bag to fit) and the bag above the rim."""
+        """The carried bag is over the opening (its centre far enough in for it to fit) and above the rim."""
         sc = self.scene
-        foot = data.site_xpos[self.swing_site]
-        local = sc.rotation().T @ (foot - np.array([sc.x_m, sc.y_m, 0.0]))
-        margin = sc.p("box_inner_m") / 2 - sc.p("backpack_side_m") / 2
-        bag_bottom = foot[2] + BAG_CLEARANCE_M
-        return abs(local[0]) < margin and abs(local[1]) < margin and bag_bottom > sc.p("box_height_m")
+        bag = data.xpos[self.model.geom_bodyid[self.bp_geom]]
+        local = sc.rotation().T @ (bag - np.array([sc.x_m, sc.y_m, 0.0]))
+        half = sc.p("backpack_side_m") / 2
+        margin = sc.p("box_inner_m") / 2 - half
+        return abs(local[0]) < margin and abs(local[1]) < margin and local[2] - half > sc.p("box_height_m")
 
     def contact_force_n(self, data: mujoco.MjData) -> float:
         """Sum of the contact force magnitudes (N) between robot geoms and scene objects, now."""

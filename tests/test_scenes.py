@@ -13,7 +13,7 @@ from pedibench.errors import ExperimentFileError
 from pedibench.experiment import load_experiment, parse_experiment
 from pedibench.reproduce import controllers_for, scenes_block
 from pedibench.robot_model import load_robot
-from pedibench.scene_objects import SCENE_KINDS, SceneConfig
+from pedibench.scene_objects import RELEASED_CONAFFINITY, RELEASED_CONTYPE, SCENE_KINDS, SceneConfig
 from pedibench.scenes import (
     WALKING_KINDS,
     backpack_success,
@@ -256,6 +256,22 @@ def test_backpack_is_released_over_the_box_and_lands_inside():
     assert bag[-1, 2] == pytest.approx(0.02 + sc.p("backpack_side_m") / 2, abs=0.01)
     assert bag[-1, 2] < bag[0, 2] - 0.01  # it started with its bottom 3 cm above the foot
     assert np.abs(bag[-1, :2] - [sc.x_m, sc.y_m]).max() < sc.p("box_inner_m") / 2
+
+
+def test_a_released_backpack_lands_on_the_ground():
+    """Released in the open (by hand), the bag must now collide with the ground, not fall through it."""
+    sim = Simulator(WorldConfig(scene=SceneConfig("backpack_transport", 3.0, 0.0)))
+    sim.reset()
+    rt, d = sim.scene, sim.data
+    d.eq_active[rt.eq] = 0
+    rt._set_bag_collisions(RELEASED_CONTYPE, RELEASED_CONAFFINITY)
+    a = rt.qadr["backpack"]
+    d.qpos[a : a + 3] = [1.0, 0.6, 0.5]
+    mujoco.mj_forward(sim.model, d)
+    for _ in range(800):
+        sim.step(1)
+    assert d.qpos[a + 2] == pytest.approx(rt.scene.p("backpack_side_m") / 2, abs=0.005)
+    assert not rt.released  # it was not over the box: the world never released it
 
 
 def test_contact_force_counts_only_robot_object_contacts():
