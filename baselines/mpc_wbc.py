@@ -68,6 +68,8 @@ class MpcWbcConfig:
     mpc_period_s: float = 0.02  # MPC re-solved this often (the WBC runs every physics step)
     v_max_m_s: float = 0.6  # forward
     v_lat_max_m_s: float = 0.25
+    rough_spread_m: float = 0.03  # foot heights spread more than this: slow down, fully at twice it
+    rough_speed_factor: float = 0.5
     yaw_rate_max_rad_s: float = 0.6
     acc_max_m_s2: float = 0.6  # the velocity command ramps at this rate
     pos_gain_1_s: float = 2.0  # velocity command <= gain x distance to the goal
@@ -328,7 +330,12 @@ class MpcWbcController:
         # trapezoid: cruise, then brake at dec_m_s2 so the robot arrives without overshoot
         speed = min(cfg.pos_gain_1_s * dist, math.sqrt(2.0 * cfg.dec_m_s2 * max(dist - 0.5 * cfg.goal_tol_m, 0.0)))
         v_h = e_h * (speed / dist) if dist > 1e-9 else np.zeros(2)
-        v_h[0] = np.clip(v_h[0], -cfg.v_lat_max_m_s, cfg.v_max_m_s)
+        # blind roughness estimate: the spread of the heights where the feet last stood; rough
+        # ground halves the forward speed limit at most
+        spread = float(np.ptp(self.ground_z))
+        slow = min(max((spread - cfg.rough_spread_m) / cfg.rough_spread_m, 0.0), 1.0)
+        v_fwd = cfg.v_max_m_s * (1.0 - (1.0 - cfg.rough_speed_factor) * slow)
+        v_h[0] = np.clip(v_h[0], -cfg.v_lat_max_m_s, v_fwd)
         v_h[1] = np.clip(v_h[1], -cfg.v_lat_max_m_s, cfg.v_lat_max_m_s)
         if abs(e_yaw) > 0.6:  # turn first, mostly on the spot
             v_h *= 0.3
