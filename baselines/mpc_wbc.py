@@ -198,6 +198,7 @@ class MpcWbcController:
         self.final_approach = False
         self.goal_local = (0.0, 0.0)
         self.com_des_xy: np.ndarray | None = None  # integrated command: the MPC's position reference
+        self.com_des_t = state.time_s
         self.yaw_rate_cmd = 0.0
         self.t_prev = state.time_s
         self.mpc_sol: MpcSolution | None = None
@@ -533,8 +534,9 @@ class MpcWbcController:
         # position reference: the integrated velocity command, kept within com_lead_max_m of the CoM
         if self.com_des_xy is None:
             self.com_des_xy = com[:2].copy()
-        else:
-            self.com_des_xy = self.com_des_xy + self.v_cmd * (t - self.mpc_t)
+        else:  # integrated since the last MPC call, solved or not
+            self.com_des_xy = self.com_des_xy + self.v_cmd * (t - self.com_des_t)
+        self.com_des_t = t
         lag = self.com_des_xy - com[:2]
         n = np.linalg.norm(lag)
         if n > cfg.com_lead_max_m:

@@ -130,6 +130,7 @@ def test_mpc_failure_falls_back_safely_and_is_counted():
     assert ctrl.n_mpc_failures == len(calls) > 20
     assert sum(flags) == ctrl.n_mpc_failures
     assert states[-1].base_pos_world[2] > 0.45  # still standing (the even weight split carries it)
+    assert np.all(np.isfinite(ctrl.com_des_xy))
 
 
 def test_a_moving_target_is_replanned():
