@@ -423,8 +423,16 @@ class FixedBaseIKController:
 
     def _plan_stance(self, state: RobotState) -> None:
         """The stance posture on the feet as they landed; the IK's base frame from then on."""
+        # The feet's heights as measured (that is where the ground is), but their horizontal positions
+        # where the held joint targets put them: under load the PD lets each foot splay ~2 cm inward,
+        # and a posture planned on the loaded positions would build that deflection in twice
+        # (measured on flat ground: 0.0149 m close-range mean error instead of 0.0124 m over 30 targets).
+        feet = self.robot.foot_positions(
+            self.robot.pin_q(state.base_pos_world, state.base_quat_wxyz, self.landing.q_hold_rad)
+        )
+        feet[:, 2] = state.foot_pos_world[:, 2]
         self.transition, self.stance = stance_transition_from(
-            self.robot, state, self.landing.q_hold_rad, self.cfg.lift_m, self.cfg.margin_m
+            self.robot, state, self.landing.q_hold_rad, self.cfg.lift_m, self.cfg.margin_m, feet_world=feet
         )
         self.stance_base_in_control = self._frame.from_world(self.stance.base_pos_world)
         self._stance_rotation_in_control = self._frame.rotation_control_to_world.T @ quat_to_rotation(

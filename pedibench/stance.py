@@ -459,6 +459,7 @@ def stance_transition_from(
     shift_s: float = 0.6,
     lift_s: float = 0.4,
     knot_dt_s: float = 0.02,
+    feet_world: np.ndarray | None = None,
 ) -> tuple[FootholdTransition, ThreeLegStance]:
     """The transition from a landed ``state`` into the three-leg stance on the feet where they stand.
 
@@ -470,7 +471,7 @@ def stance_transition_from(
     R = state.rotation_base_to_world
     yaw = float(np.arctan2(R[1, 0], R[0, 0]))
     q_now = robot.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
-    feet = np.asarray(state.foot_pos_world, float)
+    feet = np.asarray(state.foot_pos_world if feet_world is None else feet_world, float)
     shifted = stance_on_feet(robot, feet, yaw, 0.0, margin_m, q_init=q_now)
     target = stance_on_feet(robot, feet, yaw, lift_m, margin_m, q_init=shifted.q_pin)
     swing = robot.spec.swing_index

@@ -39,4 +39,4 @@ def test_wbc_qp_on_rough_ground(seed, friction):
 def test_pd_posture_controllers_on_rough_ground(name):
     m = _episode(name, 1, 0.8, duration_s=5.0)
     assert not m["fallen"]  # (placo's lightly loaded LH may lose contact for a moment as RF swings out)
-    assert m["final_error_m"] < 0.03
+    assert m["final_error_m"] < 0.05  # the paper's workspace criterion (reached within 5 cm)
