@@ -61,6 +61,8 @@ GOALS = {
     "wbc_qp_solve_ms_median": ("<=", 0.5),
     "train_env_vs_raw_ratio": (">=", 0.6),
     "sweep_scaling_efficiency_2_workers": (">=", 0.9),
+    "mpc_wbc_realtime_factor": (">=", 1.0),  # issue 11: fast enough to run on a robot
+    "video_wall_per_sim_s": ("<=", 3.0),  # issue 15
 }
 
 
