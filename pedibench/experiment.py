@@ -97,6 +97,17 @@ class Experiment:
         axes = [np.arange(lo, hi + 1e-9, t.spacing_m) for lo, hi in zip(low, high, strict=True)]
         return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
 
+    def _world(self, sc: Scenario, scene=None) -> WorldConfig:
+        """The world of scenario ``sc`` (with a posed task scene, for scene experiments)."""
+        return WorldConfig(
+            robot=self.robot,
+            physics_dt_s=self.physics_dt_s,
+            terrain=TerrainConfig(kind=sc.terrain, seed=sc.terrain_seed),
+            friction=sc.friction,
+            payload_kg=sc.payload_kg,
+            scene=scene,
+        )
+
     def nominal_swing_foot_control(self, robot: RobotModel) -> np.ndarray:
         q = robot.nominal_pin_q()
         return robot.foot_positions(q)[robot.spec.swing_index] - q[:3]
@@ -108,13 +119,7 @@ class Experiment:
         points = self.target_points(robot, seed)
         out = []
         for sc in self.scenarios:
-            world = WorldConfig(
-                robot=self.robot,
-                physics_dt_s=self.physics_dt_s,
-                terrain=TerrainConfig(kind=sc.terrain, seed=sc.terrain_seed),
-                friction=sc.friction,
-                payload_kg=sc.payload_kg,
-            )
+            world = self._world(sc)
             dist: list = []
             if any(sc.base_force_n):
                 dist.append(
@@ -164,14 +169,7 @@ class Experiment:
         for sc in self.scenarios:
             for i in range(self.scene.n_episodes):
                 scene = self.scene.sample(seed, i)
-                world = WorldConfig(
-                    robot=self.robot,
-                    physics_dt_s=self.physics_dt_s,
-                    terrain=TerrainConfig(kind=sc.terrain, seed=sc.terrain_seed),
-                    friction=sc.friction,
-                    payload_kg=sc.payload_kg,
-                    scene=scene,
-                )
+                world = self._world(sc, scene)
                 spec = EpisodeSpec(
                     world=world,
                     duration_s=self.duration_s,
