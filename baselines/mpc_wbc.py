@@ -42,13 +42,12 @@ import numpy as np
 import pinocchio as pin
 from pedibench.baselines.convex_mpc import ConvexMpc, MpcConfig, MpcFailure, MpcSolution, rpy_from_rotation, srb_state
 from pedibench.baselines.gait import Gait, GaitConfig, SwingRef
-from pedibench.baselines.wbc_qp import TaskRefs, WbcConfig, WbcQPController, WholeBodyQP, _incenter
+from pedibench.baselines.wbc_qp import TaskRefs, WbcConfig, WbcQPController, WholeBodyQP, _incenter, safe_hold
 
 from pedibench.errors import PedibenchError, QPFailure, UnknownNameError, check_target
 from pedibench.frames import ControlFrame, Frame, yaw_rotation
 from pedibench.robot_model import RobotModel
 from pedibench.stance import support_margin
-from pedibench.stand import static_stance_torques
 from pedibench.state import JointCommand, RobotState
 
 
@@ -587,14 +586,7 @@ class MpcWbcController:
         """Last torques for up to 3 steps, then PD at the held posture plus static gravity torques."""
         self.n_qp_failures += 1
         self.fail_streak += 1
-        info = dict(info, qp_failed=True, qp_status=exc.status)
-        if self.last_tau is not None and self.fail_streak <= 3:
-            return JointCommand(torque_ff_nm=self.last_tau, info=info)
-        if self.hold_joint_pos is None:
-            self.hold_joint_pos = state.joint_pos_rad.copy()
-        feet = tuple(i for i in contacts if state.foot_contact[i]) or contacts
-        tau = static_stance_torques(self.robot, q, feet)
-        return JointCommand(joint_pos_target_rad=self.hold_joint_pos, torque_ff_nm=tau, info=info)
+        return safe_hold(self, state, q, contacts, dict(info, qp_failed=True, qp_status=exc.status))
 
 
 def parse_arg(arg: str | None) -> MpcWbcConfig:

@@ -723,14 +723,20 @@ class WbcQPController:
         self.n_qp_failures += 1
         self.fail_streak += 1
         self.last_failure = exc
-        info = {"qp_failed": True, "qp_status": exc.status, "phase": phase}
-        if self.last_tau is not None and self.fail_streak <= 3:
-            return JointCommand(torque_ff_nm=self.last_tau, info=info)
-        if self.hold_joint_pos is None:
-            self.hold_joint_pos = state.joint_pos_rad.copy()
-        feet = tuple(i for i in contacts if state.foot_contact[i]) or contacts
-        tau = static_stance_torques(self.robot, q, feet)
-        return JointCommand(joint_pos_target_rad=self.hold_joint_pos, torque_ff_nm=tau, info=info)
+        return safe_hold(self, state, q, contacts, {"qp_failed": True, "qp_status": exc.status, "phase": phase})
+
+
+def safe_hold(ctrl, state: RobotState, q: np.ndarray, contacts: tuple[int, ...], info: dict) -> JointCommand:
+    """After a failed QP: ``ctrl``'s last torques for up to 3 steps, then PD at the posture held since then
+    plus static gravity torques on the feet in contact. ``ctrl`` carries ``robot``, ``last_tau``,
+    ``fail_streak`` and ``hold_joint_pos`` (``wbc_qp`` and ``mpc_wbc`` share this fallback)."""
+    if ctrl.last_tau is not None and ctrl.fail_streak <= 3:
+        return JointCommand(torque_ff_nm=ctrl.last_tau, info=info)
+    if ctrl.hold_joint_pos is None:
+        ctrl.hold_joint_pos = state.joint_pos_rad.copy()
+    feet = tuple(i for i in contacts if state.foot_contact[i]) or contacts
+    tau = static_stance_torques(ctrl.robot, q, feet)
+    return JointCommand(joint_pos_target_rad=ctrl.hold_joint_pos, torque_ff_nm=tau, info=info)
 
 
 def _incenter(triangle_xy: np.ndarray) -> np.ndarray:
