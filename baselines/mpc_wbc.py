@@ -117,12 +117,30 @@ class MpcWbcConfig:
     # ... and once it has stepped, until the stance triangle's inradius is at least this share of the
     # nominal footprint's (one that barely admits the stance leaves the CoM a few mm beyond the margin)
     replant_inradius_frac: float = 0.5
+    # After a walk, a target this much higher than the swing foot is approached by lifting first: the
+    # foot rises in place to the target's height, then moves over (wbc_qp's swing goes straight at
+    # its goal, through whatever stands between, like a box's rim the walk stopped in front of)
+    lift_first_min_m: float = 0.15
+    lift_first_tol_m: float = 0.05  # ... until the foot is this close to the point above where it stood
     hang_s: float = 0.03  # a stance foot without contact this long probes down instead of being a contact
     probe_depth_m: float = 0.01  # ... toward a point this far below where it hangs
     w_force_track: float = 1.0  # WBC weight on |f - f_mpc|^2 (per N^2)
     w_swing: float = 100.0
     swing_kp: float = 600.0
     swing_kd: float = 50.0
+
+    def __post_init__(self):
+        # parse_arg turns these into PedibenchErrors that name the setting
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                continue
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"{f.name}={v}: expected a finite value >= 0")
+        if not self.replant_inradius_frac <= 1.0:
+            raise ValueError(f"replant_inradius_frac={self.replant_inradius_frac}: expected a share in [0, 1]")
+        if self.mpc_period_s <= 0 or self.v_max_m_s <= 0 or self.goal_tol_m <= 0:
+            raise ValueError("mpc_period_s, v_max_m_s and goal_tol_m must be > 0")
 
 
 class LocomotionQP(WholeBodyQP):
@@ -174,6 +192,8 @@ LENGTH_SETTINGS = (
     "heading_dist_m",
     "com_lead_max_m",
     "replan_tol_m",
+    "lift_first_min_m",
+    "lift_first_tol_m",
     "reach_radius_m",
     "reach_fwd_min_m",
     "reach_fwd_max_m",
@@ -296,6 +316,8 @@ class MpcWbcController:
         self.n_replants = 0
         self.replant_reason: str | None = None  # why the last re-plant was needed (stance_on_feet's error)
         self.mode_after_replant = False
+        self.lift_pending = False  # _lift_first
+        self.lift_xy: np.ndarray | None = None
         self._reset_done = True
 
     @staticmethod
@@ -315,14 +337,15 @@ class MpcWbcController:
         return base_xy + yaw_rotation(yaw)[:2, :2] @ local
 
     def _stance_reach(self, state: RobotState) -> WbcQPController:
-        """A ``wbc_qp`` whose ``clamp_target`` is its swing-goal clamp for a reach from ``state``.
+        """A ``wbc_qp`` whose ``clamp_target`` is its swing-goal clamp for a reach begun from ``state``.
 
-        Once ``wbc_qp`` has begun its reach, the one that reaches (its goal from the hip where it
-        started); before, a probe set on the stance the robot stands on now: the hip (HFE) and heading
-        of ``state`` and the mean height of its stance feet, as ``wbc_qp``'s ``_begin`` takes them.
+        A probe set on the stance the robot stands on now: the hip (HFE) and heading of ``state`` and
+        the mean height of its stance feet, as ``wbc_qp``'s ``_begin`` takes them. Also while
+        ``wbc_qp`` reaches: a target that moves then is judged from the hip where the base stands now,
+        after wbc_qp's CoM shift, not from the hip where the reach began (its ball reaches about the
+        shift, 0.18 m on ANYmal C, farther than the leg does from the shifted base; a 2 kg backpack
+        carried to such a target bent the leg under the load: backpack_transport).
         """
-        if self.mode == "reach" and getattr(self.reach, "_begun", False):
-            return self.reach
         r, probe = self.robot, self._goal_probe
         m, data = r.pin_model, self._probe_data
         pin.forwardKinematics(m, data, r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad))
@@ -501,7 +524,7 @@ class MpcWbcController:
         if self.mode == "reach":
             begun = self.reach._begun
             try:
-                cmd = self.reach.compute(state, self.reach.frame.from_world(target_world))
+                cmd = self.reach.compute(state, self.reach.frame.from_world(self._lift_first(state, target_world)))
             except PedibenchError as exc:
                 # only wbc_qp's _begin (stance_on_feet on the landed feet) raises: the feet moved after
                 # the footprint check in settle, or the reach began without a walk
@@ -541,6 +564,23 @@ class MpcWbcController:
                 self.gait.stop()
                 self._enter("stopping", t)
         return self._locomotion_step(state)
+
+    def _lift_first(self, state: RobotState, target_world: np.ndarray) -> np.ndarray:
+        """The goal given to ``wbc_qp``: after a walk, the point at the target's height above where the
+        swing foot stood, until the foot is there, if the target is ``lift_first_min_m`` higher than
+        the foot when the reach begins; else the target."""
+        cfg, foot = self.cfg, state.foot_pos_world[self.robot.spec.swing_index]
+        if self.lift_pending:  # decided once, on the foot where the walk left it
+            self.lift_pending = False
+            if target_world[2] - foot[2] >= cfg.lift_first_min_m:
+                self.lift_xy = foot[:2].copy()
+        if self.lift_xy is None:
+            return target_world
+        lift = np.array([self.lift_xy[0], self.lift_xy[1], target_world[2]])
+        if np.linalg.norm(foot - lift) < cfg.lift_first_tol_m:
+            self.lift_xy = None
+            return target_world
+        return lift
 
     def stance_problem(self, state: RobotState, after_replant: bool = False) -> str | None:
         """None if the feet where they stand admit ``wbc_qp``'s three-leg stance, else why not.
@@ -610,6 +650,8 @@ class MpcWbcController:
             self.reach.landing.reset(state, joint_pos_rad=state.joint_pos_rad.copy())
         self.gait.stop()
         self.mode_after_replant = False
+        self.lift_pending = after_walk and self.cfg.lift_first_min_m > 0  # after a walk the foot may lift first
+        self.lift_xy = None
         self._enter("reach", state.time_s)
 
     def _locomotion_step(self, state: RobotState) -> JointCommand:

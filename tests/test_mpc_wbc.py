@@ -182,17 +182,53 @@ def test_walk_stop_and_reach_the_far_step_target():
 def test_stop_and_reach_keeps_three_feet_in_contact():
     # a target 1 m ahead (wbc_qp's goal from the start misses it by 0.11 m): a short walk, then the
     # reach; from the reach's swing phase on, the three stance feet never leave the ground
+    # reach; from the reach's swing phase on, the three stance feet never leave the ground. The target
+    # is 0.24 m above the foot where the walk left it: the foot first rises in place (_lift_first).
     target = np.array([1.05, -0.3, -0.3])
     ctrl = make_mpc_wbc(ROBOT)
     modes: list[str] = []
-    _, states, _ = _run(ctrl, target, 5.5, on_step=lambda s, c: modes.append(c.info["mode"]))
+    lifting: list[bool] = []
+
+    def on_step(s, c):
+        modes.append(c.info["mode"])
+        lifting.append(ctrl.lift_xy is not None)
+
+    _, states, _ = _run(ctrl, target, 5.5, on_step=on_step)
     assert ctrl.n_walks == 1 and "walk" in modes and modes[-1] == "reach"
     i_reach = modes.index("reach")
     stance = list(ROBOT.spec.stance_indices)
     contact = np.array([s.foot_contact for s in states[i_reach:]])
     assert contact[:, stance].all()
     world = ctrl.frame.to_world(target)
-    assert np.linalg.norm(states[-1].foot_pos_world[ROBOT.spec.swing_index] - world) < 0.03
+    swing = ROBOT.spec.swing_index
+    assert np.linalg.norm(states[-1].foot_pos_world[swing] - world) < 0.03
+    # the lift: the foot rose to within lift_first_tol_m of the target's height, its horizontal
+    # path meanwhile no longer than a fifth of the rise (a straight swing: 1.5 x the rise)
+    i_lift = np.flatnonzero(lifting)
+    assert len(i_lift) > 100 and not lifting[-1]
+    start, done = states[i_lift[0]].foot_pos_world[swing], states[i_lift[-1] + 1].foot_pos_world[swing]
+    rise = world[2] - start[2]
+    assert rise > ctrl.cfg.lift_first_min_m
+    assert world[2] - done[2] < ctrl.cfg.lift_first_tol_m
+    assert np.linalg.norm(done[:2] - start[:2]) < 0.2 * rise
+
+
+def test_a_target_moved_during_a_reach_is_judged_from_where_the_base_stands_now():
+    # wbc_qp's CoM shift moves the base back (0.18 m on ANYmal C) while its begun reach's ball stays
+    # centred on the hip before the shift. A target moved to that ball's edge is beyond the leg from
+    # the shifted base: mpc_wbc walks (backpack_transport: the loaded leg gave way reaching there).
+    close = np.array([0.6, -0.25, -0.25])
+    ctrl = make_mpc_wbc(ROBOT)
+    _, states, _ = _run(ctrl, close, 2.0)
+    state = states[-1]
+    assert ctrl.mode == "reach" and ctrl.reach._begun
+    assert states[0].base_pos_world[0] - state.base_pos_world[0] > 0.1  # the shift moved the base back
+    forward = ctrl.frame.to_world(np.array([1.0, 0.0, 0.0])) - ctrl.frame.to_world(np.zeros(3))
+    edge = ctrl.reach.hip_world + 0.63 * forward
+    edge[2] = ctrl.frame.to_world(close)[2]
+    assert np.linalg.norm(ctrl.reach.clamp_target(edge) - edge) < 0.03  # the begun reach would try it
+    assert ctrl.needs_walk(state, edge)
+    assert not ctrl.needs_walk(state, ctrl.frame.to_world(close + np.array([0.05, 0.0, 0.05])))
 
 
 def test_mpc_failure_falls_back_safely_and_is_counted():
@@ -313,6 +349,9 @@ def test_settings_are_parsed_and_unknown_ones_refused():
         make_mpc_wbc(ROBOT, "v_max_m_s=fast")
     with pytest.raises(PedibenchError):
         make_mpc_wbc(ROBOT, "gait=gallop")
+    for bad in ("replant_max=-1", "lift_first_tol_m=nan", "replant_inradius_frac=1.5", "mpc_period_s=0"):
+        with pytest.raises(PedibenchError, match=bad.split("=")[0]):
+            make_mpc_wbc(ROBOT, bad)
 
 
 def test_whole_body_qp_failure_while_walking_falls_back_safely_and_is_counted():
