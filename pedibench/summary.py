@@ -94,6 +94,9 @@ def _max(v):
 
 
 MIN_STEPS = 2  # touchdowns of every stance foot for an episode to count as stepping (walking)
+# ... of which at least one lands this far from where the foot stood before (its previous foothold,
+# or its start): a foot that bounces or re-touches in place on rough ground does not step
+MIN_STEP_M = 0.03
 
 
 def row_trace(row: dict) -> dict | None:
@@ -103,13 +106,22 @@ def row_trace(row: dict) -> dict | None:
 
 
 def stepped(row: dict) -> bool | None:
-    """Every stance foot touched down at least MIN_STEPS times (the robot stepped, at any time of the
-    episode, the settle time included); None for a row without a trace."""
+    """Every stance foot touched down at least MIN_STEPS times, once at least MIN_STEP_M from where it
+    stood before (the robot stepped, at any time of the episode, the settle time included); None for
+    a row without a trace."""
     tr = row_trace(row)
     if tr is None:
         return None
     swing = tr.get("swing_leg")
-    return all(len(td) >= MIN_STEPS for leg, td in enumerate(tr["touchdown"]) if leg != swing)
+    start = tr.get("feet_xy_start_m")
+
+    def moved(leg: int, td: list) -> bool:
+        if start is None:  # rows traced before the start footprint was kept: the count alone
+            return True
+        xy = np.array([start[leg], *(p[1:3] for p in td)], float)
+        return bool(np.any(np.linalg.norm(np.diff(xy, axis=0), axis=1) >= MIN_STEP_M))
+
+    return all(len(td) >= MIN_STEPS and moved(leg, td) for leg, td in enumerate(tr["touchdown"]) if leg != swing)
 
 
 def reached(row: dict, tol_m: float) -> bool:

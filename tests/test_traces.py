@@ -317,3 +317,20 @@ def test_committed_walking_figures_pass_the_layout_check(name):
     for n, fig in figs.items():
         assert layout_problems(fig) == [], n
         plt.close(fig)
+
+
+def test_stepping_needs_a_foothold_that_moved_not_a_touchdown_in_place():
+    from pedibench.summary import MIN_STEP_M, stepped
+
+    tr = _walk_trace(np.array([1.0, 0.0]), 6.0, (1.0, 5.0))
+    assert stepped({"trace": tr})
+    # rough ground: every stance foot re-touches twice where it stood (a landing bounce), 1 cm off
+    start = tr["feet_xy_start_m"]
+    bounce = [[[0.5, x + 0.01, y], [0.7, x, y + 0.01]] for x, y in start]
+    assert 0.015 < MIN_STEP_M and not stepped({"trace": {**tr, "touchdown": bounce}})
+    # one foothold that lands 5 cm away counts, for that foot
+    moved = [[*td[:1], [0.9, td[1][1] + 0.05, td[1][2]]] for td in bounce]
+    assert stepped({"trace": {**tr, "touchdown": moved}})
+    # a row traced before the start footprint was kept: the touchdown count alone
+    old = {k: v for k, v in tr.items() if k != "feet_xy_start_m"}
+    assert stepped({"trace": {**old, "touchdown": bounce}})
