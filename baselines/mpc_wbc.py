@@ -51,6 +51,7 @@ import pinocchio as pin
 from pedibench.baselines.convex_mpc import ConvexMpc, MpcConfig, MpcFailure, MpcSolution, rpy_from_rotation, srb_state
 from pedibench.baselines.gait import Gait, GaitConfig, SwingRef
 from pedibench.baselines.wbc_problem import TaskRefs, WholeBodyQP, joint_vector_pin
+from pedibench.baselines.wbc_high_reach import solve_reach_pose
 from pedibench.baselines.wbc_qp import WbcConfig, WbcQPController, _incenter, safe_hold
 from pedibench.baselines.wbc_qp import for_robot as wbc_for_robot
 from pedibench.baselines.wbc_tasks import CostTerm, VariableLayout, foot_position_task, force_tracking_task
@@ -374,7 +375,37 @@ class MpcWbcController:
         target = np.asarray(target_world, float)
         goal = wq.clamp_target(target)
         floored = np.array([target[0], target[1], max(target[2], wq.ground_z + wq.cfg.swing_min_height_m)])
-        return bool(np.linalg.norm(goal - floored) <= self.cfg.stance_reach_tol_m)
+        if np.linalg.norm(goal - floored) <= self.cfg.stance_reach_tol_m:
+            return True
+        return self.high_reach_takes(state, target)
+
+    def high_reach_takes(self, state: RobotState, target_world: np.ndarray) -> bool:
+        """True while ``wbc_qp`` reaches, for a moved target that its high-reach mode takes on: the
+        mode's own trigger on the begun reach (out of its level ball, above the hip), and a pose from
+        the feet as they stand (``wbc_high_reach.solve_reach_pose``) within ``high_reach_max_error_m``.
+
+        Walking away from a raised, tilted reach pose with the foot high up is what fails: in
+        ``button_press`` the target rises to 1.25 m while the foot follows, and ``mpc_wbc`` walked from
+        there (6 of 10 fell). A target out of reach before any reach began still walks, as before.
+        """
+        wq = self.reach
+        hr = getattr(wq, "high_reach", None)
+        if self.mode != "reach" or not wq._begun or hr is None or not hr.triggers(target_world):
+            return False
+        cfg, r = wq.cfg, self.robot
+        q = r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
+        pose = solve_reach_pose(
+            r,
+            state.foot_pos_world,
+            hr.yaw,
+            target_world,
+            q if hr.pose is None else hr.pose.q_pin,
+            wq._stance_joint_pos,
+            margin_m=cfg.com_hard_margin_m + cfg.high_reach_extra_margin_m,
+            knee_min_rad=cfg.high_reach_knee_min_rad,
+            tilt_max_rad=cfg.high_reach_tilt_max_rad,
+        )
+        return bool(pose.success and pose.reach_error_m <= cfg.high_reach_max_error_m)
 
     def comfortably_reachable(self, state: RobotState, target_world: np.ndarray) -> bool:
         """True if the target lies ``reachable_margin_m`` inside ``wbc_qp``'s reach ball, in front of the hip.

@@ -381,3 +381,26 @@ def test_mpc_wbc_length_settings_scale_with_the_robot():
     assert scaled.wbc_reach.reach_radius_m == 0.5 * cfg.wbc_reach.reach_radius_m
     assert scaled.wbc_walk.foot_err_max_m == 0.5 * cfg.wbc_walk.foot_err_max_m
     assert all(f.endswith("_m") for f in mpc_wbc.LENGTH_SETTINGS)
+
+
+def test_a_target_rising_out_of_the_level_reach_during_a_reach_is_reached_high_not_walked_to():
+    # button_press: the target rises from the foot to 1.25 m while wbc_qp reaches; once it leaves the
+    # level reach ball its high-reach mode takes it on. mpc_wbc used to walk from that raised pose
+    # (6 of 10 episodes fell); now it keeps reaching, as wbc_qp alone does.
+    ctrl = make_mpc_wbc(ROBOT)
+    sim = Simulator(WorldConfig())
+    foot0 = None
+
+    def target(t):
+        nonlocal foot0
+        if foot0 is None:
+            foot0 = ctrl.frame.from_world(sim.state().foot_pos_world[ROBOT.spec.swing_index])
+        high = np.array([0.6, -0.18, 0.73])  # control frame: 1.27 m above the ground
+        a = np.clip((t - 1.2) / 1.8, 0.0, 1.0)
+        return (1 - a) * foot0 + a * high
+
+    _, states, _ = _run(ctrl, target, 4.5, sim=sim)
+    assert ctrl.n_walks == 0 and ctrl.mode == "reach"
+    assert ctrl.reach.high_reach is not None and ctrl.reach.high_reach.engaged
+    err = np.linalg.norm(ctrl.frame.from_world(states[-1].foot_pos_world[ROBOT.spec.swing_index]) - target(4.5))
+    assert err < 0.05
