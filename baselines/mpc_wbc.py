@@ -50,8 +50,8 @@ import numpy as np
 import pinocchio as pin
 from pedibench.baselines.convex_mpc import ConvexMpc, MpcConfig, MpcFailure, MpcSolution, rpy_from_rotation, srb_state
 from pedibench.baselines.gait import Gait, GaitConfig, SwingRef
-from pedibench.baselines.wbc_problem import TaskRefs, WholeBodyQP, joint_vector_pin
 from pedibench.baselines.wbc_high_reach import solve_reach_pose
+from pedibench.baselines.wbc_problem import TaskRefs, WholeBodyQP, joint_vector_pin
 from pedibench.baselines.wbc_qp import WbcConfig, WbcQPController, _incenter, safe_hold
 from pedibench.baselines.wbc_qp import for_robot as wbc_for_robot
 from pedibench.baselines.wbc_tasks import CostTerm, VariableLayout, foot_position_task, force_tracking_task
