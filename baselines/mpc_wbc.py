@@ -123,6 +123,7 @@ class MpcWbcConfig:
     # its goal, through whatever stands between, like a box's rim the walk stopped in front of)
     lift_first_min_m: float = 0.15
     lift_first_tol_m: float = 0.05  # ... until the foot is this close to the point above where it stood
+    lift_first_max_s: float = 3.0  # ... or this long after the reach began (its landing and CoM shift included)
     hang_s: float = 0.03  # a stance foot without contact this long probes down instead of being a contact
     probe_depth_m: float = 0.01  # ... toward a point this far below where it hangs
     w_force_track: float = 1.0  # WBC weight on |f - f_mpc|^2 (per N^2)
@@ -597,9 +598,11 @@ class MpcWbcController:
         return self._locomotion_step(state)
 
     def _lift_first(self, state: RobotState, target_world: np.ndarray) -> np.ndarray:
-        """The goal given to ``wbc_qp``: after a walk, the point at the target's height above where the
-        swing foot stood, until the foot is there, if the target is ``lift_first_min_m`` higher than
-        the foot when the reach begins; else the target."""
+        """The goal given to ``wbc_qp``: after a walk, the point above where the swing foot stood, at the
+        target's height but not above the hip, until the foot is there (or ``lift_first_max_s`` into the
+        reach), if the target is ``lift_first_min_m`` higher than the foot when the reach begins; else
+        the target. Higher up the leg cannot fold the foot straight over its foothold (far-range
+        targets 0.7-1.2 m up stayed 0.4 m short, the foot stuck at the lift point)."""
         cfg, foot = self.cfg, state.foot_pos_world[self.robot.spec.swing_index]
         if self.lift_pending:  # decided once, on the foot where the walk left it
             self.lift_pending = False
@@ -607,8 +610,9 @@ class MpcWbcController:
                 self.lift_xy = foot[:2].copy()
         if self.lift_xy is None:
             return target_world
-        lift = np.array([self.lift_xy[0], self.lift_xy[1], target_world[2]])
-        if np.linalg.norm(foot - lift) < cfg.lift_first_tol_m:
+        hip_z = float((state.base_pos_world + state.rotation_base_to_world @ self.hip_offset)[2])
+        lift = np.array([self.lift_xy[0], self.lift_xy[1], min(float(target_world[2]), hip_z)])
+        if np.linalg.norm(foot - lift) < cfg.lift_first_tol_m or state.time_s - self.mode_t0 > cfg.lift_first_max_s:
             self.lift_xy = None
             return target_world
         return lift
