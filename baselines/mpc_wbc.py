@@ -124,6 +124,10 @@ class MpcWbcConfig:
     lift_first_min_m: float = 0.15
     lift_first_tol_m: float = 0.05  # ... until the foot is this close to the point above where it stood
     lift_first_max_s: float = 3.0  # ... or this long after the reach began (its landing and CoM shift included)
+    # ... only while carrying at least this load (x the robot's mass_scale), as fitted by wbc_qp's
+    # observer in the reach the walk interrupted: the bag hangs on the shank around the foot, and the
+    # extra second of a lift costs unloaded reaches in 5 s workspace episodes (218 vs 226 of 300)
+    lift_first_min_load_kg: float = 0.5
     hang_s: float = 0.03  # a stance foot without contact this long probes down instead of being a contact
     probe_depth_m: float = 0.01  # ... toward a point this far below where it hangs
     w_force_track: float = 1.0  # WBC weight on |f - f_mpc|^2 (per N^2)
@@ -319,6 +323,7 @@ class MpcWbcController:
         self.replant_reason: str | None = None  # why the last re-plant was needed (stance_on_feet's error)
         self.mode_after_replant = False
         self.lift_pending = False  # _lift_first
+        self.carried_kg = 0.0  # kg at the swing foot when the last walk began (wbc_qp's load observer)
         self.lift_xy: np.ndarray | None = None
         self._reset_done = True
 
@@ -544,6 +549,9 @@ class MpcWbcController:
             if self.needs_walk(state, target_world):
                 self.plan(state, target_world)
                 if self.mode != "walk":
+                    if self.mode == "reach" and self.reach._begun:
+                        # the load wbc_qp's observer fitted at the foot: carried along on the walk
+                        self.carried_kg = float(self.reach.observer.foot_mass_kg)
                     self._enter("walk", t)
                     self.n_walks += 1
                     self.com_des_xy = None
@@ -685,7 +693,9 @@ class MpcWbcController:
             self.reach.landing.reset(state, joint_pos_rad=state.joint_pos_rad.copy())
         self.gait.stop()
         self.mode_after_replant = False
-        self.lift_pending = after_walk and self.cfg.lift_first_min_m > 0  # after a walk the foot may lift first
+        # after a walk with a load at the foot, the foot may lift first (_lift_first)
+        carrying = self.carried_kg >= self.cfg.lift_first_min_load_kg * self.robot.spec.mass_scale
+        self.lift_pending = after_walk and carrying and self.cfg.lift_first_min_m > 0
         self.lift_xy = None
         self._enter("reach", state.time_s)
 

@@ -179,13 +179,16 @@ def test_walk_stop_and_reach_the_far_step_target():
     assert np.linalg.norm(states[-1].foot_pos_world[ROBOT.spec.swing_index] - world) < 0.05
 
 
-def test_stop_and_reach_keeps_three_feet_in_contact():
+def _stop_and_reach(carried_kg: float = 0.0):
     # a target 1 m ahead (wbc_qp's goal from the start misses it by 0.11 m): a short walk, then the
-    # reach; from the reach's swing phase on, the three stance feet never leave the ground
-    # reach; from the reach's swing phase on, the three stance feet never leave the ground. The target
-    # is 0.24 m above the foot where the walk left it: the foot first rises in place (_lift_first).
+    # reach; 0.24 m above the foot where the walk leaves it. ``carried_kg``: the load the observer of
+    # an interrupted reach had fitted (set at the start here, as if the walk had begun from a reach)
     target = np.array([1.05, -0.3, -0.3])
     ctrl = make_mpc_wbc(ROBOT)
+    ctrl.reset = lambda robot, state: (
+        MpcWbcController.reset(ctrl, robot, state),
+        setattr(ctrl, "carried_kg", carried_kg),
+    )
     modes: list[str] = []
     lifting: list[bool] = []
 
@@ -195,15 +198,29 @@ def test_stop_and_reach_keeps_three_feet_in_contact():
 
     _, states, _ = _run(ctrl, target, 5.5, on_step=on_step)
     assert ctrl.n_walks == 1 and "walk" in modes and modes[-1] == "reach"
+    world = ctrl.frame.to_world(target)
+    swing = ROBOT.spec.swing_index
+    assert np.linalg.norm(states[-1].foot_pos_world[swing] - world) < 0.03
+    return ctrl, states, modes, lifting, world
+
+
+def test_stop_and_reach_keeps_three_feet_in_contact():
+    # from the reach's swing phase on, the three stance feet never leave the ground; without a load the
+    # foot swings straight at the target (no lift first)
+    ctrl, states, modes, lifting, _ = _stop_and_reach()
     i_reach = modes.index("reach")
     stance = list(ROBOT.spec.stance_indices)
     contact = np.array([s.foot_contact for s in states[i_reach:]])
     assert contact[:, stance].all()
-    world = ctrl.frame.to_world(target)
+    assert not any(lifting)
+
+
+def test_after_a_walk_with_a_load_the_foot_lifts_first():
+    # carrying 2 kg the foot first rises in place (_lift_first) to within lift_first_tol_m of the
+    # target's height, its horizontal path meanwhile shorter than a fifth of the rise (a straight swing:
+    # 1.5 x the rise), then reaches the target
+    ctrl, states, _, lifting, world = _stop_and_reach(carried_kg=2.0)
     swing = ROBOT.spec.swing_index
-    assert np.linalg.norm(states[-1].foot_pos_world[swing] - world) < 0.03
-    # the lift: the foot rose to within lift_first_tol_m of the target's height, its horizontal
-    # path meanwhile no longer than a fifth of the rise (a straight swing: 1.5 x the rise)
     i_lift = np.flatnonzero(lifting)
     assert len(i_lift) > 100 and not lifting[-1]
     start, done = states[i_lift[0]].foot_pos_world[swing], states[i_lift[-1] + 1].foot_pos_world[swing]
