@@ -347,12 +347,15 @@ class MpcWbcController:
         """A ``wbc_qp`` whose ``clamp_target`` is its swing-goal clamp for a reach begun from ``state``.
 
         A probe set on the stance the robot stands on now: the hip (HFE) and heading of ``state`` and
-        the mean height of its stance feet, as ``wbc_qp``'s ``_begin`` takes them. Also while
-        ``wbc_qp`` reaches: a target that moves then is judged from the hip where the base stands now,
+        the mean height of its stance feet, as ``wbc_qp``'s ``_begin`` takes them. Also once ``wbc_qp``'s
+        swing has begun: a target that moves then is judged from the hip where the base stands now,
         after wbc_qp's CoM shift, not from the hip where the reach began (its ball reaches about the
         shift, 0.18 m on ANYmal C, farther than the leg does from the shifted base; a 2 kg backpack
-        carried to such a target bent the leg under the load: backpack_transport).
+        carried to such a target bent the leg under the load: backpack_transport). Before the swing
+        (landing, CoM shift: the base in transit) the begun ``wbc_qp`` itself.
         """
+        if self.mode == "reach" and self.reach._begun and self.reach.swing_p is None:
+            return self.reach  # landing / CoM shift under way: the base is in transit, its reach is the begun one
         r, probe = self.robot, self._goal_probe
         m, data = r.pin_model, self._probe_data
         pin.forwardKinematics(m, data, r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad))
