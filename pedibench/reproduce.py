@@ -203,7 +203,10 @@ def rebuild_summary(out: Path) -> Path:
     dirs = table_dirs(out)
     if not dirs:
         raise PedibenchError(f"--summary-only: {out} holds no experiment table (no */results.jsonl)")
-    modes, robots, profiles, others = set(), set(), {}, set()
+    modes: set[bool] = set()
+    robots: set[str] = set()
+    others: set[str] = set()
+    profiles: dict[str, dict] = {}
     for d in dirs:
         cfg = read_json(d / "provenance.json").get("config")
         if not isinstance(cfg, dict):
@@ -214,13 +217,24 @@ def rebuild_summary(out: Path) -> Path:
             others.add(d.name.split(".", 1)[1])
         elif d.name != SIM_TO_REAL:
             prof_cfg = cfg.get("profile") or IDEAL.provenance()
-            profiles[prof_cfg.get("path") or prof_cfg.get("name", "ideal")] = prof_cfg
-    mixes = (("quick and full", modes), ("robots", robots), ("profiles", set(profiles)), ("sim_to_real runs", others))
+            # the same profile by content: `run` records the default's file path, `reproduce` no path
+            key = prof_cfg.get("digest") or prof_cfg.get("path") or prof_cfg.get("name", "ideal")
+            profiles.setdefault(key, prof_cfg)
+    names = set()
+    if len(profiles) > 1:
+        names = {f"{c.get('path') or c.get('name', 'ideal')} ({k})" for k, c in profiles.items()}
+    mixes: tuple[tuple[str, set], ...] = (
+        ("quick and full", modes),
+        ("robots", robots),
+        ("profiles", names),
+        ("sim_to_real runs", others),
+    )
     for what, seen in mixes:
         if len(seen) > 1:
             raise PedibenchError(f"--summary-only: the tables in {out} mix {what}: {sorted(map(str, seen))}")
     robot_name = robots.pop()
-    prof = load_profile(next(iter(profiles))) if profiles else IDEAL
+    first = next(iter(profiles.values()), None)
+    prof = load_profile(first.get("path") or first.get("name", "ideal")) if first else IDEAL
     other = others.pop() if others else ("realistic" if prof.is_ideal else prof.name)
     for d in dirs:
         write_summary(d)

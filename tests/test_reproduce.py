@@ -137,6 +137,26 @@ def test_summary_only_refuses_mixed_modes_and_empty_folders(tiny_runs, tmp_path)
     assert not (out / "SUMMARY.md").exists()  # refused before anything was written
 
 
+def test_summary_only_takes_one_profile_recorded_with_and_without_its_path(tiny_runs, tmp_path):
+    # `run` records the default profile's file path, `reproduce` none: the same content (digest) is one
+    # profile; another digest is a mix
+    from pedibench.errors import PedibenchError
+    from pedibench.reproduce import rebuild_summary
+
+    out = _copy_tables(tiny_runs, tmp_path / "r")
+    p = out / "payload" / "provenance.json"
+    prov = json.loads(p.read_text())
+    profile = prov["config"].get("profile") or {}
+    assert profile.get("digest"), "tables record their profile's digest"
+    prov["config"]["profile"] = {**profile, "path": "pedibench/profiles/ideal.toml"}
+    p.write_text(json.dumps(prov))
+    assert rebuild_summary(out).exists()
+    prov["config"]["profile"] = {**profile, "path": "pedibench/profiles/ideal.toml", "digest": "0" * 16}
+    p.write_text(json.dumps(prov))
+    with pytest.raises(PedibenchError, match="mix profiles"):
+        rebuild_summary(out)
+
+
 def test_summary_only_cli_refuses_run_options(tmp_path, capsys):
     from pedibench.cli import main
 
