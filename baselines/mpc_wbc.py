@@ -50,7 +50,6 @@ import numpy as np
 import pinocchio as pin
 from pedibench.baselines.convex_mpc import ConvexMpc, MpcConfig, MpcFailure, MpcSolution, rpy_from_rotation, srb_state
 from pedibench.baselines.gait import Gait, GaitConfig, SwingRef
-from pedibench.baselines.wbc_high_reach import solve_reach_pose
 from pedibench.baselines.wbc_problem import TaskRefs, WholeBodyQP, joint_vector_pin
 from pedibench.baselines.wbc_qp import WbcConfig, WbcQPController, _incenter, safe_hold
 from pedibench.baselines.wbc_qp import for_robot as wbc_for_robot
@@ -118,9 +117,9 @@ class MpcWbcConfig:
     # ... and once it has stepped, until the stance triangle's inradius is at least this share of the
     # nominal footprint's (one that barely admits the stance leaves the CoM a few mm beyond the margin)
     replant_inradius_frac: float = 0.5
-    # After a walk, a target this much higher than the swing foot is approached by lifting first: the
-    # foot rises in place to the target's height, then moves over (wbc_qp's swing goes straight at
-    # its goal, through whatever stands between, like a box's rim the walk stopped in front of)
+    # After a walk with a load (below), a target this much higher than the swing foot is approached by
+    # lifting first: the foot rises in place to the target's height, then moves over (wbc_qp's swing goes
+    # straight at its goal, through whatever stands between, like a box's rim the walk stopped in front of)
     lift_first_min_m: float = 0.15
     lift_first_tol_m: float = 0.05  # ... until the foot is this close to the point above where it stood
     lift_first_max_s: float = 3.0  # ... or this long after the reach began (its landing and CoM shift included)
@@ -397,24 +396,12 @@ class MpcWbcController:
         ``button_press`` the target rises to 1.25 m while the foot follows, and ``mpc_wbc`` walked from
         there (6 of 10 fell). A target out of reach before any reach began still walks, as before.
         """
-        wq = self.reach
-        hr = getattr(wq, "high_reach", None)
-        if self.mode != "reach" or not wq._begun or hr is None or not hr.triggers(target_world):
+        if self.mode != "reach" or not self.reach._begun:
             return False
-        cfg, r = wq.cfg, self.robot
-        q = r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
-        pose = solve_reach_pose(
-            r,
-            state.foot_pos_world,
-            hr.yaw,
-            target_world,
-            q if hr.pose is None else hr.pose.q_pin,
-            wq._stance_joint_pos,
-            margin_m=cfg.com_hard_margin_m + cfg.high_reach_extra_margin_m,
-            knee_min_rad=cfg.high_reach_knee_min_rad,
-            tilt_max_rad=cfg.high_reach_tilt_max_rad,
-        )
-        return bool(pose.success and pose.reach_error_m <= cfg.high_reach_max_error_m)
+        hr = self.reach.high_reach  # set when wbc_qp's reach begins
+        if hr is None or not hr.triggers(target_world):
+            return False
+        return hr.usable(hr.solve(state, target_world))
 
     def comfortably_reachable(self, state: RobotState, target_world: np.ndarray) -> bool:
         """True if the target lies ``reachable_margin_m`` inside ``wbc_qp``'s reach ball, in front of the hip.
@@ -609,11 +596,11 @@ class MpcWbcController:
         return self._locomotion_step(state)
 
     def _lift_first(self, state: RobotState, target_world: np.ndarray) -> np.ndarray:
-        """The goal given to ``wbc_qp``: after a walk, the point above where the swing foot stood, at the
-        target's height but not above the hip, until the foot is there (or ``lift_first_max_s`` into the
-        reach), if the target is ``lift_first_min_m`` higher than the foot when the reach begins; else
-        the target. Higher up the leg cannot fold the foot straight over its foothold (far-range
-        targets 0.7-1.2 m up stayed 0.4 m short, the foot stuck at the lift point)."""
+        """The goal given to ``wbc_qp``: after a walk with a load (``lift_pending``), the point above where
+        the swing foot stood, at the target's height but not above the hip, until the foot is there (or
+        ``lift_first_max_s`` into the reach), if the target is ``lift_first_min_m`` higher than the foot
+        when the reach begins; else the target. Higher up the leg cannot fold the foot straight over its
+        foothold (far-range targets 0.7-1.2 m up stayed 0.4 m short, the foot stuck at the lift point)."""
         cfg, foot = self.cfg, state.foot_pos_world[self.robot.spec.swing_index]
         if self.lift_pending:  # decided once, on the foot where the walk left it
             self.lift_pending = False

@@ -281,11 +281,11 @@ class HighReach:
         radius = max(cfg.reach_radius_m, float(np.linalg.norm(p.swing_foot_world - p.hip_world)) + 0.01)
         return out, v[5:8].copy(), radius
 
-    def _plan(self, state, target: np.ndarray) -> None:
+    def solve(self, state, target: np.ndarray) -> ReachPose:
+        """The reach pose for ``target`` on the feet of ``state``, with this mode's settings (from the
+        last planned pose, else from the current configuration)."""
         c, cfg = self.ctrl, self.ctrl.cfg
-        self.target_planned = target.copy()
-        self.n_plans += 1
-        pose = solve_reach_pose(
+        return solve_reach_pose(
             c.robot,
             state.foot_pos_world,
             self.yaw,
@@ -296,11 +296,21 @@ class HighReach:
             knee_min_rad=cfg.high_reach_knee_min_rad,
             tilt_max_rad=cfg.high_reach_tilt_max_rad,
         )
+
+    def usable(self, pose: ReachPose) -> bool:
+        """The solve converged and the foot reaches within ``high_reach_max_error_m``.
+
+        A pose that falls short of the target is a compromise at the tilt bounds, which the robot
+        does not hold (a 1.3 m target ahead: roll 28 deg, pitch 18 deg, base collapsed): such a
+        target stays with the level base and its clamp, as without the mode."""
+        return bool(pose.success and pose.reach_error_m <= self.ctrl.cfg.high_reach_max_error_m)
+
+    def _plan(self, state, target: np.ndarray) -> None:
+        self.target_planned = target.copy()
+        self.n_plans += 1
+        pose = self.solve(state, target)
         self.last_pose = pose
-        # A pose that falls short of the target is a compromise at the tilt bounds, which the robot
-        # does not hold (a 1.3 m target ahead: roll 28 deg, pitch 18 deg, base collapsed): such a
-        # target stays with the level base and its clamp, as without the mode.
-        if not pose.success or pose.reach_error_m > cfg.high_reach_max_error_m:
+        if not self.usable(pose):
             return  # keep the last good plan (or none)
         rpy = pin.rpy.matrixToRpy(pose.rotation_base_to_world)
         v = self._vector(rpy[0], rpy[1], pose.base_pos_world[2], pose.com_world[:2], pose.hip_world, pose.joint_pos_rad)
