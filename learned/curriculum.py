@@ -43,6 +43,9 @@ class CurriculumConfig:
     advance_below_m: float = 0.06  # mean end-of-command error that moves one level up (paper)
     min_commands: int = 256  # finished commands averaged before a level decision
     start_box_share: float = 0.3  # share of commands always drawn from the level-0 box (not in the paper)
+    # Range replay (not in the paper): a current-level command comes from the box of a level drawn
+    # uniformly in 0..level, so every range keeps being trained as the box grows (issue 12's lever).
+    range_replay: bool = False
 
     def box(self, level: int) -> CommandBox:
         lo = np.maximum(np.add(self.start.lo, np.multiply(level, self.grow_lo)), self.final.lo)
@@ -73,8 +76,16 @@ class Curriculum:
     def sample(self, rng: np.random.Generator, ids: np.ndarray) -> np.ndarray:
         """(len(ids), 3) control-frame commands (m) for worlds ``ids``; records their levels."""
         c = self.cfg
-        box, start = c.box(self.level), c.box(0)
-        p_c = rng.uniform(box.lo, box.hi, (len(ids), 3))
+        start = c.box(0)
+        if c.range_replay:
+            levels = rng.integers(0, self.level + 1, len(ids))
+            boxes = [c.box(int(lvl)) for lvl in levels]
+            lo = np.array([b.lo for b in boxes]).reshape(len(ids), 3)
+            hi = np.array([b.hi for b in boxes]).reshape(len(ids), 3)
+        else:
+            box = c.box(self.level)
+            lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+        p_c = rng.uniform(lo, hi, (len(ids), 3))
         replay = rng.random(len(ids)) < c.start_box_share
         p_c[replay] = rng.uniform(start.lo, start.hi, (int(replay.sum()), 3))
         self.command_level[ids] = np.where(replay, REPLAY_LEVEL, self.level)

@@ -400,6 +400,11 @@ class PedipulationEnv:
         """Why ``snap`` cannot be restored here (empty if it can): differing config fields or shapes."""
         why = [f"num_envs {snap['num_envs']} != {self.num_envs}"] if snap["num_envs"] != self.num_envs else []
         theirs, ours = snap.get("config", {}), self.snapshot_config()
+        # A curriculum field added after the snapshot was written has its default there (each new
+        # field's default keeps the old behaviour), so older checkpoints still resume exactly.
+        cur_defaults = json.loads(json.dumps(dataclasses.asdict(CurriculumConfig()), default=str))
+        if isinstance(theirs.get("curriculum"), dict):
+            theirs = {**theirs, "curriculum": {**cur_defaults, **theirs["curriculum"]}}
         why += [f"config.{k}: {theirs.get(k)!r} != {ours[k]!r}" for k in ours if theirs.get(k) != ours[k]]
         for k in self._SNAPSHOT_ARRAYS:
             a = snap["arrays"].get(k)

@@ -250,6 +250,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="iterations over which the smoothness penalties grow from 10%% to the paper's weights",
     )
     p.add_argument("--curriculum-level", type=int, default=None, help="override the curriculum level (e.g. on resume)")
+    p.add_argument(
+        "--range-replay",
+        action="store_true",
+        help="draw each current-level command from the box of a level chosen uniformly in 0..level "
+        "(curriculum.CurriculumConfig.range_replay; not in the paper)",
+    )
     p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 8 steps each, 2 iterations by default")
     return p
 
@@ -262,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError as e:  # pragma: no cover - depends on the optional extra
         raise SystemExit(f"training needs the optional extra: pip install 'pedibench[train]' ({e})") from None
 
+    from .curriculum import CurriculumConfig
     from .env import EnvConfig, PedipulationEnv
 
     if args.init_from and args.resume:
@@ -275,7 +282,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-    env = PedipulationEnv(EnvConfig(num_envs=args.num_envs, nthread=args.threads), seed=args.seed, reset_now=False)
+    env_cfg = EnvConfig(
+        num_envs=args.num_envs, nthread=args.threads, curriculum=CurriculumConfig(range_replay=args.range_replay)
+    )
+    env = PedipulationEnv(env_cfg, seed=args.seed, reset_now=False)
     _apply_ramps(env, 0, args)
     env.reset(args.seed)  # after the ramps: the first episodes already see iteration 0's terrain and pushes
     venv = TorchVecEnv(env)

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from pedibench.errors import read_json
+from pedibench.gait_trace import MERGE_GAP_S, MIN_AIR_S, base_travel_m, trace_base_xy, walking_intervals  # noqa: F401 (re-exported)
 from pedibench.plot_style import controller_order
 from pedibench.results import ResultsTable
 from pedibench.summary import row_terrain, row_trace, scenario_terrains, stepped, summarize
@@ -146,26 +147,11 @@ def run_dirs(root: Path) -> list[Path]:
 # ------------------------------------------------------------------ per-episode traces (paths, footholds)
 
 WALK_MIN_TRAVEL_M = 0.3  # an episode "walked" when it stood and its base ended this far from the start
-MIN_AIR_S = 0.06  # a stance foot off the ground for less than this (a contact flicker) is not a step
-MERGE_GAP_S = 0.3  # steps closer than this in time form one walking interval
-
-
-def trace_base_xy(trace: dict) -> np.ndarray:
-    """(n, 2) m base path in the control frame."""
-    return np.array(trace["base_xy_m"], float).reshape(-1, 2)
 
 
 def trace_footholds(trace: dict) -> list[np.ndarray]:
     """Per leg, (k, 2) m control-frame xy of the touchdowns (foot-contact rising edges)."""
     return [np.array(td, float).reshape(-1, 3)[:, 1:] for td in trace["touchdown"]]
-
-
-def base_travel_m(trace: dict | None) -> float:
-    """How far the base got from its start [m] (xy, at the trace's last sample); 0 without a trace."""
-    if trace is None:
-        return 0.0
-    xy = trace_base_xy(trace)
-    return float(np.linalg.norm(xy[-1] - xy[0])) if len(xy) else 0.0
 
 
 def walked(row: dict) -> bool:
@@ -176,30 +162,3 @@ def walked(row: dict) -> bool:
     if tr is None or (row.get("metrics") or {}).get("fallen", False) or base_travel_m(tr) < WALK_MIN_TRAVEL_M:
         return False
     return bool(stepped(row))
-
-
-def walking_intervals(trace: dict, min_air_s: float = MIN_AIR_S, merge_gap_s: float = MERGE_GAP_S) -> list[tuple]:
-    """(start s, end s) intervals in which some stance leg (not the swing leg) is in the air, i.e. stepping.
-
-    Each lift-off pairs with that leg's next touchdown (or the trace's end); airborne spells shorter than
-    ``min_air_s`` are contact flickers, not steps; spells closer than ``merge_gap_s`` merge into one interval.
-    """
-    t_end = float(trace["t_s"][-1])
-    swing = trace.get("swing_leg")
-    spells = []
-    for leg, (ups, downs) in enumerate(zip(trace["liftoff_t_s"], trace["touchdown"], strict=True)):
-        if leg == swing:
-            continue
-        t_down = np.array([d[0] for d in downs], float)
-        for t_up in ups:
-            later = t_down[t_down > t_up]
-            t1 = float(later[0]) if len(later) else t_end
-            if t1 - t_up >= min_air_s:
-                spells.append((float(t_up), t1))
-    out: list[tuple] = []
-    for t0, t1 in sorted(spells):
-        if out and t0 - out[-1][1] < merge_gap_s:
-            out[-1] = (out[-1][0], max(out[-1][1], t1))
-        else:
-            out.append((t0, t1))
-    return out

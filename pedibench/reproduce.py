@@ -466,6 +466,19 @@ def summary_markdown(
     row("close-range fall rate", "close_range_tracking", rate("fall_rate"), "–")
     row("far-range mean error [m]", "far_range_tracking", err("mean_error_m"), "0.043 (learned)")
     row("far-range fall rate", "far_range_tracking", rate("fall_rate"), "–")
+    row(
+        "far-range base travel [m] / walking time [s], episodes that stood",
+        "far_range_tracking",
+        lambda f: f"{_fmt(f.get('base_travel_m_mean'), digits=2)} / {_fmt(f.get('walking_s_mean'), digits=1)}",
+        "–",
+    )
+    row(
+        "far-range swing foot in the air while walking (three-legged gait: 1.00)",
+        "far_range_tracking",
+        lambda f: _fmt(f.get("swing_air_while_walking"), digits=2),
+        "1.00 (three legs)",
+    )
+    row("far-range stance kept rate", "far_range_tracking", rate("stance_kept_rate"), "–")
 
     def reached(f):
         n, k, ci = f.get("n_samples"), f.get("n_reached"), f.get("reached_fraction_ci95")

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from pedibench.errors import read_json
+from pedibench.gait_trace import gait_figures
 from pedibench.metrics import percentile_summary
 from pedibench.results import ResultsTable, atomic_write_json
 from pedibench.stats import bootstrap_ci, wilson_ci
@@ -271,6 +272,11 @@ def _figures(experiment: dict, rs: list[dict], layers: dict, vol: float | None, 
             reachable_median_error_m_ci95=b["median_error_m_ci95"],
             reachable_p90_error_m_ci95=b["p90_error_m_ci95"],
         )
+    if kind == "tracking":
+        # What the legs did (walked how far, swing foot up or down while walking), over the stood episodes,
+        # from t = 0: mpc_wbc starts walking inside the settle time.
+        stood = [row_trace(r) for r in rs if r.get("metrics") and not r["metrics"]["fallen"]]
+        s.update(gait_figures([tr for tr in stood if tr is not None]))
     if kind == "disturbance":
         s.update(_disturbance(rs, push_reference_n(experiment)))
     if kind == "scene":

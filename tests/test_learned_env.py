@@ -141,6 +141,47 @@ def test_commands_come_from_the_current_box_with_start_box_replay():
     env.close()
 
 
+def test_range_replay_draws_each_command_from_the_box_of_a_uniform_level():
+    from pedibench.learned.curriculum import Curriculum
+
+    def inside(p, box):
+        return np.all((p >= np.array(box.lo) - 1e-9) & (p <= np.array(box.hi) + 1e-9), axis=1)
+
+    n, plain_cfg = 20000, CurriculumConfig(start_box_share=0.0)
+    ranged_cfg = CurriculumConfig(start_box_share=0.0, range_replay=True)
+    top = plain_cfg.max_level
+    out = {}
+    for name, cfg in (("plain", plain_cfg), ("ranged", ranged_cfg)):
+        cur = Curriculum(cfg, n)
+        cur.level = top
+        out[name] = cur.sample(np.random.default_rng(0), np.arange(n))
+        assert np.all(inside(out[name], cfg.final)) and np.all(cur.command_level == top)
+    b0 = plain_cfg.box(0)
+    # Uniform in the final box, level 0's box holds its volume share (~0.4 %); with range replay at
+    # least the 1/11 of the commands drawn at level 0 itself.
+    assert inside(out["plain"], b0).mean() < 0.01
+    assert inside(out["ranged"], b0).mean() > 1 / (top + 1) - 0.01
+    x_far = plain_cfg.box(4).hi[0]  # 1.6 m ahead: beyond level 4's front face, levels >= 5 only
+    far_ranged, far_plain = (out[k][:, 0] > x_far for k in ("ranged", "plain"))
+    assert 0.05 < far_ranged.mean() < far_plain.mean()  # far targets stay, fewer of them
+
+
+def test_a_snapshot_older_than_a_curriculum_field_resumes_with_its_default():
+    env = PedipulationEnv(_busy_cfg(), seed=0)
+    snap = env.snapshot()
+    env.close()
+    del snap["config"]["curriculum"]["range_replay"]  # written before the field existed
+    same = PedipulationEnv(_busy_cfg(), seed=0)
+    assert same.snapshot_mismatch(snap) == []
+    same.close()
+    import dataclasses
+
+    cur = dataclasses.replace(_busy_cfg().curriculum, range_replay=True)
+    other = PedipulationEnv(_busy_cfg(curriculum=cur), seed=0)
+    assert any("range_replay" in w for w in other.snapshot_mismatch(snap))
+    other.close()
+
+
 def _busy_cfg(**kw) -> EnvConfig:
     """Every evolving piece within 50 steps: pushes every 3, resamples every 5, episodes of 15, a level
     decision after every 12 finished commands with a threshold that always passes, replay on."""
