@@ -492,8 +492,19 @@ class PedipulationEnv:
         terminated = base_hit | tilted | bad
         timed_out = (self.episode_step >= cfg.episode_steps) & ~terminated
 
+        approach = "base_approach" in self.weights  # the optional far-range term (rewards.base_approach)
         terms = reward_terms(
-            err, qd, self.prev_joint_vel, tau, a, self.last_action, n_coll, terminated, cfg.policy_dt_s
+            err,
+            qd,
+            self.prev_joint_vel,
+            tau,
+            a,
+            self.last_action,
+            n_coll,
+            terminated,
+            cfg.policy_dt_s,
+            base_vel_xy_world=x[:, self.x_linvel_world][:, :2] if approach else None,
+            base_to_target_xy_m=(self.target_world - base_pos)[:, :2] if approach else None,
         )
         weights = self.effective_weights()
         reward = total_reward(terms, weights, cfg.policy_dt_s)

@@ -46,6 +46,23 @@ def collisions(n_collisions: np.ndarray) -> np.ndarray:
     return np.asarray(n_collisions, float)
 
 
+def base_approach(
+    base_vel_xy_world: np.ndarray, base_to_target_xy_m: np.ndarray, radius_m: float = 1.0, v_ref_m_s: float = 0.5
+) -> np.ndarray:
+    """Base speed toward a target out of reach, clip(v . u / v_ref, -1, 1); 1 once within ``radius_m``.
+
+    Not in the paper (issue 12's far-range lever, off unless its weight is set): a dense reward for
+    walking toward a target the foot cannot reach from where the base stands (horizontal base-to-target
+    distance > ``radius_m``). Inside the radius it is constant at its maximum, so it never pays to stay
+    outside. 1.0 m: the benchmark's close-range targets lie within it of the stance base (no reason to walk
+    for them). (N, 2) m/s and m, world frame -> (N,).
+    """
+    d = np.linalg.norm(base_to_target_xy_m, axis=1)
+    u = base_to_target_xy_m / np.maximum(d, 1e-9)[:, None]
+    v = np.sum(base_vel_xy_world * u, axis=1)
+    return np.where(d > radius_m, np.clip(v / v_ref_m_s, -1.0, 1.0), 1.0)
+
+
 def termination(terminated: np.ndarray) -> np.ndarray:
     """1 where the episode ended by a base collision or tilt (not a time-out)."""
     return np.asarray(terminated, float)
@@ -73,9 +90,15 @@ def reward_terms(
     n_collisions: np.ndarray,
     terminated: np.ndarray,
     dt_s: float,
+    base_vel_xy_world: np.ndarray | None = None,
+    base_to_target_xy_m: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """All unweighted terms by name, each (N,)."""
-    return {
+    """All unweighted terms by name, each (N,); ``base_approach`` only when the base velocity and the
+    base-to-target vector are given."""
+    extra = {}
+    if base_vel_xy_world is not None and base_to_target_xy_m is not None:
+        extra["base_approach"] = base_approach(base_vel_xy_world, base_to_target_xy_m)
+    return extra | {
         "foot_tracking": foot_tracking(err_m),
         "foot_tracking_sharp": foot_tracking_sharp(err_m),
         "joint_vel": joint_vel_sq(joint_vel_rad_s),

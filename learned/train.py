@@ -256,6 +256,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw each current-level command from the box of a level chosen uniformly in 0..level "
         "(curriculum.CurriculumConfig.range_replay; not in the paper)",
     )
+    p.add_argument(
+        "--approach-weight",
+        type=float,
+        default=0.0,
+        help="weight of the base-approach reward (rewards.base_approach; not in the paper); 0: not used",
+    )
     p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 8 steps each, 2 iterations by default")
     return p
 
@@ -270,6 +276,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from .curriculum import CurriculumConfig
     from .env import EnvConfig, PedipulationEnv
+    from .rewards import REWARD_WEIGHTS
 
     if args.init_from and args.resume:
         raise SystemExit("--init-from starts a fresh run; a --resume checkpoint already holds its actor")
@@ -282,8 +289,12 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
+    weights = dict(REWARD_WEIGHTS) | ({"base_approach": args.approach_weight} if args.approach_weight else {})
     env_cfg = EnvConfig(
-        num_envs=args.num_envs, nthread=args.threads, curriculum=CurriculumConfig(range_replay=args.range_replay)
+        num_envs=args.num_envs,
+        nthread=args.threads,
+        curriculum=CurriculumConfig(range_replay=args.range_replay),
+        reward_weights=tuple(weights.items()),
     )
     env = PedipulationEnv(env_cfg, seed=args.seed, reset_now=False)
     _apply_ramps(env, 0, args)

@@ -41,3 +41,22 @@ def test_tracking_kernels_decrease_with_error():
     assert np.all(np.diff(R.foot_tracking(e)) < 0)
     assert np.all(np.diff(R.foot_tracking_sharp(e)) < 0)
     assert R.foot_tracking(np.array([0.0]))[0] == 1.0
+
+
+def test_base_approach_pays_speed_toward_a_target_out_of_reach_and_its_maximum_within_reach():
+    from pedibench.learned.rewards import base_approach
+
+    to_target = np.array([[2.0, 0.0], [2.0, 0.0], [0.0, -1.5], [0.3, 0.2], [2.0, 0.0]])
+    vel = np.array([[0.25, 0.0], [-0.25, 0.0], [0.0, -2.0], [0.0, 0.0], [0.0, 0.25]])
+    r = base_approach(vel, to_target, radius_m=0.7, v_ref_m_s=0.5)
+    # toward: 0.25/0.5; away: -0.5; fast toward: clipped to 1; within 0.7 m: 1 whatever the speed; sideways: 0
+    np.testing.assert_allclose(r, [0.5, -0.5, 1.0, 1.0, 0.0], atol=1e-12)
+
+
+def test_base_approach_is_a_term_only_when_its_inputs_are_given():
+    n = 3
+    args = (np.ones(n), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)),
+            np.zeros((n, 12)), np.zeros(n), np.zeros(n, bool), 0.02)  # fmt: skip
+    assert "base_approach" not in R.reward_terms(*args)
+    t = R.reward_terms(*args, base_vel_xy_world=np.zeros((n, 2)), base_to_target_xy_m=np.ones((n, 2)))
+    np.testing.assert_allclose(t["base_approach"], 0.0, atol=1e-12)
