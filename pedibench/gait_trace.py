@@ -11,6 +11,7 @@ import numpy as np
 
 MIN_AIR_S = 0.06  # a stance foot off the ground for less than this (a contact flicker) is not a step
 MERGE_GAP_S = 0.3  # steps closer than this in time form one walking interval
+MIN_WALKING_S = 0.5  # mean walking time per episode below which the swing-foot share is not reported (stumbles)
 
 
 def trace_base_xy(trace: dict) -> np.ndarray:
@@ -79,7 +80,7 @@ def swing_air_while_walking_s(trace: dict, after_s: float = 0.0) -> tuple[float,
 
 def gait_figures(traces: list[dict], after_s: float = 0.0) -> dict:
     """Per set of episodes (their traces, the fallen ones left out by the caller): base travel, walking
-    time and the share of it with the swing foot in the air (None when no episode walked)."""
+    time and the share of it with the swing foot in the air (None below MIN_WALKING_S of walking per episode)."""
     if not traces:
         return {}
     pairs = [swing_air_while_walking_s(tr, after_s) for tr in traces]
@@ -87,6 +88,8 @@ def gait_figures(traces: list[dict], after_s: float = 0.0) -> dict:
     return {
         "base_travel_m_mean": float(np.mean([base_travel_m(tr) for tr in traces])),
         "walking_s_mean": walking / len(traces),
-        "swing_air_while_walking": float(sum(a for _, a in pairs)) / walking if walking > 0 else None,
+        "swing_air_while_walking": float(sum(a for _, a in pairs)) / walking
+        if walking >= MIN_WALKING_S * len(traces)
+        else None,
         "n_gait_episodes": len(traces),
     }

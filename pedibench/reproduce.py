@@ -444,6 +444,9 @@ def summary_markdown(
     def rate(k):
         return lambda f: _fmt_ci(f.get(k), f.get(f"{k}_ci95"), digits=2)
 
+    def num(k, digits=2):
+        return lambda f: _fmt(f.get(k), digits=digits)
+
     row("close-range mean error [m]", "close_range_tracking", err("mean_error_m"), "0.037 (learned), 0.041 (IK)")
     row(
         "close-range median / p90 [m]",
@@ -457,12 +460,7 @@ def summary_markdown(
         err("reachable_mean_error_m"),
         "0.041 (IK)",
     )
-    row(
-        "close-range IK-reachable fraction",
-        "close_range_tracking",
-        lambda f: _fmt(f.get("reachable_fraction"), digits=2),
-        "–",
-    )
+    row("close-range IK-reachable fraction", "close_range_tracking", num("reachable_fraction"), "–")
     row("close-range fall rate", "close_range_tracking", rate("fall_rate"), "–")
     row("far-range mean error [m]", "far_range_tracking", err("mean_error_m"), "0.043 (learned)")
     row("far-range fall rate", "far_range_tracking", rate("fall_rate"), "–")
@@ -472,10 +470,11 @@ def summary_markdown(
         lambda f: f"{_fmt(f.get('base_travel_m_mean'), digits=2)} / {_fmt(f.get('walking_s_mean'), digits=1)}",
         "–",
     )
+    swing_air = num("swing_air_while_walking")
     row(
         "far-range swing foot in the air while walking (three-legged gait: 1.00)",
         "far_range_tracking",
-        lambda f: _fmt(f.get("swing_air_while_walking"), digits=2),
+        swing_air,
         "1.00 (three legs)",
     )
     row("far-range stance kept rate", "far_range_tracking", rate("stance_kept_rate"), "–")

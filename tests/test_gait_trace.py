@@ -51,6 +51,9 @@ def test_gait_figures_pool_the_episodes_and_say_none_without_walking():
     assert f["swing_air_while_walking"] == pytest.approx((1.8 + 0.9) / 3.6, abs=1e-9)
     still = {**_trace(None), "liftoff_t_s": [[], [0.5], [], []], "touchdown": [[], [], [], []]}
     assert gait_figures([still])["swing_air_while_walking"] is None
+    short = {**_trace(None), "liftoff_t_s": [[1.0], [0.5], [], []], "touchdown": [[[1.3, 0, 0]], [], [], []]}
+    assert gait_figures([short])["walking_s_mean"] == pytest.approx(0.3, abs=1e-9)
+    assert gait_figures([short])["swing_air_while_walking"] is None  # 0.3 s of walking: a stumble, no share
     assert gait_figures([]) == {}
 
 
