@@ -26,6 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.transforms import blended_transform_factory  # noqa: E402
@@ -723,7 +724,9 @@ def draw_step_walking(run: Run) -> Figure | None:
         figsize=(9.5, 2.9 * len(walkers) + 0.8),
         squeeze=False,
         width_ratios=[1, 1.5],
-        layout="constrained",
+        # Twice the default padding: with equal-aspect top views the constrained layout left their y labels
+        # 3 px outside the figure (figure_check) once four controllers walked.
+        layout=ConstrainedLayoutEngine(w_pad=6 / 72),
     )
     step_t = float(run.experiment.get("targets", {}).get("step_time_s", 0.0))
     tol = run.experiment.get("reach_tol_m", 0.05)
