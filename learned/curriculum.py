@@ -79,9 +79,9 @@ class Curriculum:
         start = c.box(0)
         if c.range_replay:
             levels = rng.integers(0, self.level + 1, len(ids))
-            boxes = [c.box(int(lvl)) for lvl in levels]
-            lo = np.array([b.lo for b in boxes]).reshape(len(ids), 3)
-            hi = np.array([b.hi for b in boxes]).reshape(len(ids), 3)
+            boxes = [c.box(lvl) for lvl in range(self.level + 1)]
+            lo = np.array([b.lo for b in boxes])[levels]
+            hi = np.array([b.hi for b in boxes])[levels]
         else:
             box = c.box(self.level)
             lo, hi = np.asarray(box.lo), np.asarray(box.hi)

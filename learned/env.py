@@ -93,6 +93,18 @@ class EnvConfig:
         return int(round(self.episode_s / self.policy_dt_s))
 
 
+def _with_defaults(snap_config: dict) -> dict:
+    """A snapshot's config with every field it lacks (top level, or one level down in a nested config such
+    as ``curriculum``) set to EnvConfig's default: a field added after the snapshot was written keeps the
+    old behaviour by its default, so older checkpoints still resume exactly."""
+    defaults = json.loads(json.dumps(dataclasses.asdict(EnvConfig()), default=str))
+    out = {**defaults, **snap_config}
+    for k, v in defaults.items():
+        if isinstance(v, dict) and isinstance(out[k], dict):
+            out[k] = {**v, **out[k]}
+    return out
+
+
 class EnvSnapshotError(PedibenchError, ValueError):
     """An env snapshot (e.g. a checkpoint's) that does not fit this env; ``reasons`` lists why."""
 
@@ -399,12 +411,7 @@ class PedipulationEnv:
     def snapshot_mismatch(self, snap: dict) -> list[str]:
         """Why ``snap`` cannot be restored here (empty if it can): differing config fields or shapes."""
         why = [f"num_envs {snap['num_envs']} != {self.num_envs}"] if snap["num_envs"] != self.num_envs else []
-        theirs, ours = snap.get("config", {}), self.snapshot_config()
-        # A curriculum field added after the snapshot was written has its default there (each new
-        # field's default keeps the old behaviour), so older checkpoints still resume exactly.
-        cur_defaults = json.loads(json.dumps(dataclasses.asdict(CurriculumConfig()), default=str))
-        if isinstance(theirs.get("curriculum"), dict):
-            theirs = {**theirs, "curriculum": {**cur_defaults, **theirs["curriculum"]}}
+        theirs, ours = _with_defaults(snap.get("config", {})), self.snapshot_config()
         why += [f"config.{k}: {theirs.get(k)!r} != {ours[k]!r}" for k in ours if theirs.get(k) != ours[k]]
         for k in self._SNAPSHOT_ARRAYS:
             a = snap["arrays"].get(k)

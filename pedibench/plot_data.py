@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from pedibench.errors import read_json
-from pedibench.gait_trace import MERGE_GAP_S, MIN_AIR_S, base_travel_m, trace_base_xy, walking_intervals  # noqa: F401 (re-exported)
+from pedibench.gait_trace import base_travel_m
 from pedibench.plot_style import controller_order
 from pedibench.results import ResultsTable
 from pedibench.summary import row_terrain, row_trace, scenario_terrains, stepped, summarize

@@ -26,11 +26,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.layout_engine import ConstrainedLayoutEngine
+from matplotlib.layout_engine import ConstrainedLayoutEngine  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.transforms import blended_transform_factory  # noqa: E402
 
+from pedibench.gait_trace import trace_base_xy, walking_intervals  # noqa: E402
 from pedibench.overview import OVERVIEW_CAPTION, OVERVIEW_NAME, plot_overview  # noqa: E402
 from pedibench.plot_data import (  # noqa: E402
     WALK_MIN_TRAVEL_M,
@@ -39,10 +40,8 @@ from pedibench.plot_data import (  # noqa: E402
     load_run,
     run_dirs,
     standing_errors,
-    trace_base_xy,
     trace_footholds,
     walked,
-    walking_intervals,
 )
 from pedibench.plot_style import (  # noqa: E402
     PAPER_REAL_STYLE,
@@ -699,7 +698,7 @@ def _far_episode(run: Run) -> int | None:
 
 
 def shade_walking(ax, row: dict, controller: str) -> int:
-    """Shade the intervals in which ``row``'s stance legs step (plot_data.walking_intervals); returns how many."""
+    """Shade the intervals in which ``row``'s stance legs step (gait_trace.walking_intervals); returns how many."""
     tr = row_trace(row)
     spans = walking_intervals(tr) if tr is not None else []
     for t0, t1 in spans:

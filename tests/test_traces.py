@@ -13,16 +13,8 @@ from pedibench.episode import EpisodeRecord, contact_edges, episode_trace, footh
 from pedibench.experiment import EXPERIMENTS_DIR, load_experiment
 from pedibench.figure_check import layout_problems
 from pedibench.frames import ControlFrame
-from pedibench.plot_data import (
-    WALK_MIN_TRAVEL_M,
-    base_travel_m,
-    load_run,
-    row_trace,
-    trace_base_xy,
-    trace_footholds,
-    walked,
-    walking_intervals,
-)
+from pedibench.gait_trace import base_travel_m, trace_base_xy, walking_intervals
+from pedibench.plot_data import WALK_MIN_TRAVEL_M, load_run, row_trace, trace_footholds, walked
 from pedibench.plots import draw_extras, draw_run, figures_markdown, plot_run
 from pedibench.results import ResultsTable, RowKey, atomic_write_json, dumps
 from pedibench.summary import summarize
