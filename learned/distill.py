@@ -583,6 +583,38 @@ def checkpoint_score(scores: dict) -> float:
     return float(far["mean_error_m"] + close["mean_error_m"] + 1.0 * falls)
 
 
+# Issue 12's targets: the scales of the segment-4 rule (``target_score``).
+CLOSE_TARGET_M, FAR_TARGET_M, FALL_RATE_TARGET = 0.037, 0.08, 0.02
+
+
+def target_score(scores: dict) -> float:
+    """The segment-4 rule (fixed before scoring, learned/README.md): each figure in multiples of its issue-12
+    target, summed: close mean / 0.037 m + far mean / 0.08 m + (close fall rate + far fall rate) / 0.02.
+
+    Unlike ``checkpoint_score`` a centimetre of close-range error weighs as much as 2.2 cm of far-range error,
+    and one far fall in 80 episodes (0.6) as much as 5 cm of far mean; inf when every episode of one fell.
+    """
+    close, far = scores["close_range_tracking"], scores["far_range_tracking"]
+    if not (np.isfinite(close["mean_error_m"]) and np.isfinite(far["mean_error_m"])):
+        return float("inf")
+    return float(
+        close["mean_error_m"] / CLOSE_TARGET_M
+        + far["mean_error_m"] / FAR_TARGET_M
+        + (close["fall_rate"] + far["fall_rate"]) / FALL_RATE_TARGET
+    )
+
+
+RULES = {"sum": checkpoint_score, "targets": target_score}
+RULE_TEXT = {
+    "sum": "score = far mean error + close mean error + 1 m x fall rate (all episodes of both), flat scenario "
+    "of far_range_tracking (40) and close_range_tracking (100), validation seeds 7 and 8; lowest wins, ties "
+    "to the later round (learned/README.md)",
+    "targets": "score = close mean / 0.037 m + far mean / 0.08 m + (close fall rate + far fall rate) / 0.02, "
+    "flat scenario of far_range_tracking (40) and close_range_tracking (100), validation seeds 7 and 8; "
+    "lowest wins, ties to the later iteration (learned/README.md, segment 4)",
+}
+
+
 def _finite_or_none(x):
     if isinstance(x, float) and not np.isfinite(x):
         return None
@@ -599,15 +631,19 @@ def select(
     candidates_under: str | tuple[str, ...] = "checkpoints/distill/",
     npz_name: str = "distill.npz",
     json_name: str = "selection.json",
+    rule: str = "sum",
 ) -> dict:
     """Apply the checkpoint rule to the rows of ``evaluate --json``; write ``json_name`` and ``npz_name``.
 
     ``scores_jsonl``: one file or a list of files (their rows together). Rows whose policy path contains
     ``candidates_under`` (or any of a tuple of them) are candidates (lowest ``checkpoint_score``
     wins, ties to the later round); the others are listed as references. Non-finite numbers are
-    written as null (an experiment whose episodes all fell has no mean error).
+    written as null (an experiment whose episodes all fell has no mean error). ``rule``: a key of ``RULES``.
     """
     import shutil
+
+    if rule not in RULES:
+        raise PedibenchError(f"distill select: unknown rule {rule!r}; known: {sorted(RULES)}")
 
     files = [scores_jsonl] if isinstance(scores_jsonl, (str, Path)) else list(scores_jsonl)
     under = (candidates_under,) if isinstance(candidates_under, str) else tuple(candidates_under)
@@ -618,7 +654,7 @@ def select(
         c, f = r["close_range_tracking"], r["far_range_tracking"]
         e = {
             "policy": r["policy"],
-            "score": checkpoint_score(r),
+            "score": RULES[rule](r),
             "seeds": r["seeds"],
             "close_mean_error_m": c["mean_error_m"],
             "close_fall_rate": c["fall_rate"],
@@ -643,9 +679,7 @@ def select(
     out_dir = Path(out_dir)
     shutil.copyfile(best["policy"], out_dir / npz_name)
     sel = {
-        "rule": "score = far mean error + close mean error + 1 m x fall rate (all episodes of both), flat scenario "
-        "of far_range_tracking (40) and close_range_tracking (100), validation seeds 7 and 8; lowest wins, ties "
-        "to the later round (learned/README.md)",
+        "rule": RULE_TEXT[rule],
         "selected": best["policy"],
         "copied_to": str(out_dir / npz_name),
         "note": "null: not defined (every episode of that experiment fell: no mean error, the score is infinite)",
@@ -688,9 +722,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     c.add_argument("--npz-name", default="distill.npz", help="the winner is copied to OUT_DIR/NPZ_NAME")
     c.add_argument("--json-name", default="selection.json")
+    c.add_argument("--rule", choices=sorted(RULES), default="sum", help="sum: runs a-g, segments 2-3; targets: segment 4")
     a = p.parse_args(argv)
     if a.cmd == "select":
-        sel = select(a.scores, a.out_dir, a.candidates_under, a.npz_name, a.json_name)
+        sel = select(a.scores, a.out_dir, a.candidates_under, a.npz_name, a.json_name, a.rule)
         print(f"selected {sel['selected']} -> {sel['copied_to']}")
         return 0
     if a.cmd == "run":

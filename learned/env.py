@@ -223,6 +223,7 @@ class PedipulationEnv:
         self.control_spec = mujoco.mjtState.mjSTATE_CTRL.value | mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
         self.ncontrol = mujoco.mj_stateSize(m, self.control_spec)
         self.swing_body = m.body(swing_body_name(self.robot)).id
+        self.hip_offset_base = _swing_hip_offset_base(m, self.robot)
         self._index_sensors()
         # Joint columns of the physics state (time, qpos, qvel), by name: observations are read from
         # the state after the last sub-step; sensors are evaluated before it, one sub-step (5 ms) stale.
@@ -499,7 +500,8 @@ class PedipulationEnv:
         terminated = base_hit | tilted | bad
         timed_out = (self.episode_step >= cfg.episode_steps) & ~terminated
 
-        approach = "base_approach" in self.weights  # the optional far-range term (rewards.base_approach)
+        approach = "base_approach" in self.weights  # the optional far-range terms (rewards.*_approach)
+        hip = self._hip_xy_world(R, base_pos) if "hip_approach" in self.weights else None
         terms = reward_terms(
             err,
             qd,
@@ -512,6 +514,8 @@ class PedipulationEnv:
             cfg.policy_dt_s,
             base_vel_xy_world=x[:, self.x_linvel_world][:, :2] if approach else None,
             base_to_target_xy_m=(self.target_world - base_pos)[:, :2] if approach else None,
+            hip_vel_xy_world=hip[1] if hip else None,
+            hip_to_target_xy_m=(self.target_world[:, :2] - hip[0]) if hip else None,
         )
         weights = self.effective_weights()
         reward = total_reward(terms, weights, cfg.policy_dt_s)
@@ -537,6 +541,12 @@ class PedipulationEnv:
         self.obs = self._observe()
         return self.obs, reward, terminated, timed_out, info
 
+    def _hip_xy_world(self, R: np.ndarray, base_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The swing hip's horizontal position and velocity, world frame: v_base + R (w_base x r_hip)."""
+        r_world = R @ self.hip_offset_base
+        w_cross_r = np.einsum("nij,nj->ni", R, np.cross(self.state[:, self.x_angvel_base], self.hip_offset_base))
+        return (base_pos + r_world)[:, :2], (self.state[:, self.x_linvel_world] + w_cross_r)[:, :2]
+
     def effective_weights(self) -> dict[str, float]:
         """Reward weights with the smoothness penalties multiplied by ``penalty_scale``."""
         return {k: w * (self.penalty_scale if k in SMOOTHNESS_TERMS else 1.0) for k, w in self.weights.items()}
@@ -561,6 +571,15 @@ class PedipulationEnv:
         if self.pool is not None:
             self.pool.close()
             self.pool = None
+
+
+def _swing_hip_offset_base(m: mujoco.MjModel, robot: RobotModel) -> np.ndarray:
+    """Origin of the swing leg's hip-abduction body in the base frame (m): fixed, as that body hangs
+    from the floating base (checked)."""
+    hip = m.body(robot.body_of_joint(robot.spec.hip_abduction_joint(robot.spec.swing_leg)))
+    if m.body_jntnum[hip.parentid] != 1 or m.jnt_type[m.body_jntadr[hip.parentid]] != mujoco.mjtJoint.mjJNT_FREE:
+        raise PedibenchError(f"swing hip body {hip.name!r} does not hang from the floating base")
+    return np.array(m.body_pos[hip.id], float)
 
 
 def _copy_model(m: mujoco.MjModel) -> mujoco.MjModel:

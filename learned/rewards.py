@@ -63,6 +63,23 @@ def base_approach(
     return np.where(d > radius_m, np.clip(v / v_ref_m_s, -1.0, 1.0), 1.0)
 
 
+# The RF hip's horizontal reach disc: every close-range target (x 0.35-0.80, y -0.52 to -0.02 m in the
+# stance control frame) lies within 0.65 m of the ANYmal C RF_HAA origin (0.30, -0.10), plus the stance's shift.
+HIP_APPROACH_RADIUS_M = 0.7
+
+
+def hip_approach(hip_vel_xy_world: np.ndarray, hip_to_target_xy_m: np.ndarray) -> np.ndarray:
+    """``base_approach`` measured at the swing leg's hip (its HAA origin) with a 0.7 m radius.
+
+    Not in the paper (issue 12's lever after segment 3): the base-centred term is saturated for
+    targets within 1.0 m of the base centre, which includes cross-body targets 0.6-1.2 m to the left of
+    the robot that the right front foot cannot reach (the segment-3 policy missed them by 0.4-1.0 m without
+    stepping). At the hip, turning toward a target pays as well as walking (the hip velocity includes
+    the yaw rate times the hip's lever arm). (N, 2) m/s and m, world frame -> (N,).
+    """
+    return base_approach(hip_vel_xy_world, hip_to_target_xy_m, radius_m=HIP_APPROACH_RADIUS_M)
+
+
 def termination(terminated: np.ndarray) -> np.ndarray:
     """1 where the episode ended by a base collision or tilt (not a time-out)."""
     return np.asarray(terminated, float)
@@ -92,12 +109,16 @@ def reward_terms(
     dt_s: float,
     base_vel_xy_world: np.ndarray | None = None,
     base_to_target_xy_m: np.ndarray | None = None,
+    hip_vel_xy_world: np.ndarray | None = None,
+    hip_to_target_xy_m: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """All unweighted terms by name, each (N,); ``base_approach`` only when the base velocity and the
-    base-to-target vector are given."""
+    """All unweighted terms by name, each (N,); ``base_approach`` (``hip_approach``) only when the base's
+    (hip's) velocity and its vector to the target are given."""
     extra = {}
     if base_vel_xy_world is not None and base_to_target_xy_m is not None:
         extra["base_approach"] = base_approach(base_vel_xy_world, base_to_target_xy_m)
+    if hip_vel_xy_world is not None and hip_to_target_xy_m is not None:
+        extra["hip_approach"] = hip_approach(hip_vel_xy_world, hip_to_target_xy_m)
     return extra | {
         "foot_tracking": foot_tracking(err_m),
         "foot_tracking_sharp": foot_tracking_sharp(err_m),

@@ -262,6 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="weight of the base-approach reward (rewards.base_approach; not in the paper); 0: not used",
     )
+    p.add_argument(
+        "--hip-approach-weight",
+        type=float,
+        default=0.0,
+        help="weight of the hip-approach reward (rewards.hip_approach: the approach term at the swing hip, "
+        "0.7 m radius; not in the paper); 0: not used",
+    )
     p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 8 steps each, 2 iterations by default")
     return p
 
@@ -289,7 +296,11 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-    weights = dict(REWARD_WEIGHTS) | ({"base_approach": args.approach_weight} if args.approach_weight else {})
+    weights = (
+        dict(REWARD_WEIGHTS)
+        | ({"base_approach": args.approach_weight} if args.approach_weight else {})
+        | ({"hip_approach": args.hip_approach_weight} if args.hip_approach_weight else {})
+    )
     env_cfg = EnvConfig(
         num_envs=args.num_envs,
         nthread=args.threads,

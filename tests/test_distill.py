@@ -339,3 +339,22 @@ def test_select_combines_score_files_and_candidate_folders(tmp_path):
     assert (tmp_path / "y.npz").read_bytes() == b"new" and (tmp_path / "x.npz").read_bytes() == b"old"
     assert len(both["candidates"]) == 2 and len(both["references_not_candidates"]) == 1
     assert json.loads((tmp_path / "y.json").read_text())["selected"] == both["selected"]
+
+
+def test_the_target_rule_counts_each_figure_in_multiples_of_its_issue_target():
+    def row(close, far, close_falls, far_falls):
+        exp = {"n": 10, "median_error_m": 0.0, "stance_kept_rate": 1.0, "walked_m_mean": 0.0}
+        return {
+            "close_range_tracking": {**exp, "mean_error_m": close, "fall_rate": close_falls},
+            "far_range_tracking": {**exp, "mean_error_m": far, "fall_rate": far_falls},
+        }
+
+    # exactly on every target: 1 + 1 + (0 + 0.02) / 0.02
+    assert distill.target_score(row(0.037, 0.08, 0.0, 0.02)) == pytest.approx(3.0, abs=1e-12)
+    # the sum rule prefers a (0.35 vs 0.38); the target rule prefers b, 1 cm better close up
+    a, b = row(0.05, 0.30, 0.0, 0.0), row(0.02, 0.34, 0.0, 0.0)
+    assert distill.checkpoint_score(a) < distill.checkpoint_score(b)
+    assert distill.target_score(b) < distill.target_score(a)
+    assert distill.target_score(row(0.02, float("nan"), 0.0, 1.0)) == float("inf")
+    with pytest.raises(distill.PedibenchError, match="unknown rule"):
+        distill.select([], ".", rule="best")

@@ -320,3 +320,27 @@ def test_the_env_builds_and_steps_for_every_robot(robot_name):
     assert obs.shape == (2, env.num_obs) and np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
     assert not terminated.any()
     env.close()
+
+
+def test_the_swing_hip_point_matches_mujocos_body_position_and_velocity():
+    """env._hip_xy_world (the hip_approach reward's point) against MuJoCo's own kinematics of the
+    RF_HAA body, in a state with a spinning, moving base."""
+    import mujoco
+    from pedibench.learned.observations import quat_to_rotation_batch
+
+    env = PedipulationEnv(EnvConfig(num_envs=2), seed=3)
+    m = env.model
+    env.state[:, env.x_angvel_base] = [[0.4, -0.3, 1.2], [-0.8, 0.2, -0.6]]
+    env.state[:, env.x_linvel_world] = [[0.3, -0.1, 0.05], [0.0, 0.5, -0.1]]
+    R = quat_to_rotation_batch(env.state[:, env.x_base_quat])
+    hip_xy, hip_vel_xy = env._hip_xy_world(R, env.state[:, env.x_base_pos])
+    d = mujoco.MjData(m)
+    hip = m.body("RF_HAA_link").id
+    for i in range(2):
+        mujoco.mj_setState(m, d, env.state[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_forward(m, d)
+        vel6 = np.zeros(6)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, hip, vel6, 0)  # at the body origin, world axes
+        np.testing.assert_allclose(hip_xy[i], d.xpos[hip][:2], atol=1e-9)
+        np.testing.assert_allclose(hip_vel_xy[i], vel6[3:5], atol=1e-9)
+    env.close()

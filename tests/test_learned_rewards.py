@@ -60,3 +60,16 @@ def test_base_approach_is_a_term_only_when_its_inputs_are_given():
     assert "base_approach" not in R.reward_terms(*args)
     t = R.reward_terms(*args, base_vel_xy_world=np.zeros((n, 2)), base_to_target_xy_m=np.ones((n, 2)))
     np.testing.assert_allclose(t["base_approach"], 0.0, atol=1e-12)
+
+
+def test_hip_approach_uses_the_hip_radius_and_is_a_term_only_when_its_inputs_are_given():
+    n = 3
+    args = (np.ones(n), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)),
+            np.zeros((n, 12)), np.zeros(n), np.zeros(n, bool), 0.02)  # fmt: skip
+    assert "hip_approach" not in R.reward_terms(*args)
+    # 0.69 m away: within the hip's 0.7 m disc (maximum); 0.71 m: pays only speed toward it (here 0.3 m/s)
+    to_target = np.array([[0.69, 0.0], [0.71, 0.0], [0.0, 0.71]])
+    vel = np.array([[0.0, 0.0], [0.3, 0.0], [0.0, -0.3]])
+    t = R.reward_terms(*args, hip_vel_xy_world=vel, hip_to_target_xy_m=to_target)
+    np.testing.assert_allclose(t["hip_approach"], [1.0, 0.6, -0.6], atol=1e-12)
+    assert "base_approach" not in t
