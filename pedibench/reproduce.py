@@ -137,6 +137,11 @@ def reproduce(
         from pedibench.video import reproduce_videos
 
         reproduce_videos(out, ran, seed=seed, quick=quick)
+    # this run's labels and those of the tables already in `out` (from runs of other controllers)
+    on_disk = _tables_not_applicable(out, robot_name)
+    not_applicable = {
+        n: sorted(set(not_applicable.get(n, [])) | set(on_disk.get(n, []))) for n in not_applicable.keys() | on_disk
+    }
     path = _write_summary_md(
         out, quick, time.time() - t_start, timings, skipped, robot_name, prof, other.name, not_applicable
     )
@@ -243,13 +248,20 @@ def rebuild_summary(out: Path) -> Path:
     # "not run" lines say why a registered controller cannot be built here and now (a run records no
     # such list); tables made elsewhere may have been made with it
     ctrls, skipped = _buildable_controllers(robot_name)
-    scenes = [d for d in dirs if read_json(d / "summary.json").get("kind") == "scene"]
+    return _write_summary_md(
+        out, modes.pop(), None, {}, skipped, robot_name, prof, other, _tables_not_applicable(out, robot_name)
+    )
+
+
+def _tables_not_applicable(out: Path, robot_name: str) -> dict[str, list[str]]:
+    """Per walking task scene in ``out``, the controllers of its scene tables that cannot attempt it (they do
+    not walk): from the tables on disk, so a run of some controllers keeps the labels of the others."""
+    scenes = [d for d in table_dirs(out) if read_json(d / "summary.json").get("kind") == "scene"]
     # the controllers the scenes were run with, as reproduce chose them (not an experiment's own variants)
     in_scenes = sorted({c for d in scenes for c in read_json(d / "summary.json").get("controllers", {})})
     walking = [d.name for d in scenes if _needs_walking(d.name, robot_name)]
     walkers = _walkers(in_scenes, robot_name) if walking else set()
-    not_applicable = {n: [c for c in controllers_for(n, in_scenes) if c not in walkers] for n in walking}
-    return _write_summary_md(out, modes.pop(), None, {}, skipped, robot_name, prof, other, not_applicable)
+    return {n: [c for c in controllers_for(n, in_scenes) if c not in walkers] for n in walking}
 
 
 def _needs_walking(name: str, robot_name: str) -> bool:

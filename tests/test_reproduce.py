@@ -180,3 +180,17 @@ def test_summary_only_cli_refuses_every_option_that_chooses_a_run(tmp_path, caps
 
     assert main(["reproduce", "--summary-only", *opt, "--out", str(tmp_path)]) == 2
     assert f"takes no {opt[0]}" in capsys.readouterr().err
+
+
+def test_a_reproduce_of_some_controllers_keeps_the_not_applicable_labels_of_the_others(tmp_path, monkeypatch):
+    """`reproduce -c learned` into a folder whose scene tables also hold a controller that does not walk:
+    SUMMARY.md still marks it n/a for the walking scene (it used to drop the label until --summary-only)."""
+    import pedibench.reproduce as rp
+
+    out = tmp_path / "r"
+    for name, ctrls in (("button_press", ["fixed_base_ik", "learned"]), ("backpack_transport", ["learned"])):
+        write_summary(run_experiment(_tiny(name), ctrls, out, workers=1, progress=False))
+    monkeypatch.setattr(rp, "run_experiment", lambda exp, *a, **k: out / exp.name)  # the table is there already
+    md = rp.reproduce(out, quick=False, controllers=["learned"], experiments=["backpack_transport"]).read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| backpack_transport"))
+    assert "n/a (does not walk)" in row, row
