@@ -722,7 +722,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     c.add_argument("--npz-name", default="distill.npz", help="the winner is copied to OUT_DIR/NPZ_NAME")
     c.add_argument("--json-name", default="selection.json")
-    c.add_argument("--rule", choices=sorted(RULES), default="sum", help="sum: runs a-g, segments 2-3; targets: segment 4")
+    c.add_argument(
+        "--rule", choices=sorted(RULES), default="sum", help="sum: runs a-g, segments 2-3; targets: segment 4"
+    )
     a = p.parse_args(argv)
     if a.cmd == "select":
         sel = select(a.scores, a.out_dir, a.candidates_under, a.npz_name, a.json_name, a.rule)

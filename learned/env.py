@@ -63,6 +63,9 @@ class EnvConfig:
     push_max_lin_m_s: float = 0.6
     push_max_ang_rad_s: float = 0.6
     foot_force_max_n: float = 12.0
+    # constant horizontal base force (randomisation.draw_base_force); 0: none (the paper has none)
+    base_force_max_n: float = 0.0
+    base_force_share: float = 0.5
     friction_range: tuple[float, float] = (0.4, 1.25)
     # 14 m: a robot spawned 3 m off-centre still has ground under every target of the final box
     # (2.2 m ahead, 1.5 m aside) plus 1 m; the height field is the only ground there is.
@@ -224,6 +227,8 @@ class PedipulationEnv:
         self.ncontrol = mujoco.mj_stateSize(m, self.control_spec)
         self.swing_body = m.body(swing_body_name(self.robot)).id
         self.hip_offset_base = _swing_hip_offset_base(m, self.robot)
+        self.base_body = int(m.jnt_bodyid[np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0]])
+        self.base_com_base = np.array(m.body_ipos[self.base_body], float)  # CoM in the base frame (constant)
         self._index_sensors()
         # Joint columns of the physics state (time, qpos, qvel), by name: observations are read from
         # the state after the last sub-step; sensors are evaluated before it, one sub-step (5 ms) stale.
@@ -306,6 +311,15 @@ class PedipulationEnv:
         return self.randomisation.env_terrain_scale
 
     @property
+    def base_force_world(self) -> np.ndarray:
+        """(N, 3) N, the constant base force of each world's episode (zero: none), from ``base_force_start_step``."""
+        return self.randomisation.base_force_world
+
+    @property
+    def base_force_start_step(self) -> np.ndarray:
+        return self.randomisation.base_force_start_step
+
+    @property
     def foot_force_world(self) -> np.ndarray:
         """(N, 3) N, the constant force on each world's swing foot this episode."""
         return self.randomisation.foot_force_world
@@ -372,6 +386,7 @@ class PedipulationEnv:
         self.frame_yaw[ids] = yaw
         rand.draw_friction(rng, ids)
         rand.draw_foot_force(rng, ids)
+        rand.draw_base_force(rng, ids, cfg.episode_steps)
         self._sample_commands(ids)
         for term in self.episode_sums:
             self.episode_sums[term][ids] = 0.0
@@ -385,8 +400,10 @@ class PedipulationEnv:
     # Everything that evolves between resets; with the RNG state it makes a resume bit-exact.
     _SNAPSHOT_ARRAYS = (
         "state", "sens", "obs", "episode_step", "last_action", "prev_joint_vel", "target_world",
-        "command_level", "frame_origin", "frame_yaw", "foot_force_world",
+        "command_level", "frame_origin", "frame_yaw", "foot_force_world", "base_force_world", "base_force_start_step",
     )  # fmt: skip
+    # Arrays added after checkpoints were committed: a snapshot without them held zeros (no base force).
+    _SNAPSHOT_ARRAYS_SINCE = ("base_force_world", "base_force_start_step")
 
     def snapshot(self) -> dict:
         """Plain-data copy of the env's evolving state (see ``restore``)."""
@@ -416,6 +433,8 @@ class PedipulationEnv:
         why += [f"config.{k}: {theirs.get(k)!r} != {ours[k]!r}" for k in ours if theirs.get(k) != ours[k]]
         for k in self._SNAPSHOT_ARRAYS:
             a = snap["arrays"].get(k)
+            if a is None and k in self._SNAPSHOT_ARRAYS_SINCE:
+                continue
             if a is None or np.shape(a) != getattr(self, k).shape:
                 why.append(f"array {k}: shape {np.shape(a) if a is not None else None} != {getattr(self, k).shape}")
         if set(snap["episode_sums"]) != set(self.episode_sums):
@@ -428,7 +447,7 @@ class PedipulationEnv:
         if why:
             raise EnvSnapshotError(why)
         for k in self._SNAPSHOT_ARRAYS:
-            getattr(self, k)[...] = snap["arrays"][k]
+            getattr(self, k)[...] = snap["arrays"].get(k, 0)  # only _SNAPSHOT_ARRAYS_SINCE may be missing
         for k, v in snap["episode_sums"].items():
             self.episode_sums[k][:] = v
         self.curriculum.finished_errors = list(snap["finished_errors"])
@@ -464,6 +483,15 @@ class PedipulationEnv:
         off = self.model.nu + 6 * self.swing_body  # control layout: ctrl (nu), then xfrc_applied per body
         ctrl[:, :, off : off + 3] = self.foot_force_world[:, None, :]
         ctrl[:, :, off + 3 : off + 6] = np.cross(foot - com, self.foot_force_world)[:, None, :]
+        if cfg.base_force_max_n > 0:
+            # at the base origin (as base_disturbance applies it): force + moment about the base CoM
+            f = self.randomisation.base_force_now(self.episode_step)
+            origin_minus_com = -np.einsum(
+                "nij,j->ni", quat_to_rotation_batch(self.state[:, self.x_base_quat]), self.base_com_base
+            )
+            off_b = self.model.nu + 6 * self.base_body
+            ctrl[:, :, off_b : off_b + 3] = f[:, None, :]
+            ctrl[:, :, off_b + 3 : off_b + 6] = np.cross(origin_minus_com, f)[:, None, :]
         self.randomisation.push(
             self.rng, self.state, self.episode_step, self.x_base_quat, self.x_linvel_world, self.x_angvel_base
         )

@@ -10,7 +10,11 @@ them; that order is part of what makes a seeded run and a resumed one bit-exact.
 - friction: ground friction uniform in ``friction_range``, drawn at reset;
 - foot force: a constant force on the swing foot, uniform direction, magnitude
   uniform up to ``foot_force_max_n``, drawn at reset;
-- pushes: every ``push_interval_s`` a random base twist (world frame) times ``push_scale``.
+- pushes: every ``push_interval_s`` a random base twist (world frame) times ``push_scale``;
+- base force (off unless ``base_force_max_n`` > 0; not in the paper): in a share ``base_force_share`` of the
+  episodes a constant horizontal force on the base, uniform direction, magnitude uniform up to
+  ``base_force_max_n``, from a step uniform in the first half of the episode to its end, drawn at reset
+  (``base_disturbance``'s push: a constant force from t = 3 s on).
 """
 
 from __future__ import annotations
@@ -55,6 +59,8 @@ class DomainRandomisation:
         self.terrain_scale = 1.0  # multiplies the terrain heights at each world's next reset; ramped likewise
         self.env_terrain_scale = np.ones(n)  # the scale each world's height field holds now
         self.foot_force_world = np.zeros((n, 3))
+        self.base_force_world = np.zeros((n, 3))
+        self.base_force_start_step = np.zeros(n, dtype=np.int64)
 
     # ------------------------------------------------------------------ terrain
     def set_terrain_scale(self, ids: np.ndarray, scales: np.ndarray | None = None) -> None:
@@ -108,6 +114,22 @@ class DomainRandomisation:
         d = rng.normal(size=(len(ids), 3))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         self.foot_force_world[ids] = d * rng.uniform(0, self.cfg.foot_force_max_n, (len(ids), 1))
+
+    def draw_base_force(self, rng: np.random.Generator, ids: np.ndarray, episode_steps: int) -> None:
+        """Draws nothing when ``base_force_max_n`` is 0, so runs without it keep their random stream."""
+        cfg = self.cfg
+        if cfg.base_force_max_n <= 0:
+            return
+        n = len(ids)
+        on = rng.uniform(size=n) < cfg.base_force_share
+        heading = rng.uniform(-np.pi, np.pi, n)
+        size = rng.uniform(0, cfg.base_force_max_n, n) * on
+        self.base_force_world[ids] = np.c_[size * np.cos(heading), size * np.sin(heading), np.zeros(n)]
+        self.base_force_start_step[ids] = rng.integers(0, episode_steps // 2, n)
+
+    def base_force_now(self, episode_step: np.ndarray) -> np.ndarray:
+        """(N, 3) N, the base force during the coming policy step (zero before its start step)."""
+        return self.base_force_world * (episode_step >= self.base_force_start_step)[:, None]
 
     # ------------------------------------------------------------------ pushes
     def push(

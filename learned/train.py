@@ -269,6 +269,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="weight of the hip-approach reward (rewards.hip_approach: the approach term at the swing hip, "
         "0.7 m radius; not in the paper); 0: not used",
     )
+    p.add_argument(
+        "--base-force-max-n",
+        type=float,
+        default=0.0,
+        help="constant horizontal base force in half of the episodes, magnitude uniform up to this (N), from a "
+        "random step in the episode's first half (EnvConfig.base_force_max_n; not in the paper); 0: none",
+    )
     p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 8 steps each, 2 iterations by default")
     return p
 
@@ -306,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
         nthread=args.threads,
         curriculum=CurriculumConfig(range_replay=args.range_replay),
         reward_weights=tuple(weights.items()),
+        base_force_max_n=args.base_force_max_n,
     )
     env = PedipulationEnv(env_cfg, seed=args.seed, reset_now=False)
     _apply_ramps(env, 0, args)

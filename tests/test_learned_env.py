@@ -344,3 +344,54 @@ def test_the_swing_hip_point_matches_mujocos_body_position_and_velocity():
         np.testing.assert_allclose(hip_xy[i], d.xpos[hip][:2], atol=1e-9)
         np.testing.assert_allclose(hip_vel_xy[i], vel6[3:5], atol=1e-9)
     env.close()
+
+
+def test_base_force_is_off_by_default_and_draws_nothing():
+    """Without base_force_max_n the new randomisation consumes no random numbers (older runs stay exact)."""
+    a = PedipulationEnv(EnvConfig(num_envs=4), seed=5)
+    b = PedipulationEnv(EnvConfig(num_envs=4, base_force_share=0.9), seed=5)  # share alone changes nothing
+    assert not a.base_force_world.any()
+    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+    np.testing.assert_array_equal(a.state, b.state)
+    a.close()
+    b.close()
+
+
+def test_base_force_is_horizontal_bounded_and_pushes_the_base_its_way():
+    cfg = EnvConfig(num_envs=8, base_force_max_n=150.0, base_force_share=1.0, obs_noise=False, push_max_lin_m_s=0.0,
+                    push_max_ang_rad_s=0.0, foot_force_max_n=0.0, init_joint_noise_rad=0.0, terrain=_flat())  # fmt: skip
+    env = PedipulationEnv(cfg, seed=2)
+    f = env.base_force_world.copy()
+    assert np.all(f[:, 2] == 0) and np.all(np.linalg.norm(f, axis=1) <= 150.0) and np.linalg.norm(f, axis=1).min() > 0
+    assert np.all((env.base_force_start_step >= 0) & (env.base_force_start_step < cfg.episode_steps // 2))
+    free = PedipulationEnv(cfg, seed=2)
+    free.base_force_world[:] = 0.0
+    env.base_force_start_step[:] = 0
+    for _ in range(10):  # 0.2 s, standing still with zero actions
+        env.step(np.zeros((8, 12)))
+        free.step(np.zeros((8, 12)))
+    dxy = (env.state[:, env.x_base_pos] - free.state[:, free.x_base_pos])[:, :2]
+    cos = np.sum(dxy * f[:, :2], axis=1) / (np.linalg.norm(dxy, axis=1) * np.linalg.norm(f[:, :2], axis=1))
+    assert cos.min() > 0.9, cos  # the forced base moved along its force, relative to the same world without it
+    env.close()
+    free.close()
+
+
+def test_a_snapshot_without_the_base_force_arrays_restores_with_no_force():
+    env = PedipulationEnv(_busy_cfg(), seed=0)
+    snap = env.snapshot()
+    for k in ("base_force_world", "base_force_start_step"):  # written before they existed
+        del snap["arrays"][k]
+    again = PedipulationEnv(_busy_cfg(), seed=1)
+    assert again.snapshot_mismatch(snap) == []
+    again.restore(snap)
+    np.testing.assert_array_equal(again.state, env.state)
+    assert not again.base_force_world.any()
+    env.close()
+    again.close()
+
+
+def _flat():
+    from pedibench.world import TerrainConfig
+
+    return TerrainConfig(kind="flat")
