@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -672,7 +673,8 @@ def select(
         raise PedibenchError(f"distill select: no candidate under {candidates_under!r} in {scores_jsonl}")
 
     def key(e):
-        rnd = int(Path(e["policy"]).stem.split("_")[-1])
+        digits = re.search(r"(\d+)$", Path(e["policy"]).stem)  # round_007, seg4_it5600: the trailing number
+        rnd = int(digits.group(1)) if digits else -1
         return (e["score"] if np.isfinite(e["score"]) else np.inf, -rnd)
 
     best = min(cands, key=key)

@@ -358,3 +358,19 @@ def test_the_target_rule_counts_each_figure_in_multiples_of_its_issue_target():
     assert distill.target_score(row(0.02, float("nan"), 0.0, 1.0)) == float("inf")
     with pytest.raises(distill.PedibenchError, match="unknown rule"):
         distill.select([], ".", rule="best")
+
+
+def test_select_breaks_ties_by_the_trailing_iteration_of_any_file_name(tmp_path):
+    import json
+
+    exp = {"n": 10, "median_error_m": 0.0, "stance_kept_rate": 1.0, "walked_m_mean": 0.0, "rf_air_while_walking": 1.0}
+    rows = []
+    for name in ("seg4_it5600", "seg4b_it5800", "incumbent_it4400"):
+        (tmp_path / f"{name}.npz").write_bytes(name.encode())
+        rows.append({"policy": str(tmp_path / f"{name}.npz"), "seeds": [7, 8],
+                     "close_range_tracking": {**exp, "mean_error_m": 0.02, "fall_rate": 0.0},
+                     "far_range_tracking": {**exp, "mean_error_m": 0.2, "fall_rate": 0.0}})  # fmt: skip
+    scores = tmp_path / "s.jsonl"
+    scores.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    sel = distill.select(scores, tmp_path, ("seg4", "incumbent"), "w.npz", "w.json", rule="targets")
+    assert sel["selected"].endswith("seg4b_it5800.npz") and "segment 4" in sel["rule"]
