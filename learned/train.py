@@ -270,6 +270,13 @@ def build_parser() -> argparse.ArgumentParser:
         "0.7 m radius; not in the paper); 0: not used",
     )
     p.add_argument(
+        "--termination-weight",
+        type=float,
+        default=None,
+        help="weight of the termination penalty instead of the paper's -80 (times dt, like every term; "
+        "not in the paper)",
+    )
+    p.add_argument(
         "--base-force-max-n",
         type=float,
         default=0.0,
@@ -278,6 +285,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 8 steps each, 2 iterations by default")
     return p
+
+
+def reward_weights(args: argparse.Namespace) -> dict[str, float]:
+    """The paper's weights with the command line's optional terms and overrides (each documented in
+    learned/README.md's list of differences)."""
+    from .rewards import REWARD_WEIGHTS  # numpy only, but the env stack stays off the import path of --help
+
+    return (
+        dict(REWARD_WEIGHTS)
+        | ({"base_approach": args.approach_weight} if args.approach_weight else {})
+        | ({"hip_approach": args.hip_approach_weight} if args.hip_approach_weight else {})
+        | ({"termination": args.termination_weight} if args.termination_weight is not None else {})
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -290,7 +310,6 @@ def main(argv: list[str] | None = None) -> int:
 
     from .curriculum import CurriculumConfig
     from .env import EnvConfig, PedipulationEnv
-    from .rewards import REWARD_WEIGHTS
 
     if args.init_from and args.resume:
         raise SystemExit("--init-from starts a fresh run; a --resume checkpoint already holds its actor")
@@ -303,11 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-    weights = (
-        dict(REWARD_WEIGHTS)
-        | ({"base_approach": args.approach_weight} if args.approach_weight else {})
-        | ({"hip_approach": args.hip_approach_weight} if args.hip_approach_weight else {})
-    )
+    weights = reward_weights(args)
     env_cfg = EnvConfig(
         num_envs=args.num_envs,
         nthread=args.threads,

@@ -358,8 +358,17 @@ def test_base_force_is_off_by_default_and_draws_nothing():
 
 
 def test_base_force_is_horizontal_bounded_and_pushes_the_base_its_way():
-    cfg = EnvConfig(num_envs=8, base_force_max_n=150.0, base_force_share=1.0, obs_noise=False, push_max_lin_m_s=0.0,
-                    push_max_ang_rad_s=0.0, foot_force_max_n=0.0, init_joint_noise_rad=0.0, terrain=_flat())  # fmt: skip
+    cfg = EnvConfig(
+        num_envs=8,
+        base_force_max_n=150.0,
+        base_force_share=1.0,
+        obs_noise=False,
+        push_max_lin_m_s=0.0,
+        push_max_ang_rad_s=0.0,
+        foot_force_max_n=0.0,
+        init_joint_noise_rad=0.0,
+        terrain=_flat(),
+    )
     env = PedipulationEnv(cfg, seed=2)
     f = env.base_force_world.copy()
     assert np.all(f[:, 2] == 0) and np.all(np.linalg.norm(f, axis=1) <= 150.0) and np.linalg.norm(f, axis=1).min() > 0

@@ -73,3 +73,14 @@ def test_hip_approach_uses_the_hip_radius_and_is_a_term_only_when_its_inputs_are
     t = R.reward_terms(*args, hip_vel_xy_world=vel, hip_to_target_xy_m=to_target)
     np.testing.assert_allclose(t["hip_approach"], [1.0, 0.6, -0.6], atol=1e-12)
     assert "base_approach" not in t
+
+
+def test_the_command_line_adds_the_optional_terms_and_overrides_the_termination_weight():
+    from pedibench.learned.train import build_parser, reward_weights
+
+    assert reward_weights(build_parser().parse_args([])) == R.REWARD_WEIGHTS
+    w = reward_weights(build_parser().parse_args(["--hip-approach-weight", "5", "--termination-weight", "-1000"]))
+    assert w["hip_approach"] == 5.0 and w["termination"] == -1000.0 and "base_approach" not in w
+    assert {k: v for k, v in w.items() if k not in ("hip_approach", "termination")} == {
+        k: v for k, v in R.REWARD_WEIGHTS.items() if k != "termination"
+    }
