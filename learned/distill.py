@@ -562,6 +562,46 @@ def evaluate_candidate(
     return out
 
 
+VALIDATION_PUSH = Path(__file__).with_name("validation") / "push_132n.toml"
+PUSH_AXIS_X = "px"  # the validation file's +x push: the one whose displacement issue 12 bounds (0.1 m)
+
+
+def evaluate_pushes(policy_path, seeds=(7, 8), experiment=VALIDATION_PUSH) -> dict:
+    """Validation pushes of a policy file: every scenario of ``experiment`` (132 N in 8 directions, flat).
+
+    Returns the episodes' fall rate, the mean final error of those that stood, the mean base displacement
+    (from just before the push) of the +x pushes that stood (NaN if none stood), and the fallen scenarios.
+    """
+    from pedibench.episode import episode_metrics, run_episode
+    from pedibench.experiment import load_experiment
+    from pedibench.robot_model import load_robot
+    from pedibench.world import Simulator
+
+    from .controller import make_learned
+
+    if BENCHMARK_SEED in seeds:
+        raise PedibenchError("distill: scoring on the benchmark's seed 0 would peek at the reported numbers")
+    exp = load_experiment(str(experiment))
+    robot = load_robot(exp.robot)
+    rows, sims = [], {}
+    for seed in seeds:
+        for sc, _i, spec, _p in exp.episodes(robot, seed):
+            sim = sims.get(sc.name) or sims.setdefault(sc.name, Simulator(spec.world, spec.disturbances))
+            rec = run_episode(sim, make_learned(sim.robot, str(policy_path)), spec)
+            stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
+            m = episode_metrics(rec, spec, stance)
+            rows.append({"scenario": sc.name, **{k: m[k] for k in ("fallen", "final_error_m", "base_displacement_m")}})
+    ok = [r for r in rows if not r["fallen"]]
+    px = [r["base_displacement_m"] for r in ok if r["scenario"] == PUSH_AXIS_X]
+    return {
+        "n": len(rows),
+        "fall_rate": sum(r["fallen"] for r in rows) / len(rows),
+        "mean_error_m": float(np.mean([r["final_error_m"] for r in ok])) if ok else float("nan"),
+        "px_displacement_m_mean": float(np.mean(px)) if px else float("nan"),
+        "fallen_scenarios": sorted({r["scenario"] for r in rows if r["fallen"]}),
+    }
+
+
 def _flat(exp, seed: int):
     """The experiment's episodes of its first (flat) scenario, robot from the experiment."""
     from pedibench.robot_model import load_robot
@@ -605,7 +645,22 @@ def target_score(scores: dict) -> float:
     )
 
 
-RULES = {"sum": checkpoint_score, "targets": target_score}
+PUSH_DISPLACEMENT_TARGET_M = 0.1  # issue 12: <= 0.1 m of base displacement at 132 N along +x
+
+
+def target_push_score(scores: dict) -> float:
+    """The segment-5 rule (fixed before scoring, learned/README.md): ``target_score`` plus the validation
+    pushes in multiples of their targets: push fall rate / 0.02 + mean +x displacement / 0.1 m.
+
+    The displacement is over the +x pushes that stood (0 if none stood: their falls are counted already).
+    """
+    push = scores["validation_push"]
+    disp = push["px_displacement_m_mean"]
+    disp_term = disp / PUSH_DISPLACEMENT_TARGET_M if np.isfinite(disp) else 0.0
+    return target_score(scores) + push["fall_rate"] / FALL_RATE_TARGET + disp_term
+
+
+RULES = {"sum": checkpoint_score, "targets": target_score, "targets_push": target_push_score}
 RULE_TEXT = {
     "sum": "score = far mean error + close mean error + 1 m x fall rate (all episodes of both), flat scenario "
     "of far_range_tracking (40) and close_range_tracking (100), validation seeds 7 and 8; lowest wins, ties "
@@ -613,6 +668,10 @@ RULE_TEXT = {
     "targets": "score = close mean / 0.037 m + far mean / 0.08 m + (close fall rate + far fall rate) / 0.02, "
     "flat scenario of far_range_tracking (40) and close_range_tracking (100), validation seeds 7 and 8; "
     "lowest wins, ties to the later iteration (learned/README.md, segment 4)",
+    "targets_push": "score = close mean / 0.037 m + far mean / 0.08 m + (close + far + push fall rate) / 0.02 "
+    "+ mean +x push displacement / 0.1 m; flat close_range_tracking (100), far_range_tracking (40) and "
+    "learned/validation/push_132n.toml (16) per seed pair; a policy scored on several seed pairs gets the mean "
+    "of its scores; lowest wins, ties to the later iteration (learned/README.md, segment 5)",
 }
 
 
@@ -649,14 +708,18 @@ def select(
     files = [scores_jsonl] if isinstance(scores_jsonl, (str, Path)) else list(scores_jsonl)
     under = (candidates_under,) if isinstance(candidates_under, str) else tuple(candidates_under)
     rows = [json.loads(line) for f in files for line in Path(f).read_text().splitlines() if line.strip()]
+    by_policy: dict[str, list[dict]] = {}
+    for r in rows:  # a policy scored on several seed pairs (e.g. the finalists of segment 5) is one entry
+        by_policy.setdefault(r["policy"], []).append(r)
     cands: list[dict] = []
     refs: list[dict] = []
-    for r in rows:
+    for policy, group in by_policy.items():
+        r = group[-1]
         c, f = r["close_range_tracking"], r["far_range_tracking"]
         e = {
-            "policy": r["policy"],
-            "score": RULES[rule](r),
-            "seeds": r["seeds"],
+            "policy": policy,
+            "score": float(np.mean([RULES[rule](g) for g in group])),
+            "seeds": [g["seeds"] for g in group] if len(group) > 1 else r["seeds"],
             "close_mean_error_m": c["mean_error_m"],
             "close_fall_rate": c["fall_rate"],
             "close_stance_kept_rate": c["stance_kept_rate"],
@@ -668,6 +731,10 @@ def select(
             "far_rf_air_while_walking": f["rf_air_while_walking"],
             "eval_wall_s": r.get("wall_s"),
         }
+        if len(group) > 1:  # the figures above are the last seed pair's; each pair's score is kept
+            e["score_per_seed_pair"] = [RULES[rule](g) for g in group]
+        if "validation_push" in r:
+            e["push"] = r["validation_push"]
         (cands if any(u in e["policy"] for u in under) else refs).append(e)
     if not cands:
         raise PedibenchError(f"distill select: no candidate under {candidates_under!r} in {scores_jsonl}")
@@ -716,6 +783,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--seeds", type=int, nargs="+", default=[7, 8])
     e.add_argument("--quick", action="store_true")
     e.add_argument("--json", default=None, help="append one JSON line per policy here")
+    e.add_argument("--pushes", action="store_true", help="also the validation pushes (learned/validation/push_132n.toml)")
     c = sub.add_parser("select", help="apply the checkpoint rule to evaluate --json rows")
     c.add_argument("scores", nargs="+", help="evaluate --json files (their rows together)")
     c.add_argument("--out-dir", default="learned/candidates")
@@ -725,7 +793,7 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--npz-name", default="distill.npz", help="the winner is copied to OUT_DIR/NPZ_NAME")
     c.add_argument("--json-name", default="selection.json")
     c.add_argument(
-        "--rule", choices=sorted(RULES), default="sum", help="sum: runs a-g, segments 2-3; targets: segment 4"
+        "--rule", choices=sorted(RULES), default="sum", help="sum: runs a-g, segments 2-3; targets: segment 4; targets_push: segment 5"
     )
     a = p.parse_args(argv)
     if a.cmd == "select":
@@ -741,6 +809,8 @@ def main(argv: list[str] | None = None) -> int:
     for path in a.policies:
         t0 = time.perf_counter()
         s = evaluate_candidate(path, tuple(a.seeds), a.quick)
+        if a.pushes:
+            s["validation_push"] = evaluate_pushes(path, tuple(a.seeds))
         row = {
             "policy": path,
             "seeds": a.seeds,

@@ -66,6 +66,8 @@ class EnvConfig:
     # constant horizontal base force (randomisation.draw_base_force); 0: none (the paper has none)
     base_force_max_n: float = 0.0
     base_force_share: float = 0.5
+    # speed (m/s) that earns the full approach term (rewards.base_approach / hip_approach; segment 5: 0.25)
+    approach_speed_m_s: float = 0.5
     friction_range: tuple[float, float] = (0.4, 1.25)
     # 14 m: a robot spawned 3 m off-centre still has ground under every target of the final box
     # (2.2 m ahead, 1.5 m aside) plus 1 m; the height field is the only ground there is.
@@ -544,6 +546,7 @@ class PedipulationEnv:
             base_to_target_xy_m=(self.target_world - base_pos)[:, :2] if approach else None,
             hip_vel_xy_world=hip[1] if hip else None,
             hip_to_target_xy_m=(self.target_world[:, :2] - hip[0]) if hip else None,
+            approach_speed_m_s=cfg.approach_speed_m_s,
         )
         weights = self.effective_weights()
         reward = total_reward(terms, weights, cfg.policy_dt_s)

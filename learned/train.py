@@ -283,6 +283,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="constant horizontal base force in half of the episodes, magnitude uniform up to this (N), from a "
         "random step in the episode's first half (EnvConfig.base_force_max_n; not in the paper); 0: none",
     )
+    p.add_argument(
+        "--approach-speed-m-s",
+        type=float,
+        default=0.5,
+        help="speed toward the target that earns the full approach term (EnvConfig.approach_speed_m_s; "
+        "not in the paper)",
+    )
     p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 8 steps each, 2 iterations by default")
     return p
 
@@ -329,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
         curriculum=CurriculumConfig(range_replay=args.range_replay),
         reward_weights=tuple(weights.items()),
         base_force_max_n=args.base_force_max_n,
+        approach_speed_m_s=args.approach_speed_m_s,
     )
     env = PedipulationEnv(env_cfg, seed=args.seed, reset_now=False)
     _apply_ramps(env, 0, args)
