@@ -670,7 +670,7 @@ RULE_TEXT = {
     "lowest wins, ties to the later iteration (learned/README.md, segment 4)",
     "targets_push": "score = close mean / 0.037 m + far mean / 0.08 m + (close + far + push fall rate) / 0.02 "
     "+ mean +x push displacement / 0.1 m; flat close_range_tracking (100), far_range_tracking (40) and "
-    "learned/validation/push_132n.toml (16) per seed pair; a policy scored on several seed pairs gets the mean "
+    "learned/validation/push_132n.toml (32) per seed pair; a policy scored on several seed pairs gets the mean "
     "of its scores; lowest wins, ties to the later iteration (learned/README.md, segment 5)",
 }
 
@@ -783,7 +783,9 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--seeds", type=int, nargs="+", default=[7, 8])
     e.add_argument("--quick", action="store_true")
     e.add_argument("--json", default=None, help="append one JSON line per policy here")
-    e.add_argument("--pushes", action="store_true", help="also the validation pushes (learned/validation/push_132n.toml)")
+    e.add_argument(
+        "--pushes", action="store_true", help="also the validation pushes (learned/validation/push_132n.toml)"
+    )
     c = sub.add_parser("select", help="apply the checkpoint rule to evaluate --json rows")
     c.add_argument("scores", nargs="+", help="evaluate --json files (their rows together)")
     c.add_argument("--out-dir", default="learned/candidates")
@@ -793,7 +795,10 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--npz-name", default="distill.npz", help="the winner is copied to OUT_DIR/NPZ_NAME")
     c.add_argument("--json-name", default="selection.json")
     c.add_argument(
-        "--rule", choices=sorted(RULES), default="sum", help="sum: runs a-g, segments 2-3; targets: segment 4; targets_push: segment 5"
+        "--rule",
+        choices=sorted(RULES),
+        default="sum",
+        help="sum: runs a-g, segments 2-3; targets: segment 4; targets_push: segment 5",
     )
     a = p.parse_args(argv)
     if a.cmd == "select":

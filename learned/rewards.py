@@ -68,9 +68,7 @@ def base_approach(
 HIP_APPROACH_RADIUS_M = 0.7
 
 
-def hip_approach(
-    hip_vel_xy_world: np.ndarray, hip_to_target_xy_m: np.ndarray, v_ref_m_s: float = 0.5
-) -> np.ndarray:
+def hip_approach(hip_vel_xy_world: np.ndarray, hip_to_target_xy_m: np.ndarray, v_ref_m_s: float = 0.5) -> np.ndarray:
     """``base_approach`` measured at the swing leg's hip (its HAA origin) with a 0.7 m radius.
 
     Not in the paper (issue 12's lever after segment 3): the base-centred term is saturated for

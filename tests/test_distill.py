@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -374,3 +375,72 @@ def test_select_breaks_ties_by_the_trailing_iteration_of_any_file_name(tmp_path)
     scores.write_text("".join(json.dumps(r) + "\n" for r in rows))
     sel = distill.select(scores, tmp_path, ("seg4", "incumbent"), "w.npz", "w.json", rule="targets")
     assert sel["selected"].endswith("seg4b_it5800.npz") and "segment 4" in sel["rule"]
+
+
+def _push_row(policy, close, far, push_falls, px_disp, seeds=(7, 8)):
+    exp = {"n": 10, "median_error_m": 0.0, "stance_kept_rate": 1.0, "walked_m_mean": 0.0, "rf_air_while_walking": 1.0}
+    return {
+        "policy": str(policy),
+        "seeds": list(seeds),
+        "close_range_tracking": {**exp, "mean_error_m": close, "fall_rate": 0.0},
+        "far_range_tracking": {**exp, "mean_error_m": far, "fall_rate": 0.0},
+        "validation_push": {"n": 16, "fall_rate": push_falls, "mean_error_m": 0.02,
+                            "px_displacement_m_mean": px_disp, "fallen_scenarios": []},
+    }  # fmt: skip
+
+
+def test_the_push_rule_adds_push_falls_and_the_x_displacement_in_multiples_of_their_targets():
+    # on every target: 1 + 1 + (0 + 0 + 0.02) / 0.02 + 0.1 / 0.1
+    assert distill.target_push_score(_push_row("p", 0.037, 0.08, 0.02, 0.1)) == pytest.approx(4.0, abs=1e-12)
+    # no +x push stood: its falls are counted, the displacement adds nothing
+    assert distill.target_push_score(_push_row("p", 0.037, 0.08, 0.125, float("nan"))) == pytest.approx(8.25, abs=1e-12)
+    with pytest.raises(KeyError):
+        distill.target_push_score(
+            {k: v for k, v in _push_row("p", 0.037, 0.08, 0, 0.1).items() if k != "validation_push"}
+        )
+
+
+def test_select_averages_the_scores_of_a_policy_scored_on_several_seed_pairs(tmp_path):
+    import json
+
+    a, b = tmp_path / "seg5_it7400.npz", tmp_path / "seg5_it7600.npz"
+    a.write_bytes(b"a")
+    b.write_bytes(b"b")
+    rows = [
+        _push_row(a, 0.037, 0.08, 0.0, 0.05),  # 2.5
+        _push_row(b, 0.037, 0.08, 0.0, 0.0),  # 2.0: b leads on seeds 7/8 ...
+        _push_row(a, 0.037, 0.08, 0.0, 0.05, (9, 10)),  # 2.5
+        _push_row(b, 0.037, 0.24, 0.0, 0.0, (9, 10)),  # 4.0: ... but over both pairs b has 3.0, a 2.5
+    ]
+    f = tmp_path / "final.jsonl"
+    f.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    sel = distill.select(f, tmp_path, "seg5", "w.npz", "w.json", rule="targets_push")
+    assert sel["selected"] == str(a) and len(sel["candidates"]) == 2
+    by = {Path(c["policy"]).name: c for c in sel["candidates"]}
+    assert by["seg5_it7600.npz"]["score"] == pytest.approx(3.0, abs=1e-12)
+    assert by["seg5_it7600.npz"]["score_per_seed_pair"] == pytest.approx([2.0, 4.0], abs=1e-12)
+    assert by["seg5_it7400.npz"]["push"]["px_displacement_m_mean"] == 0.05 and "segment 5" in sel["rule"]
+
+
+def test_validation_pushes_refuse_the_benchmark_seed_and_push_in_eight_directions():
+    from pedibench.experiment import load_experiment
+
+    with pytest.raises(distill.PedibenchError, match="seed 0"):
+        distill.evaluate_pushes("unused.npz", seeds=(0, 7))
+    exp = load_experiment(str(distill.VALIDATION_PUSH))
+    forces = np.array([sc.base_force_n for sc in exp.scenarios])
+    np.testing.assert_allclose(np.linalg.norm(forces, axis=1), 132.0, atol=1e-3)
+    assert len({tuple(np.sign(f).tolist()) for f in forces}) == 8 and not forces[:, 2].any()
+    assert exp.scenarios[0].name == distill.PUSH_AXIS_X and forces[0, 0] > 0
+
+
+def test_validation_pushes_run_the_policy_and_report_the_x_displacement(tmp_path):
+    """A shortened copy of the validation file (one target, +x and -x, 4 s): the figures come from real episodes."""
+    text = distill.VALIDATION_PUSH.read_text().replace("duration_s = 6.0", "duration_s = 4.0")
+    text = text.replace("n = 2", "n = 1").split('\n[[scenario]]\nname = "py"')[0]
+    short = tmp_path / "push.toml"
+    short.write_text(text)
+    policy = Path(distill.__file__).with_name("policy.npz")
+    out = distill.evaluate_pushes(policy, seeds=(7,), experiment=short)
+    assert out["n"] == 2 and out["fall_rate"] == 0.0 and out["fallen_scenarios"] == []
+    assert 0.0 < out["px_displacement_m_mean"] < 0.5 and out["mean_error_m"] < 0.2

@@ -404,3 +404,23 @@ def _flat():
     from pedibench.world import TerrainConfig
 
     return TerrainConfig(kind="flat")
+
+
+def test_the_approach_speed_scales_the_hip_term_and_nothing_else():
+    """EnvConfig.approach_speed_m_s (segment 5): same episodes, the hip term out of reach doubles at half v_ref."""
+    from pedibench.learned.rewards import REWARD_WEIGHTS
+
+    from pedibench.learned.curriculum import CommandBox
+
+    w = tuple((REWARD_WEIGHTS | {"hip_approach": 5.0}).items())
+    far = CurriculumConfig(start=CommandBox((1.6, -1.0, -0.3), (2.0, 1.0, 0.0)), start_box_share=1.0)  # out of reach
+    cfgs = [EnvConfig(num_envs=8, reward_weights=w, curriculum=far, approach_speed_m_s=v) for v in (0.5, 0.25)]
+    envs = [PedipulationEnv(c, seed=3) for c in cfgs]
+    action = np.random.default_rng(0).normal(0, 0.3, (8, 12))
+    terms = [e.step(action)[4]["terms"] for e in envs]
+    for e in envs:
+        e.close()
+    np.testing.assert_array_equal(terms[0]["foot_tracking"], terms[1]["foot_tracking"])
+    slow, fast = terms[0]["hip_approach"], terms[1]["hip_approach"]
+    assert not np.array_equal(slow, fast)  # some env is out of reach and moving, else the test says nothing
+    np.testing.assert_allclose(fast, np.where(slow == 1.0, 1.0, np.clip(2 * slow, -1, 1)), atol=1e-12)

@@ -84,3 +84,14 @@ def test_the_command_line_adds_the_optional_terms_and_overrides_the_termination_
     assert {k: v for k, v in w.items() if k not in ("hip_approach", "termination")} == {
         k: v for k, v in R.REWARD_WEIGHTS.items() if k != "termination"
     }
+
+
+def test_the_approach_speed_sets_the_hip_speed_that_earns_the_full_term():
+    n = 2
+    args = (np.ones(n), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)),
+            np.zeros((n, 12)), np.zeros(n), np.zeros(n, bool), 0.02)  # fmt: skip
+    vel, to_target = np.array([[0.1, 0.0], [0.3, 0.0]]), np.array([[1.0, 0.0], [1.0, 0.0]])
+    t = R.reward_terms(*args, hip_vel_xy_world=vel, hip_to_target_xy_m=to_target, approach_speed_m_s=0.25)
+    np.testing.assert_allclose(t["hip_approach"], [0.4, 1.0], atol=1e-12)
+    t = R.reward_terms(*args, hip_vel_xy_world=vel, hip_to_target_xy_m=to_target)  # the default, 0.5 m/s
+    np.testing.assert_allclose(t["hip_approach"], [0.2, 0.6], atol=1e-12)
