@@ -408,9 +408,8 @@ def _flat():
 
 def test_the_approach_speed_scales_the_hip_term_and_nothing_else():
     """EnvConfig.approach_speed_m_s (segment 5): same episodes, the hip term out of reach doubles at half v_ref."""
-    from pedibench.learned.rewards import REWARD_WEIGHTS
-
     from pedibench.learned.curriculum import CommandBox
+    from pedibench.learned.rewards import REWARD_WEIGHTS
 
     w = tuple((REWARD_WEIGHTS | {"hip_approach": 5.0}).items())
     far = CurriculumConfig(start=CommandBox((1.6, -1.0, -0.3), (2.0, 1.0, 0.0)), start_box_share=1.0)  # out of reach
