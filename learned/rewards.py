@@ -82,6 +82,24 @@ def hip_approach(hip_vel_xy_world: np.ndarray, hip_to_target_xy_m: np.ndarray, v
     return base_approach(hip_vel_xy_world, hip_to_target_xy_m, radius_m=HIP_APPROACH_RADIUS_M, v_ref_m_s=v_ref_m_s)
 
 
+def target_heading(
+    base_heading_xy_world: np.ndarray, base_to_target_xy_m: np.ndarray, hip_to_target_xy_m: np.ndarray
+) -> np.ndarray:
+    """cos of the angle between the base's heading and the direction from the base to a target out of the
+    hip's reach (``hip_approach``'s 0.7 m disc); 1 within it.
+
+    Not in the paper (segment 5b's lever): segment 5's far-range falls were left targets approached by
+    stepping sideways, heading kept (|yaw| < 15 deg), until the robot rolled over its missing right front
+    leg; this term pays turning toward the target and walking forward instead. Inside the disc it is at
+    its maximum, so it never pays to stay out of reach, and close-range tracking is unchanged.
+    ``base_heading_xy_world``: the base x axis's horizontal components; (N, 2) world frame -> (N,).
+    """
+    h = base_heading_xy_world / np.maximum(np.linalg.norm(base_heading_xy_world, axis=1), 1e-9)[:, None]
+    u = base_to_target_xy_m / np.maximum(np.linalg.norm(base_to_target_xy_m, axis=1), 1e-9)[:, None]
+    far = np.linalg.norm(hip_to_target_xy_m, axis=1) > HIP_APPROACH_RADIUS_M
+    return np.where(far, np.sum(h * u, axis=1), 1.0)
+
+
 def termination(terminated: np.ndarray) -> np.ndarray:
     """1 where the episode ended by a base collision or tilt (not a time-out)."""
     return np.asarray(terminated, float)
@@ -114,14 +132,18 @@ def reward_terms(
     hip_vel_xy_world: np.ndarray | None = None,
     hip_to_target_xy_m: np.ndarray | None = None,
     approach_speed_m_s: float = 0.5,
+    base_heading_xy_world: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """All unweighted terms by name, each (N,); ``base_approach`` (``hip_approach``) only when the base's
-    (hip's) velocity and its vector to the target are given; ``approach_speed_m_s``: the approach terms' v_ref."""
+    (hip's) velocity and its vector to the target are given, ``target_heading`` when the base heading and both
+    vectors to the target are; ``approach_speed_m_s``: the approach terms' v_ref."""
     extra = {}
     if base_vel_xy_world is not None and base_to_target_xy_m is not None:
         extra["base_approach"] = base_approach(base_vel_xy_world, base_to_target_xy_m, v_ref_m_s=approach_speed_m_s)
     if hip_vel_xy_world is not None and hip_to_target_xy_m is not None:
         extra["hip_approach"] = hip_approach(hip_vel_xy_world, hip_to_target_xy_m, approach_speed_m_s)
+    if base_heading_xy_world is not None and base_to_target_xy_m is not None and hip_to_target_xy_m is not None:
+        extra["target_heading"] = target_heading(base_heading_xy_world, base_to_target_xy_m, hip_to_target_xy_m)
     return extra | {
         "foot_tracking": foot_tracking(err_m),
         "foot_tracking_sharp": foot_tracking_sharp(err_m),

@@ -270,6 +270,13 @@ def build_parser() -> argparse.ArgumentParser:
         "0.7 m radius; not in the paper); 0: not used",
     )
     p.add_argument(
+        "--heading-weight",
+        type=float,
+        default=0.0,
+        help="weight of the heading term (rewards.target_heading: face a target out of the hip's reach; "
+        "not in the paper); 0: not used",
+    )
+    p.add_argument(
         "--termination-weight",
         type=float,
         default=None,
@@ -303,6 +310,7 @@ def reward_weights(args: argparse.Namespace) -> dict[str, float]:
         dict(REWARD_WEIGHTS)
         | ({"base_approach": args.approach_weight} if args.approach_weight else {})
         | ({"hip_approach": args.hip_approach_weight} if args.hip_approach_weight else {})
+        | ({"target_heading": args.heading_weight} if args.heading_weight else {})
         | ({"termination": args.termination_weight} if args.termination_weight is not None else {})
     )
 

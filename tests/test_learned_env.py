@@ -423,3 +423,21 @@ def test_the_approach_speed_scales_the_hip_term_and_nothing_else():
     slow, fast = terms[0]["hip_approach"], terms[1]["hip_approach"]
     assert not np.array_equal(slow, fast)  # some env is out of reach and moving, else the test says nothing
     np.testing.assert_allclose(fast, np.where(slow == 1.0, 1.0, np.clip(2 * slow, -1, 1)), atol=1e-12)
+
+
+def test_the_heading_term_runs_alone_and_faces_the_robot_to_far_targets():
+    """target_heading without hip_approach (segment 5b uses both): the env computes the hip point it needs."""
+    from pedibench.learned.curriculum import CommandBox
+    from pedibench.learned.rewards import REWARD_WEIGHTS
+
+    w = tuple((REWARD_WEIGHTS | {"target_heading": 3.0}).items())
+    ahead = CurriculumConfig(start=CommandBox((2.0, -0.05, -0.3), (2.2, 0.05, 0.0)), start_box_share=1.0)
+    left = CurriculumConfig(start=CommandBox((-0.05, 1.4, -0.3), (0.05, 1.5, 0.0)), start_box_share=1.0)
+    out = []
+    for cur in (ahead, left):
+        env = PedipulationEnv(EnvConfig(num_envs=4, reward_weights=w, curriculum=cur), seed=1)
+        out.append(env.step(np.zeros((4, 12)))[4]["terms"])
+        env.close()
+    assert "hip_approach" not in out[0]
+    np.testing.assert_allclose(out[0]["target_heading"], 1.0, atol=0.02)  # facing it: cos ~ 1
+    np.testing.assert_allclose(out[1]["target_heading"], 0.0, atol=0.06)  # 90 deg to the left: cos ~ 0

@@ -80,6 +80,7 @@ def test_the_command_line_adds_the_optional_terms_and_overrides_the_termination_
 
     assert reward_weights(build_parser().parse_args([])) == R.REWARD_WEIGHTS
     w = reward_weights(build_parser().parse_args(["--hip-approach-weight", "5", "--termination-weight", "-1000"]))
+    assert reward_weights(build_parser().parse_args(["--heading-weight", "3"]))["target_heading"] == 3.0
     assert w["hip_approach"] == 5.0 and w["termination"] == -1000.0 and "base_approach" not in w
     assert {k: v for k, v in w.items() if k not in ("hip_approach", "termination")} == {
         k: v for k, v in R.REWARD_WEIGHTS.items() if k != "termination"
@@ -95,3 +96,19 @@ def test_the_approach_speed_sets_the_hip_speed_that_earns_the_full_term():
     np.testing.assert_allclose(t["hip_approach"], [0.4, 1.0], atol=1e-12)
     t = R.reward_terms(*args, hip_vel_xy_world=vel, hip_to_target_xy_m=to_target)  # the default, 0.5 m/s
     np.testing.assert_allclose(t["hip_approach"], [0.2, 0.6], atol=1e-12)
+
+
+def test_the_heading_term_is_the_cosine_to_a_target_out_of_hip_reach_and_its_maximum_within():
+    heading = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 2.0], [1.0, 0.0]])  # any length: only the direction counts
+    to_target = np.array([[1.0, 1.0], [-2.0, 0.0], [1.0, 1.0], [-0.5, 0.0]])
+    hip_to_target = np.array([[0.8, 0.8], [-2.3, 0.1], [0.8, 0.8], [-0.6, 0.1]])  # the last within 0.7 m
+    np.testing.assert_allclose(R.target_heading(heading, to_target, hip_to_target), [0.5**0.5, -1.0, 0.5**0.5, 1.0],
+                               atol=1e-12)  # fmt: skip
+    n = 4
+    args = (np.ones(n), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)),
+            np.zeros((n, 12)), np.zeros(n), np.zeros(n, bool), 0.02)  # fmt: skip
+    t = R.reward_terms(*args, base_to_target_xy_m=to_target, hip_to_target_xy_m=hip_to_target)
+    assert "target_heading" not in t and "base_approach" not in t and "hip_approach" not in t
+    t = R.reward_terms(*args, base_to_target_xy_m=to_target, hip_to_target_xy_m=hip_to_target,
+                       base_heading_xy_world=heading)  # fmt: skip
+    assert set(t) - set(R.REWARD_WEIGHTS) == {"target_heading"}
