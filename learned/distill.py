@@ -685,6 +685,29 @@ def _finite_or_none(x):
     return x
 
 
+def _selection_entry(r: dict, rule: str) -> dict:
+    """One evaluate row's score by ``rule`` and its figures, as ``select`` lists them."""
+    c, f = r["close_range_tracking"], r["far_range_tracking"]
+    e = {
+        "policy": r["policy"],
+        "score": RULES[rule](r),
+        "seeds": r["seeds"],
+        "close_mean_error_m": c["mean_error_m"],
+        "close_fall_rate": c["fall_rate"],
+        "close_stance_kept_rate": c["stance_kept_rate"],
+        "far_mean_error_m": f["mean_error_m"],
+        "far_median_error_m": f["median_error_m"],
+        "far_fall_rate": f["fall_rate"],
+        "far_stance_kept_rate": f["stance_kept_rate"],
+        "far_walked_m_mean": f["walked_m_mean"],
+        "far_rf_air_while_walking": f["rf_air_while_walking"],
+        "eval_wall_s": r.get("wall_s"),
+    }
+    if "validation_push" in r:
+        e["push"] = r["validation_push"]
+    return e
+
+
 def select(
     scores_jsonl: str | Path | list,
     out_dir: str | Path,
@@ -714,27 +737,18 @@ def select(
     cands: list[dict] = []
     refs: list[dict] = []
     for policy, group in by_policy.items():
-        r = group[-1]
-        c, f = r["close_range_tracking"], r["far_range_tracking"]
-        e = {
-            "policy": policy,
-            "score": float(np.mean([RULES[rule](g) for g in group])),
-            "seeds": [g["seeds"] for g in group] if len(group) > 1 else r["seeds"],
-            "close_mean_error_m": c["mean_error_m"],
-            "close_fall_rate": c["fall_rate"],
-            "close_stance_kept_rate": c["stance_kept_rate"],
-            "far_mean_error_m": f["mean_error_m"],
-            "far_median_error_m": f["median_error_m"],
-            "far_fall_rate": f["fall_rate"],
-            "far_stance_kept_rate": f["stance_kept_rate"],
-            "far_walked_m_mean": f["walked_m_mean"],
-            "far_rf_air_while_walking": f["rf_air_while_walking"],
-            "eval_wall_s": r.get("wall_s"),
-        }
-        if len(group) > 1:  # the figures above are the last seed pair's; each pair's score is kept
-            e["score_per_seed_pair"] = [RULES[rule](g) for g in group]
-        if "validation_push" in r:
-            e["push"] = r["validation_push"]
+        seed_sets = [tuple(g["seeds"]) for g in group]
+        if len(set(seed_sets)) < len(seed_sets):
+            raise PedibenchError(
+                f"distill select: {policy} is scored twice on the same seeds {seed_sets} (the same rows in two "
+                "files, or a file overwritten between runs): each seed set may count once"
+            )
+        if len(group) == 1:
+            e = _selection_entry(group[0], rule)
+        else:  # a policy scored on several seed sets (segment 5's finalists): the mean score, each set's figures
+            pairs = [_selection_entry(g, rule) for g in group]
+            e = {"policy": policy, "score": float(np.mean([x["score"] for x in pairs])), "seeds": list(seed_sets)}
+            e["per_seed_pair"] = pairs
         (cands if any(u in e["policy"] for u in under) else refs).append(e)
     if not cands:
         raise PedibenchError(f"distill select: no candidate under {candidates_under!r} in {scores_jsonl}")
@@ -784,7 +798,9 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--quick", action="store_true")
     e.add_argument("--json", default=None, help="append one JSON line per policy here")
     e.add_argument(
-        "--pushes", action="store_true", help="also the validation pushes (learned/validation/push_132n.toml)"
+        "--pushes",
+        action="store_true",
+        help="also the validation pushes (learned/validation/push_132n.toml; one size: --quick does not shorten it)",
     )
     c = sub.add_parser("select", help="apply the checkpoint rule to evaluate --json rows")
     c.add_argument("scores", nargs="+", help="evaluate --json files (their rows together)")

@@ -530,9 +530,9 @@ class PedipulationEnv:
         terminated = base_hit | tilted | bad
         timed_out = (self.episode_step >= cfg.episode_steps) & ~terminated
 
-        heading = "target_heading" in self.weights  # the optional far-range terms (rewards.*_approach, heading)
+        use_heading = "target_heading" in self.weights  # the optional far-range terms (rewards.*_approach, heading)
         approach = "base_approach" in self.weights
-        hip = self._hip_xy_world(R, base_pos) if "hip_approach" in self.weights or heading else None
+        hip = self._hip_xy_world(R, base_pos) if "hip_approach" in self.weights or use_heading else None
         terms = reward_terms(
             err,
             qd,
@@ -544,11 +544,11 @@ class PedipulationEnv:
             terminated,
             cfg.policy_dt_s,
             base_vel_xy_world=x[:, self.x_linvel_world][:, :2] if approach else None,
-            base_to_target_xy_m=(self.target_world - base_pos)[:, :2] if approach or heading else None,
+            base_to_target_xy_m=(self.target_world - base_pos)[:, :2] if approach or use_heading else None,
             hip_vel_xy_world=hip[1] if hip and "hip_approach" in self.weights else None,
             hip_to_target_xy_m=(self.target_world[:, :2] - hip[0]) if hip else None,
             approach_speed_m_s=cfg.approach_speed_m_s,
-            base_heading_xy_world=R[:, :2, 0] if heading else None,
+            base_heading_xy_world=R[:, :2, 0] if use_heading else None,
         )
         weights = self.effective_weights()
         reward = total_reward(terms, weights, cfg.policy_dt_s)

@@ -68,18 +68,22 @@ def base_approach(
 HIP_APPROACH_RADIUS_M = 0.7
 
 
-def hip_approach(hip_vel_xy_world: np.ndarray, hip_to_target_xy_m: np.ndarray, v_ref_m_s: float = 0.5) -> np.ndarray:
+def hip_approach(
+    hip_vel_xy_world: np.ndarray, hip_to_target_xy_m: np.ndarray, approach_speed_m_s: float = 0.5
+) -> np.ndarray:
     """``base_approach`` measured at the swing leg's hip (its HAA origin) with a 0.7 m radius.
 
     Not in the paper (issue 12's lever after segment 3): the base-centred term is saturated for
     targets within 1.0 m of the base centre, which includes cross-body targets 0.6-1.2 m to the left of
     the robot that the right front foot cannot reach (the segment-3 policy missed them by 0.4-1.0 m without
     stepping). At the hip, turning toward a target pays as well as walking (the hip velocity includes
-    the yaw rate times the hip's lever arm). (N, 2) m/s and m, world frame -> (N,). ``v_ref_m_s``: the hip
+    the yaw rate times the hip's lever arm). (N, 2) m/s and m, world frame -> (N,). ``approach_speed_m_s``: the hip
     speed that earns the full term (segment 5 halves it: at 0.5 m/s a pure turn needs ~1.6 rad/s, since the
     hip sits ~0.32 m from the base centre).
     """
-    return base_approach(hip_vel_xy_world, hip_to_target_xy_m, radius_m=HIP_APPROACH_RADIUS_M, v_ref_m_s=v_ref_m_s)
+    return base_approach(
+        hip_vel_xy_world, hip_to_target_xy_m, radius_m=HIP_APPROACH_RADIUS_M, v_ref_m_s=approach_speed_m_s
+    )
 
 
 def target_heading(

@@ -418,8 +418,16 @@ def test_select_averages_the_scores_of_a_policy_scored_on_several_seed_pairs(tmp
     assert sel["selected"] == str(a) and len(sel["candidates"]) == 2
     by = {Path(c["policy"]).name: c for c in sel["candidates"]}
     assert by["seg5_it7600.npz"]["score"] == pytest.approx(3.0, abs=1e-12)
-    assert by["seg5_it7600.npz"]["score_per_seed_pair"] == pytest.approx([2.0, 4.0], abs=1e-12)
-    assert by["seg5_it7400.npz"]["push"]["px_displacement_m_mean"] == 0.05 and "segment 5" in sel["rule"]
+    pairs = by["seg5_it7600.npz"]["per_seed_pair"]
+    assert [p["score"] for p in pairs] == pytest.approx([2.0, 4.0], abs=1e-12)
+    assert [p["far_mean_error_m"] for p in pairs] == [0.08, 0.24] and by["seg5_it7600.npz"]["seeds"] == [
+        (7, 8),
+        (9, 10),
+    ]
+    assert pairs[0]["push"]["px_displacement_m_mean"] == 0.0 and "segment 5" in sel["rule"]
+    # the same seeds twice (e.g. the stage-1 file and the finalists' file, which repeats its rows): refused
+    with pytest.raises(distill.PedibenchError, match="twice on the same seeds"):
+        distill.select([f, f], tmp_path, "seg5", "w.npz", "w.json", rule="targets_push")
 
 
 def test_validation_pushes_refuse_the_benchmark_seed_and_push_in_eight_directions():

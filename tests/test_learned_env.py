@@ -419,7 +419,8 @@ def test_the_approach_speed_scales_the_hip_term_and_nothing_else():
     terms = [e.step(action)[4]["terms"] for e in envs]
     for e in envs:
         e.close()
-    np.testing.assert_array_equal(terms[0]["foot_tracking"], terms[1]["foot_tracking"])
+    for k in terms[0].keys() - {"hip_approach"}:
+        np.testing.assert_array_equal(terms[0][k], terms[1][k], err_msg=k)
     slow, fast = terms[0]["hip_approach"], terms[1]["hip_approach"]
     assert not np.array_equal(slow, fast)  # some env is out of reach and moving, else the test says nothing
     np.testing.assert_allclose(fast, np.where(slow == 1.0, 1.0, np.clip(2 * slow, -1, 1)), atol=1e-12)

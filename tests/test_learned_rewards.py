@@ -96,6 +96,9 @@ def test_the_approach_speed_sets_the_hip_speed_that_earns_the_full_term():
     np.testing.assert_allclose(t["hip_approach"], [0.4, 1.0], atol=1e-12)
     t = R.reward_terms(*args, hip_vel_xy_world=vel, hip_to_target_xy_m=to_target)  # the default, 0.5 m/s
     np.testing.assert_allclose(t["hip_approach"], [0.2, 0.6], atol=1e-12)
+    # the base-centred term takes the same speed (1.5 m: outside its 1.0 m radius)
+    t = R.reward_terms(*args, base_vel_xy_world=vel, base_to_target_xy_m=1.5 * to_target, approach_speed_m_s=0.25)
+    np.testing.assert_allclose(t["base_approach"], [0.4, 1.0], atol=1e-12)
 
 
 def test_the_heading_term_is_the_cosine_to_a_target_out_of_hip_reach_and_its_maximum_within():
