@@ -583,7 +583,8 @@ def evaluate_pushes(policy_path, seeds=(7, 8), experiment=VALIDATION_PUSH) -> di
         raise PedibenchError("distill: scoring on the benchmark's seed 0 would peek at the reported numbers")
     exp = load_experiment(str(experiment))
     robot = load_robot(exp.robot)
-    rows, sims = [], {}
+    rows: list[dict] = []
+    sims: dict = {}
     for seed in seeds:
         for sc, _i, spec, _p in exp.episodes(robot, seed):
             sim = sims.get(sc.name) or sims.setdefault(sc.name, Simulator(spec.world, spec.disturbances))
