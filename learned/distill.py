@@ -504,6 +504,27 @@ def run(cfg: DistillConfig, out: str | Path, log=print) -> Path:
 
 
 # ------------------------------------------------------------------ evaluation
+def _refuse_benchmark_seed(seeds) -> None:
+    if BENCHMARK_SEED in seeds:
+        raise PedibenchError("distill: scoring on the benchmark's seed 0 would peek at the reported numbers")
+
+
+def _run_policy(policy_path, episodes):
+    """Run the policy file on each (scenario, index, spec, target) of ``episodes``, in order; yields
+    (simulator, record, episode metrics). One simulator per scenario name (same world and disturbances)."""
+    from pedibench.episode import episode_metrics, run_episode
+    from pedibench.world import Simulator
+
+    from .controller import make_learned
+
+    sims: dict = {}
+    for sc, _i, spec, _p in episodes:
+        sim = sims.get(sc.name) or sims.setdefault(sc.name, Simulator(spec.world, spec.disturbances))
+        rec = run_episode(sim, make_learned(sim.robot, str(policy_path)), spec)
+        stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
+        yield sim, rec, episode_metrics(rec, spec, stance)
+
+
 def evaluate_candidate(
     policy_path, seeds=(7, 8), quick: bool = False, experiments=("close_range_tracking", "far_range_tracking")
 ) -> dict:
@@ -514,40 +535,30 @@ def evaluate_candidate(
     share of walking samples (base speed > 0.1 m/s, after the experiment's settle time) with RF
     off the ground (three-legged gait).
     """
-    from pedibench.episode import episode_metrics, run_episode
     from pedibench.experiment import load_experiment
-    from pedibench.world import Simulator
 
-    from .controller import make_learned
-
-    if BENCHMARK_SEED in seeds:
-        raise PedibenchError("distill: scoring on the benchmark's seed 0 would peek at the reported numbers")
+    _refuse_benchmark_seed(seeds)
     out = {}
     for name in experiments:
         exp = load_experiment(name, quick=quick)
         rows = []
-        sims: dict = {}
-        for seed in seeds:
-            for sc, _i, spec, _p in _flat(exp, seed):
-                sim = sims.get(sc.name) or sims.setdefault(sc.name, Simulator(spec.world, spec.disturbances))
-                ctrl = make_learned(sim.robot, str(policy_path))
-                rec = run_episode(sim, ctrl, spec)
-                stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
-                m = episode_metrics(rec, spec, stance)
-                swing = sim.robot.spec.swing_index
-                v = np.linalg.norm(np.diff(rec.base_pos_world[:, :2], axis=0), axis=1) / np.diff(rec.t_s)
-                walking = (v > 0.1) & (rec.t_s[1:] >= spec.settle_s)  # after the settle time (the prelude's shift)
-                rows.append(
-                    {
-                        "seed": seed,
-                        "final_error_m": m["final_error_m"],
-                        "fallen": m["fallen"],
-                        "stance_kept": m["stance_kept"],
-                        "walked_m": float(np.linalg.norm(rec.base_pos_world[-1, :2] - rec.base_pos_world[0, :2])),
-                        "walking_samples": int(walking.sum()),
-                        "rf_air_walking": int((~rec.foot_contact[1:, swing] & walking).sum()),
-                    }
-                )
+        episodes = [(seed, e) for seed in seeds for e in _flat(exp, seed)]
+        runs = _run_policy(policy_path, [e for _, e in episodes])
+        for (seed, (_sc, _i, spec, _p)), (sim, rec, m) in zip(episodes, runs, strict=True):
+            swing = sim.robot.spec.swing_index
+            v = np.linalg.norm(np.diff(rec.base_pos_world[:, :2], axis=0), axis=1) / np.diff(rec.t_s)
+            walking = (v > 0.1) & (rec.t_s[1:] >= spec.settle_s)  # after the settle time (the prelude's shift)
+            rows.append(
+                {
+                    "seed": seed,
+                    "final_error_m": m["final_error_m"],
+                    "fallen": m["fallen"],
+                    "stance_kept": m["stance_kept"],
+                    "walked_m": float(np.linalg.norm(rec.base_pos_world[-1, :2] - rec.base_pos_world[0, :2])),
+                    "walking_samples": int(walking.sum()),
+                    "rf_air_walking": int((~rec.foot_contact[1:, swing] & walking).sum()),
+                }
+            )
         ok = [r for r in rows if not r["fallen"]]
         n_walk = sum(r["walking_samples"] for r in rows)
         out[name] = {
@@ -572,26 +583,17 @@ def evaluate_pushes(policy_path, seeds=(7, 8), experiment=VALIDATION_PUSH) -> di
     Returns the episodes' fall rate, the mean final error of those that stood, the mean base displacement
     (from just before the push) of the +x pushes that stood (NaN if none stood), and the fallen scenarios.
     """
-    from pedibench.episode import episode_metrics, run_episode
     from pedibench.experiment import load_experiment
     from pedibench.robot_model import load_robot
-    from pedibench.world import Simulator
 
-    from .controller import make_learned
-
-    if BENCHMARK_SEED in seeds:
-        raise PedibenchError("distill: scoring on the benchmark's seed 0 would peek at the reported numbers")
+    _refuse_benchmark_seed(seeds)
     exp = load_experiment(str(experiment))
     robot = load_robot(exp.robot)
-    rows: list[dict] = []
-    sims: dict = {}
-    for seed in seeds:
-        for sc, _i, spec, _p in exp.episodes(robot, seed):
-            sim = sims.get(sc.name) or sims.setdefault(sc.name, Simulator(spec.world, spec.disturbances))
-            rec = run_episode(sim, make_learned(sim.robot, str(policy_path)), spec)
-            stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
-            m = episode_metrics(rec, spec, stance)
-            rows.append({"scenario": sc.name, **{k: m[k] for k in ("fallen", "final_error_m", "base_displacement_m")}})
+    episodes = [e for seed in seeds for e in exp.episodes(robot, seed)]
+    rows = [
+        {"scenario": sc.name, **{k: m[k] for k in ("fallen", "final_error_m", "base_displacement_m")}}
+        for (sc, _i, _spec, _p), (_sim, _rec, m) in zip(episodes, _run_policy(policy_path, episodes), strict=True)
+    ]
     ok = [r for r in rows if not r["fallen"]]
     px = [r["base_displacement_m"] for r in ok if r["scenario"] == PUSH_AXIS_X]
     return {

@@ -530,9 +530,11 @@ class PedipulationEnv:
         terminated = base_hit | tilted | bad
         timed_out = (self.episode_step >= cfg.episode_steps) & ~terminated
 
-        use_heading = "target_heading" in self.weights  # the optional far-range terms (rewards.*_approach, heading)
-        approach = "base_approach" in self.weights
-        hip = self._hip_xy_world(R, base_pos) if "hip_approach" in self.weights or use_heading else None
+        # the optional far-range terms (rewards.*_approach, target_heading)
+        approach, use_hip, use_heading = (
+            k in self.weights for k in ("base_approach", "hip_approach", "target_heading")
+        )
+        hip = self._hip_xy_world(R, base_pos) if use_hip or use_heading else None
         terms = reward_terms(
             err,
             qd,
@@ -545,7 +547,7 @@ class PedipulationEnv:
             cfg.policy_dt_s,
             base_vel_xy_world=x[:, self.x_linvel_world][:, :2] if approach else None,
             base_to_target_xy_m=(self.target_world - base_pos)[:, :2] if approach or use_heading else None,
-            hip_vel_xy_world=hip[1] if hip and "hip_approach" in self.weights else None,
+            hip_vel_xy_world=hip[1] if hip and use_hip else None,
             hip_to_target_xy_m=(self.target_world[:, :2] - hip[0]) if hip else None,
             approach_speed_m_s=cfg.approach_speed_m_s,
             base_heading_xy_world=R[:, :2, 0] if use_heading else None,
