@@ -531,10 +531,10 @@ class PedipulationEnv:
         timed_out = (self.episode_step >= cfg.episode_steps) & ~terminated
 
         # the optional far-range terms (rewards.*_approach, target_heading)
-        approach, use_hip, use_heading = (
-            k in self.weights for k in ("base_approach", "hip_approach", "target_heading")
+        approach, use_hip, use_heading, use_lateral = (
+            k in self.weights for k in ("base_approach", "hip_approach", "target_heading", "lateral_speed")
         )
-        hip = self._hip_xy_world(R, base_pos) if use_hip or use_heading else None
+        hip = self._hip_xy_world(R, base_pos) if use_hip or use_heading or use_lateral else None
         terms = reward_terms(
             err,
             qd,
@@ -551,6 +551,8 @@ class PedipulationEnv:
             hip_to_target_xy_m=(self.target_world[:, :2] - hip[0]) if hip else None,
             approach_speed_m_s=cfg.approach_speed_m_s,
             base_heading_xy_world=R[:, :2, 0] if use_heading else None,
+            # base-frame y of the world velocity: R[:, :, 1] . v
+            base_vel_y_base_m_s=np.einsum("ni,ni->n", R[:, :, 1], x[:, self.x_linvel_world]) if use_lateral else None,
         )
         weights = self.effective_weights()
         reward = total_reward(terms, weights, cfg.policy_dt_s)

@@ -104,6 +104,21 @@ def target_heading(
     return np.where(far, np.sum(h * u, axis=1), 1.0)
 
 
+def lateral_speed_sq(base_vel_y_base_m_s: np.ndarray, hip_to_target_xy_m: np.ndarray) -> np.ndarray:
+    """Squared sideways base speed (base frame y, m/s) while the target is out of the hip's reach
+    (``hip_approach``'s 0.7 m disc); 0 within it. A penalty: its weight is negative.
+
+    Not in the paper (segment 6's lever): segment 5's and 5b's far-range falls were left targets approached
+    by side-stepping on three legs with the heading kept, until the robot rolled over its missing right
+    front leg, and the heading term (weight 3, then 10) did not change that gait. This term prices the
+    side-step itself, so turning toward the target and walking forward is the cheaper way there. Zero
+    within the disc, so close-range tracking (where the base shifts sideways to reach) pays nothing.
+    (N,) m/s and (N, 2) m -> (N,) m^2/s^2.
+    """
+    far = np.linalg.norm(hip_to_target_xy_m, axis=1) > HIP_APPROACH_RADIUS_M
+    return np.where(far, np.square(base_vel_y_base_m_s), 0.0)
+
+
 def termination(terminated: np.ndarray) -> np.ndarray:
     """1 where the episode ended by a base collision or tilt (not a time-out)."""
     return np.asarray(terminated, float)
@@ -137,10 +152,12 @@ def reward_terms(
     hip_to_target_xy_m: np.ndarray | None = None,
     approach_speed_m_s: float = 0.5,
     base_heading_xy_world: np.ndarray | None = None,
+    base_vel_y_base_m_s: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """All unweighted terms by name, each (N,); ``base_approach`` (``hip_approach``) only when the base's
     (hip's) velocity and its vector to the target are given, ``target_heading`` when the base heading and both
-    vectors to the target are; ``approach_speed_m_s``: the approach terms' v_ref."""
+    vectors to the target are, ``lateral_speed`` when the base's sideways speed and the hip's vector to the target
+    are; ``approach_speed_m_s``: the approach terms' v_ref."""
     extra = {}
     if base_vel_xy_world is not None and base_to_target_xy_m is not None:
         extra["base_approach"] = base_approach(base_vel_xy_world, base_to_target_xy_m, v_ref_m_s=approach_speed_m_s)
@@ -148,6 +165,8 @@ def reward_terms(
         extra["hip_approach"] = hip_approach(hip_vel_xy_world, hip_to_target_xy_m, approach_speed_m_s)
     if base_heading_xy_world is not None and base_to_target_xy_m is not None and hip_to_target_xy_m is not None:
         extra["target_heading"] = target_heading(base_heading_xy_world, base_to_target_xy_m, hip_to_target_xy_m)
+    if base_vel_y_base_m_s is not None and hip_to_target_xy_m is not None:
+        extra["lateral_speed"] = lateral_speed_sq(base_vel_y_base_m_s, hip_to_target_xy_m)
     return extra | {
         "foot_tracking": foot_tracking(err_m),
         "foot_tracking_sharp": foot_tracking_sharp(err_m),

@@ -277,6 +277,13 @@ def build_parser() -> argparse.ArgumentParser:
         "not in the paper); 0: not used",
     )
     p.add_argument(
+        "--lateral-speed-weight",
+        type=float,
+        default=0.0,
+        help="weight (negative: a penalty) of the squared sideways base speed while the target is out of the "
+        "hip's reach (rewards.lateral_speed_sq; not in the paper); 0: not used",
+    )
+    p.add_argument(
         "--termination-weight",
         type=float,
         default=None,
@@ -311,6 +318,7 @@ def reward_weights(args: argparse.Namespace) -> dict[str, float]:
         | ({"base_approach": args.approach_weight} if args.approach_weight else {})
         | ({"hip_approach": args.hip_approach_weight} if args.hip_approach_weight else {})
         | ({"target_heading": args.heading_weight} if args.heading_weight else {})
+        | ({"lateral_speed": args.lateral_speed_weight} if args.lateral_speed_weight else {})
         | ({"termination": args.termination_weight} if args.termination_weight is not None else {})
     )
 

@@ -442,3 +442,22 @@ def test_the_heading_term_runs_alone_and_faces_the_robot_to_far_targets():
     assert "hip_approach" not in out[0]
     np.testing.assert_allclose(out[0]["target_heading"], 1.0, atol=0.02)  # facing it: cos ~ 1
     np.testing.assert_allclose(out[1]["target_heading"], 0.0, atol=0.06)  # 90 deg to the left: cos ~ 0
+
+
+def test_the_lateral_term_measures_the_sideways_base_speed_in_the_base_frame():
+    """lateral_speed alone (the env computes the hip point it needs): the square of R^T v's y component
+    where the target is out of reach, 0 where it is within."""
+    from pedibench.learned.curriculum import CommandBox
+    from pedibench.learned.observations import quat_to_rotation_batch
+    from pedibench.learned.rewards import REWARD_WEIGHTS
+
+    w = tuple((REWARD_WEIGHTS | {"lateral_speed": -20.0}).items())
+    far = CurriculumConfig(start=CommandBox((-0.05, 1.4, -0.3), (0.05, 1.5, 0.0)), start_box_share=1.0)
+    env = PedipulationEnv(EnvConfig(num_envs=4, reward_weights=w, curriculum=far), seed=1)
+    for _ in range(3):  # let the dropped start stance move the base a little
+        _, _, _, _, info = env.step(np.zeros((4, 12)))
+    R = quat_to_rotation_batch(env.state[:, env.x_base_quat])
+    v_base = np.einsum("nji,nj->ni", R, env.state[:, env.x_linvel_world])
+    assert "hip_approach" not in info["terms"] and np.all(np.abs(v_base[:, 1]) > 1e-6)
+    np.testing.assert_allclose(info["terms"]["lateral_speed"], v_base[:, 1] ** 2, rtol=1e-9, atol=1e-15)
+    env.close()

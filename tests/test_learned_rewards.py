@@ -81,6 +81,7 @@ def test_the_command_line_adds_the_optional_terms_and_overrides_the_termination_
     assert reward_weights(build_parser().parse_args([])) == R.REWARD_WEIGHTS
     w = reward_weights(build_parser().parse_args(["--hip-approach-weight", "5", "--termination-weight", "-1000"]))
     assert reward_weights(build_parser().parse_args(["--heading-weight", "3"]))["target_heading"] == 3.0
+    assert reward_weights(build_parser().parse_args(["--lateral-speed-weight", "-20"]))["lateral_speed"] == -20.0
     assert w["hip_approach"] == 5.0 and w["termination"] == -1000.0 and "base_approach" not in w
     assert {k: v for k, v in w.items() if k not in ("hip_approach", "termination")} == {
         k: v for k, v in R.REWARD_WEIGHTS.items() if k != "termination"
@@ -115,3 +116,20 @@ def test_the_heading_term_is_the_cosine_to_a_target_out_of_hip_reach_and_its_max
     t = R.reward_terms(*args, base_to_target_xy_m=to_target, hip_to_target_xy_m=hip_to_target,
                        base_heading_xy_world=heading)  # fmt: skip
     assert set(t) - set(R.REWARD_WEIGHTS) == {"target_heading"}
+
+
+def test_the_lateral_term_is_the_squared_sideways_speed_out_of_hip_reach_and_zero_within():
+    vy = np.array([0.3, -0.5, 0.4, 0.0])
+    hip_to_target = np.array([[0.0, 1.0], [0.5, 0.6], [0.3, 0.3], [2.0, 0.0]])  # the third within 0.7 m
+    np.testing.assert_allclose(R.lateral_speed_sq(vy, hip_to_target), [0.09, 0.25, 0.0, 0.0], atol=1e-12)
+    n = 4
+    args = (np.ones(n), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)), np.zeros((n, 12)),
+            np.zeros((n, 12)), np.zeros(n), np.zeros(n, bool), 0.02)  # fmt: skip
+    assert "lateral_speed" not in R.reward_terms(*args, hip_to_target_xy_m=hip_to_target)
+    t = R.reward_terms(*args, hip_to_target_xy_m=hip_to_target, base_vel_y_base_m_s=vy)
+    assert set(t) - set(R.REWARD_WEIGHTS) == {"lateral_speed"}
+    # a penalty: with a negative weight, a side-step out of reach lowers the reward by w * v_y^2 * dt
+    w = R.REWARD_WEIGHTS | {"lateral_speed": -20.0}
+    base = R.total_reward({k: v for k, v in t.items() if k != "lateral_speed"}, R.REWARD_WEIGHTS, 0.02)
+    np.testing.assert_allclose(R.total_reward(t, w, 0.02) - base, -20.0 * 0.02 * np.array([0.09, 0.25, 0, 0]),
+                               atol=1e-12)  # fmt: skip
