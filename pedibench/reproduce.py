@@ -482,7 +482,10 @@ def summary_markdown(
         lambda f: f"{_fmt(f.get('base_travel_m_mean'), digits=2)} / {_fmt(f.get('walking_s_mean'), digits=1)}",
         "–",
     )
-    swing_air = num("swing_air_while_walking")
+    def swing_air(f):
+        n, k = f.get("n_walked_episodes"), f.get("n_four_legged_episodes")
+        return _fmt(f.get("swing_air_while_walking"), digits=2) + (f" ({k} of {n} on four legs)" if n else "")
+
     row(
         "far-range swing foot in the air while walking (three-legged gait: 1.00)",
         "far_range_tracking",

@@ -49,11 +49,15 @@ def test_gait_figures_pool_the_episodes_and_say_none_without_walking():
     assert f["base_travel_m_mean"] == pytest.approx(1.3, abs=1e-9)  # |(1.2, 0.5)|
     assert f["walking_s_mean"] == pytest.approx(1.8, abs=1e-9)
     assert f["swing_air_while_walking"] == pytest.approx((1.8 + 0.9) / 3.6, abs=1e-9)
+    assert (f["n_walked_episodes"], f["n_four_legged_episodes"]) == (2, 0)  # down for 0.9 of 1.8 s: half
+    f = gait_figures([_trace(None), _trace((1.1, 2.6)), _trace((1.5, 2.4))])  # down for 1.5 of 1.8 s
+    assert (f["n_walked_episodes"], f["n_four_legged_episodes"]) == (3, 1)
     still = {**_trace(None), "liftoff_t_s": [[], [0.5], [], []], "touchdown": [[], [], [], []]}
     assert gait_figures([still])["swing_air_while_walking"] is None
     short = {**_trace(None), "liftoff_t_s": [[1.0], [0.5], [], []], "touchdown": [[[1.3, 0, 0]], [], [], []]}
     assert gait_figures([short])["walking_s_mean"] == pytest.approx(0.3, abs=1e-9)
     assert gait_figures([short])["swing_air_while_walking"] is None  # 0.3 s of walking: a stumble, no share
+    assert gait_figures([short])["n_walked_episodes"] == 0
     assert gait_figures([]) == {}
 
 
