@@ -46,6 +46,10 @@ class CurriculumConfig:
     # Range replay (not in the paper): a current-level command comes from the box of a level drawn
     # uniformly in 0..level, so every range keeps being trained as the box grows (issue 12's lever).
     range_replay: bool = False
+    # With range replay, the share of the current-level commands that come from the current level's box
+    # itself instead of a replayed level (not in the paper; segment 7's lever): uniform replay over 0..10
+    # draws only ~6 % of all commands from the final box the benchmark's far range samples. 0: off.
+    current_box_share: float = 0.0
 
     def box(self, level: int) -> CommandBox:
         lo = np.maximum(np.add(self.start.lo, np.multiply(level, self.grow_lo)), self.final.lo)
@@ -79,6 +83,8 @@ class Curriculum:
         start = c.box(0)
         if c.range_replay:
             levels = rng.integers(0, self.level + 1, len(ids))
+            if c.current_box_share > 0.0:  # no extra draw when off: older runs resume bit for bit
+                levels[rng.random(len(ids)) < c.current_box_share] = self.level
             boxes = [c.box(lvl) for lvl in range(self.level + 1)]
             lo = np.array([b.lo for b in boxes])[levels]
             hi = np.array([b.hi for b in boxes])[levels]

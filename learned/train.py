@@ -257,6 +257,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(curriculum.CurriculumConfig.range_replay; not in the paper)",
     )
     p.add_argument(
+        "--current-box-share",
+        type=float,
+        default=0.0,
+        help="with --range-replay: share of the commands drawn from the current level's box instead of a "
+        "replayed level (curriculum.CurriculumConfig.current_box_share; not in the paper)",
+    )
+    p.add_argument(
         "--approach-weight",
         type=float,
         default=0.0,
@@ -349,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     env_cfg = EnvConfig(
         num_envs=args.num_envs,
         nthread=args.threads,
-        curriculum=CurriculumConfig(range_replay=args.range_replay),
+        curriculum=CurriculumConfig(range_replay=args.range_replay, current_box_share=args.current_box_share),
         reward_weights=tuple(weights.items()),
         base_force_max_n=args.base_force_max_n,
         approach_speed_m_s=args.approach_speed_m_s,

@@ -166,6 +166,32 @@ def test_range_replay_draws_each_command_from_the_box_of_a_uniform_level():
     assert 0.05 < far_ranged.mean() < far_plain.mean()  # far targets stay, fewer of them
 
 
+
+def test_the_current_box_share_draws_that_share_of_the_ranged_commands_from_the_current_box():
+    from pedibench.learned.curriculum import Curriculum
+
+    n, level = 40000, 5
+    b_prev = CurriculumConfig().box(level - 1)
+    share_outside_prev = {}
+    for share in (0.0, 0.5):
+        cfg = CurriculumConfig(start_box_share=0.0, range_replay=True, current_box_share=share)
+        cur = Curriculum(cfg, n)
+        cur.level = level
+        p = cur.sample(np.random.default_rng(0), np.arange(n))
+        outside = ~np.all((p >= np.array(b_prev.lo)) & (p <= np.array(b_prev.hi)), axis=1)
+        share_outside_prev[share] = outside.mean()  # only level 5's own box reaches outside level 4's
+    # P(level 5) = 1/6 without the share, 0.5 + 0.5/6 with it; level 5's volume outside level 4's box
+    # (~36 %) scales both alike, so their ratio is (0.5 + 0.5/6) / (1/6) = 3.5 (sampling noise ~4 %)
+    np.testing.assert_allclose(share_outside_prev[0.5] / share_outside_prev[0.0], 3.5, rtol=0.12)
+    top = CurriculumConfig().max_level
+    # off by default, and then the draws are the old ones bit for bit (no extra random number)
+    old = Curriculum(CurriculumConfig(start_box_share=0.0, range_replay=True), 8)
+    new = Curriculum(CurriculumConfig(start_box_share=0.0, range_replay=True, current_box_share=0.0), 8)
+    old.level = new.level = top
+    np.testing.assert_array_equal(old.sample(np.random.default_rng(3), np.arange(8)),
+                                  new.sample(np.random.default_rng(3), np.arange(8)))  # fmt: skip
+
+
 def test_a_snapshot_older_than_a_curriculum_field_resumes_with_its_default():
     env = PedipulationEnv(_busy_cfg(), seed=0)
     snap = env.snapshot()

@@ -82,6 +82,7 @@ def test_the_command_line_adds_the_optional_terms_and_overrides_the_termination_
     w = reward_weights(build_parser().parse_args(["--hip-approach-weight", "5", "--termination-weight", "-1000"]))
     assert reward_weights(build_parser().parse_args(["--heading-weight", "3"]))["target_heading"] == 3.0
     assert reward_weights(build_parser().parse_args(["--lateral-speed-weight", "-20"]))["lateral_speed"] == -20.0
+    assert build_parser().parse_args(["--current-box-share", "0.5"]).current_box_share == 0.5
     assert w["hip_approach"] == 5.0 and w["termination"] == -1000.0 and "base_approach" not in w
     assert {k: v for k, v in w.items() if k not in ("hip_approach", "termination")} == {
         k: v for k, v in R.REWARD_WEIGHTS.items() if k != "termination"
