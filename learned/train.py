@@ -311,6 +311,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="speed toward the target that earns the full approach term (EnvConfig.approach_speed_m_s; "
         "not in the paper)",
     )
+    p.add_argument(
+        "--entropy-coef",
+        type=float,
+        default=None,
+        help="PPO entropy coefficient instead of the port's 0.004 (not in the paper)",
+    )
+    p.add_argument(
+        "--set-action-std",
+        type=float,
+        default=None,
+        help="set the policy's exploration std (every joint) to this after loading --resume / --init-from: "
+        "once, at the start of a branch (a resume of that branch omits it; not in the paper)",
+    )
     p.add_argument("--quick", action="store_true", help="smoke test: 32 envs, 8 steps each, 2 iterations by default")
     return p
 
@@ -366,6 +379,8 @@ def main(argv: list[str] | None = None) -> int:
     env.reset(args.seed)  # after the ramps: the first episodes already see iteration 0's terrain and pushes
     venv = TorchVecEnv(env)
     cfg = ppo_config(num_steps_per_env=8 if args.quick else 24)
+    if args.entropy_coef is not None:
+        cfg["algorithm"]["entropy_coef"] = args.entropy_coef
     alg = PPO.construct_algorithm(venv.get_observations(), venv, cfg, "cpu")
     # Near-zero initial action mean: the untrained policy then holds the start stance instead of
     # kicking every joint by up to ~0.3 rad (an exploration aid; see README).
@@ -399,6 +414,12 @@ def main(argv: list[str] | None = None) -> int:
             torch.set_rng_state(ck["torch_rng_state"])
         how = "exact (env state and RNGs restored)" if not why else "fresh episodes: " + "; ".join(why)
         print(f"resumed {args.resume}: iteration {start_it}, level {env.level}, {total_steps} steps, {how}", flush=True)
+    if args.set_action_std is not None:
+        if not (args.resume or args.init_from):
+            raise SystemExit("--set-action-std starts a branch: it needs --resume or --init-from")
+        with torch.no_grad():  # the scalar-std parameterisation of ppo_config's GaussianDistribution
+            alg.get_policy().distribution.std_param.fill_(args.set_action_std)
+        print(f"action std set to {args.set_action_std}", flush=True)
     if args.curriculum_level is not None:
         env.level = args.curriculum_level
     args_dict = vars(args)

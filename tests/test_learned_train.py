@@ -100,3 +100,21 @@ def test_a_checkpoint_whose_snapshot_lacks_its_config_still_resumes_exactly(tmp_
     a = torch.load(straight / "latest.pt", weights_only=False)["actor_state_dict"]
     b = torch.load(split / "latest.pt", weights_only=False)["actor_state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_branch_can_set_the_action_std_and_the_entropy_coefficient(tmp_path):
+    torch = pytest.importorskip("torch")
+    import json
+
+    from pedibench.learned.train import main
+
+    base, branch = tmp_path / "base", tmp_path / "branch"
+    assert main(["--quick", "--log-dir", str(base)]) == 0
+    std0 = float(torch.load(base / "latest.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"].mean())
+    args = ["--quick", "--log-dir", str(branch), "--resume", str(base / "latest.pt")]
+    assert main([*args, "--set-action-std", "0.1", "--entropy-coef", "0.0"]) == 0
+    std = torch.load(branch / "latest.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
+    assert abs(std0 - 0.3) < 0.01 and torch.all((std - 0.1).abs() < 0.005)  # set, then 2 small PPO steps
+    assert json.loads((branch / "config.json").read_text())["ppo"]["algorithm"]["entropy_coef"] == 0.0
+    with pytest.raises(SystemExit, match="needs --resume"):
+        main(["--quick", "--log-dir", str(tmp_path / "fresh"), "--set-action-std", "0.1"])
