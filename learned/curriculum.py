@@ -48,8 +48,13 @@ class CurriculumConfig:
     range_replay: bool = False
     # With range replay, the share of the current-level commands that come from the current level's box
     # itself instead of a replayed level (not in the paper; segment 7's lever): uniform replay over 0..10
-    # draws only ~6 % of all commands from the final box the benchmark's far range samples. 0: off.
+    # (with 30 % from the level-0 box) draws only ~6 % of all commands from the final box the benchmark's
+    # far range samples. 0: off.
     current_box_share: float = 0.0
+
+    def __post_init__(self):
+        if not 0.0 <= self.current_box_share <= 1.0 or (self.current_box_share and not self.range_replay):
+            raise ValueError(f"current_box_share {self.current_box_share}: a share in [0, 1], with range_replay")
 
     def box(self, level: int) -> CommandBox:
         lo = np.maximum(np.add(self.start.lo, np.multiply(level, self.grow_lo)), self.final.lo)

@@ -530,7 +530,7 @@ class PedipulationEnv:
         terminated = base_hit | tilted | bad
         timed_out = (self.episode_step >= cfg.episode_steps) & ~terminated
 
-        # the optional far-range terms (rewards.*_approach, target_heading)
+        # the optional far-range terms (rewards.*_approach, target_heading, lateral_speed)
         approach, use_hip, use_heading, use_lateral = (
             k in self.weights for k in ("base_approach", "hip_approach", "target_heading", "lateral_speed")
         )

@@ -98,12 +98,15 @@ class TorchVecEnv:
         return self._wrap(obs), torch.from_numpy(rew.astype(np.float32)), dones, extras
 
 
-def _save(path: Path, alg, it: int, env, args_dict: dict, total_steps: int, wall_s: float) -> None:
+def _save(
+    path: Path, alg, it: int, env, args_dict: dict, total_steps: int, wall_s: float, std_set: dict | None = None
+) -> None:
     import torch
 
     d = alg.save()
     d.update(
         {
+            "action_std_set": std_set,  # where this lineage's last --set-action-std started a branch
             "iter": it,
             "curriculum_level": env.level,
             "total_steps": total_steps,
@@ -287,8 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--lateral-speed-weight",
         type=float,
         default=0.0,
-        help="weight (negative: a penalty) of the squared sideways base speed while the target is out of the "
-        "hip's reach (rewards.lateral_speed_sq; not in the paper); 0: not used",
+        help="weight (negative: a penalty) of the squared sideways base speed (m^2/s^2) while the target is out "
+        "of the hip's reach (term 'lateral_speed', rewards.lateral_speed_sq; not in the paper); 0: not used",
     )
     p.add_argument(
         "--termination-weight",
@@ -356,6 +359,12 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.init_from and args.resume:
         raise SystemExit("--init-from starts a fresh run; a --resume checkpoint already holds its actor")
+    if args.set_action_std is not None and not (args.set_action_std > 0.0 and (args.resume or args.init_from)):
+        raise SystemExit(
+            f"--set-action-std {args.set_action_std}: a std > 0 that starts a branch (needs --resume or --init-from)"
+        )
+    if not 0.0 <= args.current_box_share <= 1.0 or (args.current_box_share and not args.range_replay):
+        raise SystemExit(f"--current-box-share {args.current_box_share}: a share in [0, 1], with --range-replay")
     if args.quick:
         args.num_envs, args.save_interval = 32, 1
     if args.iterations is None:
@@ -394,11 +403,22 @@ def main(argv: list[str] | None = None) -> int:
         load_policy_into_actor(alg, NumpyPolicy.load(args.init_from, env.robot.joint_names), args.init_count)
         print(f"actor and normaliser from {args.init_from}", flush=True)
     start_it, total_steps, wall0 = 0, 0, 0.0
+    std_set = None
     if args.resume:
         if not Path(args.resume).is_file():
             raise SystemExit(f"--resume {args.resume}: no such checkpoint file")
         ck = torch.load(args.resume, weights_only=False, map_location="cpu")
         alg.load(ck, None, strict=True)
+        ck_args = ck.get("args", {})
+        std_set = ck.get("action_std_set")
+        if args.set_action_std is not None and std_set and Path(std_set["log_dir"]).resolve() == log_dir.resolve():
+            raise SystemExit(
+                f"{args.resume}: this branch set its std when it started; its resume omits --set-action-std"
+            )
+        if args.entropy_coef is None and ck_args.get("entropy_coef") is not None:
+            # a branch's entropy coefficient carries on through its resumes (else it would fall back to the port's)
+            args.entropy_coef = cfg["algorithm"]["entropy_coef"] = alg.entropy_coef = float(ck_args["entropy_coef"])
+            print(f"entropy coefficient {args.entropy_coef} from the checkpoint", flush=True)
         start_it = int(ck["iter"]) + 1
         env.level = int(ck.get("curriculum_level", 0))
         total_steps = int(ck.get("total_steps", 0))
@@ -415,10 +435,9 @@ def main(argv: list[str] | None = None) -> int:
         how = "exact (env state and RNGs restored)" if not why else "fresh episodes: " + "; ".join(why)
         print(f"resumed {args.resume}: iteration {start_it}, level {env.level}, {total_steps} steps, {how}", flush=True)
     if args.set_action_std is not None:
-        if not (args.resume or args.init_from):
-            raise SystemExit("--set-action-std starts a branch: it needs --resume or --init-from")
         with torch.no_grad():  # the scalar-std parameterisation of ppo_config's GaussianDistribution
             alg.get_policy().distribution.std_param.fill_(args.set_action_std)
+        std_set = {"std": args.set_action_std, "iter": start_it, "log_dir": str(log_dir)}
         print(f"action std set to {args.set_action_std}", flush=True)
     if args.curriculum_level is not None:
         env.level = args.curriculum_level
@@ -504,9 +523,9 @@ def main(argv: list[str] | None = None) -> int:
             )
             # latest.pt after every iteration: a crash or SIGTERM loses at most the iteration in progress.
             wall = wall0 + time.time() - t_start
-            _save(log_dir / "latest.pt", alg, it, env, args_dict, total_steps, wall)
+            _save(log_dir / "latest.pt", alg, it, env, args_dict, total_steps, wall, std_set)
             if it % args.save_interval == 0:
-                _save(log_dir / f"model_{it}.pt", alg, it, env, args_dict, total_steps, wall)
+                _save(log_dir / f"model_{it}.pt", alg, it, env, args_dict, total_steps, wall, std_set)
             if stop["flag"]:
                 break
     finally:

@@ -12,7 +12,8 @@ import numpy as np
 MIN_AIR_S = 0.06  # a stance foot off the ground for less than this (a contact flicker) is not a step
 MERGE_GAP_S = 0.3  # steps closer than this in time form one walking interval
 MIN_WALKING_S = 0.5  # mean walking time per episode below which the swing-foot share is not reported (stumbles)
-# An episode "walks on four legs" when its swing foot is down for more than half of its walking time. Why a
+# An episode "walks on four legs" when its swing foot is down for more than half of its walking time
+# (in the air for less than FOUR_LEGGED_AIR_SHARE of it). Why a
 # count beside the pooled share: the share weighs episodes by walking time, so a few episodes that put the
 # foot down and then step for 10 s outweigh many short three-legged walks (learned, far range, seed 0).
 FOUR_LEGGED_AIR_SHARE = 0.5
@@ -86,7 +87,7 @@ def gait_figures(traces: list[dict], after_s: float = 0.0) -> dict:
     """Per set of episodes (their traces, the fallen ones left out by the caller): base travel, walking
     time, the share of it with the swing foot in the air (None below MIN_WALKING_S of walking per episode),
     and how many of the episodes that walked (at least MIN_WALKING_S) did so mostly on four legs
-    (swing foot in the air for at most FOUR_LEGGED_AIR_SHARE of their walking)."""
+    (swing foot in the air for less than FOUR_LEGGED_AIR_SHARE of their walking)."""
     if not traces:
         return {}
     pairs = [swing_air_while_walking_s(tr, after_s) for tr in traces]
@@ -94,7 +95,7 @@ def gait_figures(traces: list[dict], after_s: float = 0.0) -> dict:
     walked = [(w, a) for w, a in pairs if w >= MIN_WALKING_S]
     return {
         "n_walked_episodes": len(walked),
-        "n_four_legged_episodes": sum(a <= FOUR_LEGGED_AIR_SHARE * w for w, a in walked),
+        "n_four_legged_episodes": sum(a < FOUR_LEGGED_AIR_SHARE * w for w, a in walked),
         "base_travel_m_mean": float(np.mean([base_travel_m(tr) for tr in traces])),
         "walking_s_mean": walking / len(traces),
         "swing_air_while_walking": float(sum(a for _, a in pairs)) / walking

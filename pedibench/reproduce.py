@@ -482,6 +482,7 @@ def summary_markdown(
         lambda f: f"{_fmt(f.get('base_travel_m_mean'), digits=2)} / {_fmt(f.get('walking_s_mean'), digits=1)}",
         "–",
     )
+
     def swing_air(f):
         n, k = f.get("n_walked_episodes"), f.get("n_four_legged_episodes")
         return _fmt(f.get("swing_air_while_walking"), digits=2) + (f" ({k} of {n} on four legs)" if n else "")

@@ -49,9 +49,10 @@ def test_gait_figures_pool_the_episodes_and_say_none_without_walking():
     assert f["base_travel_m_mean"] == pytest.approx(1.3, abs=1e-9)  # |(1.2, 0.5)|
     assert f["walking_s_mean"] == pytest.approx(1.8, abs=1e-9)
     assert f["swing_air_while_walking"] == pytest.approx((1.8 + 0.9) / 3.6, abs=1e-9)
-    assert (f["n_walked_episodes"], f["n_four_legged_episodes"]) == (2, 0)  # down for 0.9 of 1.8 s: half
-    f = gait_figures([_trace(None), _trace((1.1, 2.6)), _trace((1.5, 2.4))])  # down for 1.5 of 1.8 s
-    assert (f["n_walked_episodes"], f["n_four_legged_episodes"]) == (3, 1)
+    # swing foot in the air for 1.8, 1.1 (0.61), 0.81 (0.45) and 0.3 (0.17) of the 1.8 s walk: the last two walk
+    # on four legs (up for less than half)
+    f = gait_figures([_trace(None), _trace((1.5, 2.2)), _trace((1.4, 2.39)), _trace((1.1, 2.6))])
+    assert (f["n_walked_episodes"], f["n_four_legged_episodes"]) == (4, 2)
     still = {**_trace(None), "liftoff_t_s": [[], [0.5], [], []], "touchdown": [[], [], [], []]}
     assert gait_figures([still])["swing_air_while_walking"] is None
     short = {**_trace(None), "liftoff_t_s": [[1.0], [0.5], [], []], "touchdown": [[[1.3, 0, 0]], [], [], []]}
@@ -80,3 +81,4 @@ def test_a_tracking_summary_reports_the_gait_of_the_episodes_that_stood():
     s = summarize(exp, [row(0, False, _trace(None)), row(1, True, fallen_trace)], None)["controllers"]["c"]
     assert s["n_gait_episodes"] == 1 and s["swing_air_while_walking"] == pytest.approx(1.0, abs=1e-9)
     assert s["base_travel_m_mean"] == pytest.approx(1.3, abs=1e-9)
+    assert (s["n_walked_episodes"], s["n_four_legged_episodes"]) == (1, 0)

@@ -166,7 +166,6 @@ def test_range_replay_draws_each_command_from_the_box_of_a_uniform_level():
     assert 0.05 < far_ranged.mean() < far_plain.mean()  # far targets stay, fewer of them
 
 
-
 def test_the_current_box_share_draws_that_share_of_the_ranged_commands_from_the_current_box():
     from pedibench.learned.curriculum import Curriculum
 
@@ -184,12 +183,22 @@ def test_the_current_box_share_draws_that_share_of_the_ranged_commands_from_the_
     # (~36 %) scales both alike, so their ratio is (0.5 + 0.5/6) / (1/6) = 3.5 (sampling noise ~4 %)
     np.testing.assert_allclose(share_outside_prev[0.5] / share_outside_prev[0.0], 3.5, rtol=0.12)
     top = CurriculumConfig().max_level
-    # off by default, and then the draws are the old ones bit for bit (no extra random number)
-    old = Curriculum(CurriculumConfig(start_box_share=0.0, range_replay=True), 8)
-    new = Curriculum(CurriculumConfig(start_box_share=0.0, range_replay=True, current_box_share=0.0), 8)
-    old.level = new.level = top
-    np.testing.assert_array_equal(old.sample(np.random.default_rng(3), np.arange(8)),
-                                  new.sample(np.random.default_rng(3), np.arange(8)))  # fmt: skip
+    # off (the default), the draws are those of the code before the field existed (c65c5ce, printed then),
+    # and the generator is left where that code left it: older runs resume bit for bit
+    top = CurriculumConfig().max_level
+    cur = Curriculum(CurriculumConfig(range_replay=True), 4)
+    cur.level = top
+    rng = np.random.default_rng(3)
+    np.testing.assert_array_equal(cur.sample(rng, np.arange(4)), [
+        [1.7628038234540733, 0.24648610819310335, -0.36175206142354094],
+        [0.5449071231064132, -0.280474350929583, -0.4140913798770225],
+        [0.66329719850157, -0.37363962549375646, -0.4694784707719073],
+        [0.7409031734902956, -0.36018357346156893, -0.14726078570902257]])  # fmt: skip
+    assert rng.random() == 0.9734602747664127
+    with pytest.raises(ValueError, match="with range_replay"):
+        CurriculumConfig(current_box_share=0.5)
+    with pytest.raises(ValueError, match=r"in \[0, 1\]"):
+        CurriculumConfig(range_replay=True, current_box_share=1.5)
 
 
 def test_a_snapshot_older_than_a_curriculum_field_resumes_with_its_default():
@@ -486,4 +495,13 @@ def test_the_lateral_term_measures_the_sideways_base_speed_in_the_base_frame():
     v_base = np.einsum("nji,nj->ni", R, env.state[:, env.x_linvel_world])
     assert "hip_approach" not in info["terms"] and np.all(np.abs(v_base[:, 1]) > 1e-6)
     np.testing.assert_allclose(info["terms"]["lateral_speed"], v_base[:, 1] ** 2, rtol=1e-9, atol=1e-15)
+    env.close()
+    # a close target (the level-0 box, within the hip's 0.7 m): no penalty, though the base moves sideways
+    env = PedipulationEnv(EnvConfig(num_envs=4, reward_weights=w, curriculum=CurriculumConfig(start_box_share=1.0)),
+                          seed=1)  # fmt: skip
+    for _ in range(3):
+        _, _, _, _, info = env.step(np.zeros((4, 12)))
+    R = quat_to_rotation_batch(env.state[:, env.x_base_quat])
+    assert np.all(np.abs(np.einsum("nji,nj->ni", R, env.state[:, env.x_linvel_world])[:, 1]) > 1e-6)
+    np.testing.assert_array_equal(info["terms"]["lateral_speed"], 0.0)
     env.close()

@@ -102,7 +102,7 @@ def test_a_checkpoint_whose_snapshot_lacks_its_config_still_resumes_exactly(tmp_
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_a_branch_can_set_the_action_std_and_the_entropy_coefficient(tmp_path):
+def test_a_branch_can_set_the_action_std_and_the_entropy_coefficient(tmp_path, monkeypatch):
     torch = pytest.importorskip("torch")
     import json
 
@@ -110,11 +110,27 @@ def test_a_branch_can_set_the_action_std_and_the_entropy_coefficient(tmp_path):
 
     base, branch = tmp_path / "base", tmp_path / "branch"
     assert main(["--quick", "--log-dir", str(base)]) == 0
-    std0 = float(torch.load(base / "latest.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"].mean())
+    std0 = float(
+        torch.load(base / "latest.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"].mean()
+    )
     args = ["--quick", "--log-dir", str(branch), "--resume", str(base / "latest.pt")]
     assert main([*args, "--set-action-std", "0.1", "--entropy-coef", "0.0"]) == 0
     std = torch.load(branch / "latest.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
     assert abs(std0 - 0.3) < 0.01 and torch.all((std - 0.1).abs() < 0.005)  # set, then 2 small PPO steps
     assert json.loads((branch / "config.json").read_text())["ppo"]["algorithm"]["entropy_coef"] == 0.0
+    # the branch's resume keeps its entropy coefficient without the flag, and refuses to set the std again
+    from rsl_rl.algorithms import PPO
+
+    seen = []
+    update = PPO.update
+    monkeypatch.setattr(PPO, "update", lambda self, *a, **k: seen.append(self.entropy_coef) or update(self, *a, **k))
+    assert main(["--quick", "--log-dir", str(branch), "--resume", str(branch / "latest.pt")]) == 0
+    assert seen == [0.0, 0.0]
+    with pytest.raises(SystemExit, match="omits --set-action-std"):
+        main(["--quick", "--log-dir", str(branch), "--resume", str(branch / "latest.pt"), "--set-action-std", "0.2"])
     with pytest.raises(SystemExit, match="needs --resume"):
         main(["--quick", "--log-dir", str(tmp_path / "fresh"), "--set-action-std", "0.1"])
+    with pytest.raises(SystemExit, match="a std > 0"):
+        main([*args, "--set-action-std", "0"])
+    with pytest.raises(SystemExit, match="with --range-replay"):
+        main(["--quick", "--log-dir", str(tmp_path / "fresh"), "--current-box-share", "0.5"])
