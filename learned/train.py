@@ -363,8 +363,10 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(
             f"--set-action-std {args.set_action_std}: a std > 0 that starts a branch (needs --resume or --init-from)"
         )
-    if not 0.0 <= args.current_box_share <= 1.0 or (args.current_box_share and not args.range_replay):
-        raise SystemExit(f"--current-box-share {args.current_box_share}: a share in [0, 1], with --range-replay")
+    try:  # CurriculumConfig holds the check; here it is reported in the flags' names
+        curriculum = CurriculumConfig(range_replay=args.range_replay, current_box_share=args.current_box_share)
+    except ValueError as e:
+        raise SystemExit(f"--current-box-share {args.current_box_share}: a share in [0, 1], with --range-replay") from e
     if args.quick:
         args.num_envs, args.save_interval = 32, 1
     if args.iterations is None:
@@ -378,7 +380,7 @@ def main(argv: list[str] | None = None) -> int:
     env_cfg = EnvConfig(
         num_envs=args.num_envs,
         nthread=args.threads,
-        curriculum=CurriculumConfig(range_replay=args.range_replay, current_box_share=args.current_box_share),
+        curriculum=curriculum,
         reward_weights=tuple(weights.items()),
         base_force_max_n=args.base_force_max_n,
         approach_speed_m_s=args.approach_speed_m_s,
