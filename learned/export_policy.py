@@ -8,6 +8,7 @@ policy -> onnx_policy -> controller -> policy.
 Command line::
 
     python -m pedibench.learned.export_policy CHECKPOINT.pt [--out learned/policy.npz] [--onnx out.onnx]
+    python -m pedibench.learned.export_policy A.pt B.pt ... --out avg.npz   # their weight average
 
 (``python -m pedibench.learned.policy export CHECKPOINT.pt ...`` runs the same.)
 """
@@ -23,7 +24,7 @@ from pedibench.robot_model import load_robot
 from pedibench.robot_spec import DEFAULT_ROBOT
 
 from .observations import obs_dim
-from .policy import DEFAULT_POLICY_PATH, NumpyPolicy, policy_meta
+from .policy import DEFAULT_POLICY_PATH, NumpyPolicy, average_policies, policy_meta
 
 
 def policy_from_actor_state(state_dict: dict, meta: dict) -> NumpyPolicy:
@@ -49,6 +50,25 @@ def policy_from_actor_state(state_dict: dict, meta: dict) -> NumpyPolicy:
 
 def export_checkpoint(checkpoint: str | Path, out: str | Path = DEFAULT_POLICY_PATH) -> NumpyPolicy:
     """Write the shipped ``.npz`` from a ``learned.train`` checkpoint (needs torch)."""
+    pol = policy_from_checkpoint(checkpoint)
+    pol.save(out)
+    return NumpyPolicy.load(out, pol.meta.joint_names)
+
+
+def export_average(checkpoints: list[str | Path], out: str | Path = DEFAULT_POLICY_PATH) -> NumpyPolicy:
+    """Write the weight average of several checkpoints of one run (``policy.average_policies``) as one ``.npz``."""
+    pols = [policy_from_checkpoint(c) for c in checkpoints]
+    prov = {
+        "averaged": [p.meta.raw["provenance"] for p in pols],
+        "how": "mean of the layers, first layer with each normaliser folded in (learned/policy.average_policies)",
+    }
+    avg = average_policies(pols, [str(c) for c in checkpoints], prov)
+    avg.save(out)
+    return NumpyPolicy.load(out, avg.meta.joint_names)
+
+
+def policy_from_checkpoint(checkpoint: str | Path) -> NumpyPolicy:
+    """The numpy policy of a ``learned.train`` checkpoint (needs torch)."""
     import torch
 
     from pedibench.stance import three_leg_stance
@@ -76,9 +96,7 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path = DEFAULT_POLICY_P
         "train_wall_s": float(ck.get("wall_s", 0.0)),
         "curriculum_level": int(ck.get("curriculum_level", 0)),
     }
-    pol = policy_from_actor_state(sd, policy_meta(env_cfg, robot, st.joint_pos_rad, ff, hidden, prov))
-    pol.save(out)
-    return NumpyPolicy.load(out, robot.joint_names)
+    return policy_from_actor_state(sd, policy_meta(env_cfg, robot, st.joint_pos_rad, ff, hidden, prov))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,11 +104,14 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m pedibench.learned.export_policy",
         description="Export a checkpoint to the shipped policy file.",
     )
-    p.add_argument("checkpoint", help="checkpoint (.pt) written by pedibench train")
+    p.add_argument(
+        "checkpoint", nargs="+", help="checkpoint (.pt) written by pedibench train; several: their weight average"
+    )
     p.add_argument("--out", default=str(DEFAULT_POLICY_PATH), help="policy (.npz) to write")
     p.add_argument("--onnx", default=None, help="also write an ONNX file here")
     a = p.parse_args(argv)
-    pol = export_checkpoint(a.checkpoint, a.out)
+    one = len(a.checkpoint) == 1
+    pol = export_checkpoint(a.checkpoint[0], a.out) if one else export_average(a.checkpoint, a.out)
     print(f"wrote {a.out}: {pol.meta.raw['provenance']}")
     if a.onnx:
         from .onnx_policy import export_onnx

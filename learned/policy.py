@@ -237,6 +237,39 @@ def validate(weights, obs_mean, obs_std, meta: dict, where: str, joint_names: tu
         raise PolicyFileError(where, "non-finite weights")
 
 
+# ------------------------------------------------------------------ weight averaging
+def average_policies(policies: list[NumpyPolicy], names: list[str], provenance: dict) -> NumpyPolicy:
+    """The weight average of checkpoints of one training run (stochastic weight averaging; not in the paper).
+
+    Every layer is the mean of the policies' layers. The first one is averaged with each policy's observation
+    normaliser folded in, so its affine map of the raw observation is exactly the mean of theirs; it is then
+    written against the mean normaliser. The metadata must agree except ``provenance``, which becomes
+    ``provenance``. ``names`` label the policies in errors. Raises ``PolicyFileError``.
+    """
+    if len(policies) < 2 or len(names) != len(policies):
+        raise ValueError(f"average_policies: {len(policies)} policies, {len(names)} names; need two or more of each")
+    ref = {k: v for k, v in policies[0].meta.raw.items() if k != "provenance"}
+    shapes = [W.shape for W, _ in policies[0].weights]
+    for pol, name in zip(policies[1:], names[1:], strict=True):
+        if {k: v for k, v in pol.meta.raw.items() if k != "provenance"} != ref:
+            raise PolicyFileError(name, f"metadata differs from {names[0]}'s: not checkpoints of one run")
+        if [W.shape for W, _ in pol.weights] != shapes:
+            raise PolicyFileError(name, f"layers {[W.shape for W, _ in pol.weights]}, {names[0]} has {shapes}")
+    eps = policies[0].eps
+    # first layer on the raw observation: W0 (o - m) / (s + eps) + b0 = A o + c
+    A = [p.weights[0][0] / (p.obs_std + eps) for p in policies]
+    c = [p.weights[0][1] - a @ p.obs_mean for p, a in zip(policies, A, strict=True)]
+    mean_m = np.mean([p.obs_mean for p in policies], axis=0)
+    mean_s = np.mean([p.obs_std for p in policies], axis=0)
+    A_bar, c_bar = np.mean(A, axis=0), np.mean(c, axis=0)
+    weights = [(A_bar * (mean_s + eps), c_bar + A_bar @ mean_m)]
+    for k in range(1, len(shapes)):
+        weights.append(
+            (np.mean([p.weights[k][0] for p in policies], axis=0), np.mean([p.weights[k][1] for p in policies], axis=0))
+        )
+    return NumpyPolicy(weights, mean_m, mean_s, ref | {"provenance": provenance})
+
+
 # ------------------------------------------------------------------ metadata of a trained policy
 def policy_meta(env_cfg, robot, default_joint_pos, torque_ff, hidden_dims, provenance: dict) -> dict:
     """Metadata dict for a policy trained with ``learned.env`` settings ``env_cfg`` (dict or EnvConfig)."""

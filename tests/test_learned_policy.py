@@ -8,7 +8,7 @@ from fakes import standing_state
 from pedibench.learned.env import EnvConfig
 from pedibench.learned.export_policy import policy_from_actor_state
 from pedibench.learned.observations import obs_dim, obs_slices
-from pedibench.learned.policy import NumpyPolicy, policy_meta
+from pedibench.learned.policy import NumpyPolicy, average_policies, policy_meta
 
 from pedibench.errors import PolicyFileError
 from pedibench.robot_model import load_robot
@@ -43,6 +43,53 @@ def test_save_load_round_trip(tmp_path, robot):
     np.testing.assert_allclose(back(obs), pol(obs), atol=1e-5)  # weights are stored as float32
     assert back.meta.joint_names == robot.joint_names
     assert back(obs[0]).shape == (12,)
+
+
+def _first_layer(pol, obs):
+    """Pre-activation of the first layer on raw observations."""
+    W, b = pol.weights[0]
+    return ((obs - pol.obs_mean) / (pol.obs_std + pol.eps)) @ W.T + b
+
+
+def test_average_of_copies_is_the_policy_and_of_two_is_the_mean(robot):
+    a, b = _random_policy(robot, seed=0), _random_policy(robot, seed=1)  # different normalisers too
+    obs = np.random.default_rng(2).normal(size=(9, OBS_DIM))
+    same = average_policies([a, a, a], ["a1", "a2", "a3"], {"avg": 3})
+    np.testing.assert_allclose(same(obs), a(obs), atol=1e-9)
+    assert same.meta.raw["provenance"] == {"avg": 3}
+    avg = average_policies([a, b], ["a", "b"], {})
+    # the first layer's affine map of the raw observation is the mean of theirs, with the normalisers folded in
+    np.testing.assert_allclose(_first_layer(avg, obs), (_first_layer(a, obs) + _first_layer(b, obs)) / 2, atol=1e-9)
+    for k in (1, 2):  # later layers: elementwise means
+        np.testing.assert_allclose(avg.weights[k][0], (a.weights[k][0] + b.weights[k][0]) / 2, atol=0)
+        np.testing.assert_allclose(avg.weights[k][1], (a.weights[k][1] + b.weights[k][1]) / 2, atol=0)
+    np.testing.assert_allclose(avg.obs_mean, (a.obs_mean + b.obs_mean) / 2, atol=0)
+
+
+def test_average_refuses_policies_of_different_runs(robot):
+    a = _random_policy(robot)
+    other_arch = _random_policy(robot, hidden=(16, 16))
+    with pytest.raises(PolicyFileError, match="other.npz.*metadata differs from a.npz"):
+        average_policies([a, other_arch], ["a.npz", "other.npz"], {})
+    with pytest.raises(ValueError, match="need two or more"):
+        average_policies([a], ["a.npz"], {})
+
+
+def test_export_of_several_checkpoints_writes_their_average(tmp_path, robot):
+    pytest.importorskip("torch")
+    from pathlib import Path
+
+    from pedibench.learned.export_policy import main, policy_from_checkpoint
+
+    ck = Path(__file__).resolve().parents[1] / "learned" / "checkpoints" / "segment9"
+    cks = [str(ck / "model_9000.pt"), str(ck / "latest.pt")]  # iterations 9000 and 9328 of one run
+    out = tmp_path / "avg.npz"
+    assert main([*cks, "--out", str(out)]) == 0
+    avg = NumpyPolicy.load(out, robot.joint_names)
+    assert [p["iteration"] for p in avg.meta.raw["provenance"]["averaged"]] == [9000, 9328]
+    expect = average_policies([policy_from_checkpoint(c) for c in cks], cks, {})
+    obs = np.random.default_rng(3).normal(size=(5, OBS_DIM))
+    np.testing.assert_allclose(avg(obs), expect(obs), atol=1e-4)  # stored as float32
 
 
 def test_numpy_matches_torch_actor(robot):
