@@ -243,8 +243,9 @@ def average_policies(policies: list[NumpyPolicy], names: list[str], provenance: 
 
     Every layer is the mean of the policies' layers. The first one is averaged with each policy's observation
     normaliser folded in, so its affine map of the raw observation is exactly the mean of theirs; it is then
-    written against the mean normaliser. The metadata must agree except ``provenance``, which becomes
-    ``provenance``. ``names`` label the policies in errors. Raises ``PolicyFileError``.
+    written against the mean normaliser. Meant for nearby checkpoints of one run (averaging unrelated networks
+    gives nonsense); only their metadata is checked, which must agree except the provenance (replaced by
+    ``provenance``). ``names`` label the policies in errors. Raises ``PolicyFileError``.
     """
     if len(policies) < 2 or len(names) != len(policies):
         raise ValueError(f"average_policies: {len(policies)} policies, {len(names)} names; need two or more of each")
