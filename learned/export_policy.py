@@ -50,9 +50,7 @@ def policy_from_actor_state(state_dict: dict, meta: dict) -> NumpyPolicy:
 
 def export_checkpoint(checkpoint: str | Path, out: str | Path = DEFAULT_POLICY_PATH) -> NumpyPolicy:
     """Write the shipped ``.npz`` from a ``learned.train`` checkpoint (needs torch)."""
-    pol = policy_from_checkpoint(checkpoint)
-    pol.save(out)
-    return NumpyPolicy.load(out, pol.meta.joint_names)
+    return _save_checked(policy_from_checkpoint(checkpoint), out)
 
 
 def export_average(checkpoints: list[str | Path], out: str | Path = DEFAULT_POLICY_PATH) -> NumpyPolicy:
@@ -62,9 +60,13 @@ def export_average(checkpoints: list[str | Path], out: str | Path = DEFAULT_POLI
         "averaged": [p.meta.raw["provenance"] for p in pols],
         "how": "mean of the layers, first layer with each normaliser folded in (learned/policy.average_policies)",
     }
-    avg = average_policies(pols, [str(c) for c in checkpoints], prov)
-    avg.save(out)
-    return NumpyPolicy.load(out, avg.meta.joint_names)
+    return _save_checked(average_policies(pols, [str(c) for c in checkpoints], prov), out)
+
+
+def _save_checked(pol: NumpyPolicy, out: str | Path) -> NumpyPolicy:
+    """Write ``pol`` and read it back through the loader's checks (what a user of the file will get)."""
+    pol.save(out)
+    return NumpyPolicy.load(out, pol.meta.joint_names)
 
 
 def policy_from_checkpoint(checkpoint: str | Path) -> NumpyPolicy:
