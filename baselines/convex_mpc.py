@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import qpsolvers
 
-from pedibench.errors import QPFailure, UnknownNameError
+from pedibench.core.errors import QPFailure, UnknownNameError
 
 N_STATE = 13
 GRAVITY_M_S2 = 9.81

@@ -11,7 +11,7 @@ Lifting the swing foot from the nominal stance tips the robot over the
 diagonal of its neighbours. So the controller first moves
 (``StanceTransition``, ~1 s: shift the CoM over the stance feet's triangle
 with four feet down, then lift the swing foot by the spec's
-``stance_lift_m``) into ``pedibench.stance.three_leg_stance``, whose CoM
+``stance_lift_m``) into ``pedibench.control.stance.three_leg_stance``, whose CoM
 projection has the spec's ``stance_margin_m`` inside the support triangle. From then on the base is *assumed* to
 stay at that posture's base pose ("fixed base"): the IK is solved in that
 pose's base frame, and the measured base pose is never fed back.
@@ -61,12 +61,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from pedibench.errors import PedibenchError, check_target
-from pedibench.frames import ControlFrame, Frame
-from pedibench.landing import Landing
-from pedibench.robot_model import RobotModel, load_robot
-from pedibench.robot_spec import DEFAULT_ROBOT
-from pedibench.stance import (
+from pedibench.control.landing import Landing
+from pedibench.control.stance import (
     FootholdTransition,
     StanceTransition,
     ThreeLegStance,
@@ -74,8 +70,12 @@ from pedibench.stance import (
     stance_transition_from,
     three_leg_stance,
 )
-from pedibench.stand import static_stance_torques
-from pedibench.state import JointCommand, RobotState, quat_to_rotation
+from pedibench.control.stand import static_stance_torques
+from pedibench.core.errors import PedibenchError, check_target
+from pedibench.core.frames import ControlFrame, Frame
+from pedibench.core.state import JointCommand, RobotState, quat_to_rotation
+from pedibench.robots.model import RobotModel, load_robot
+from pedibench.robots.spec import DEFAULT_ROBOT
 
 
 @dataclass(frozen=True)
@@ -600,7 +600,7 @@ def close_range_box_control(robot: str = DEFAULT_ROBOT) -> tuple[np.ndarray, np.
 
     Read from ``experiments/close_range_tracking.toml``, the one place it is defined.
     """
-    from pedibench.experiment import load_experiment
+    from pedibench.harness.experiment import load_experiment
 
     t = load_experiment("close_range_tracking", robot=robot).targets
     return np.array(t.low), np.array(t.high)

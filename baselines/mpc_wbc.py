@@ -55,12 +55,12 @@ from pedibench.baselines.wbc_qp import WbcConfig, WbcQPController, _incenter, sa
 from pedibench.baselines.wbc_qp import for_robot as wbc_for_robot
 from pedibench.baselines.wbc_tasks import CostTerm, VariableLayout, foot_position_task, force_tracking_task
 
-from pedibench.errors import PedibenchError, QPFailure, UnknownNameError, check_target
-from pedibench.frames import ControlFrame, Frame, yaw_rotation
-from pedibench.robot_model import RobotModel
-from pedibench.robot_spec import DEFAULT_ROBOT
-from pedibench.stance import stance_on_feet, support_margin
-from pedibench.state import JointCommand, RobotState
+from pedibench.control.stance import stance_on_feet, support_margin
+from pedibench.core.errors import PedibenchError, QPFailure, UnknownNameError, check_target
+from pedibench.core.frames import ControlFrame, Frame, yaw_rotation
+from pedibench.core.state import JointCommand, RobotState
+from pedibench.robots.model import RobotModel
+from pedibench.robots.spec import DEFAULT_ROBOT
 
 
 def _walk_wbc() -> WbcConfig:
@@ -246,7 +246,7 @@ class MpcWbcController:
 
     target_frame = Frame.CONTROL
     control_dt_s: float | None = None  # every physics step (torques)
-    walks = True  # it steps to far targets (task scenes that need walking are attempted: pedibench.controller)
+    walks = True  # it steps to far targets (task scenes that need walking are attempted: pedibench.control.protocol)
 
     def __init__(self, robot: RobotModel, cfg: MpcWbcConfig | None = None):
         self.robot = robot
@@ -894,9 +894,9 @@ def bench(quick: bool = True, robot: str = DEFAULT_ROBOT) -> dict[str, float]:
     ``robot``: a robot name (``pedibench bench --robot``); the far step-response target is scaled by
     its ``length_scale``.
     """
-    from pedibench.episode import EpisodeSpec, run_episode
-    from pedibench.robot_model import load_robot
-    from pedibench.world import Simulator, WorldConfig
+    from pedibench.harness.episode import EpisodeSpec, run_episode
+    from pedibench.robots.model import load_robot
+    from pedibench.sim.world import Simulator, WorldConfig
 
     model = load_robot(robot)
     world = WorldConfig(robot=robot)

@@ -18,7 +18,7 @@ stance feet. Two small closed-loop additions (both off in ``placo_wbik:pure``):
 extra joint damping in the feed-forward (the PD alone lets a three-leg stance
 rock by ~2 cm) and an integral of the measured foot error added to the IK
 target once the reference has settled (removes the PD's static sag).
-Before that, ``pedibench.stance.stance_transition`` shifts the CoM onto three
+Before that, ``pedibench.control.stance.stance_transition`` shifts the CoM onto three
 legs and lifts the swing foot (1 s), ending at the posture the IK starts from.
 
 Every name, size and limit comes from the robot model and spec. The config's
@@ -46,12 +46,8 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 import pinocchio as pin
 
-from pedibench.errors import PedibenchError, check_target
-from pedibench.frames import ControlFrame, Frame
-from pedibench.landing import Landing
-from pedibench.robot_model import RobotModel
-from pedibench.robot_spec import DEFAULT_ROBOT, RobotSpec
-from pedibench.stance import (
+from pedibench.control.landing import Landing
+from pedibench.control.stance import (
     FootholdTransition,
     StanceTransition,
     ThreeLegStance,
@@ -60,8 +56,12 @@ from pedibench.stance import (
     support_margin,
     three_leg_stance,
 )
-from pedibench.stand import static_stance_torques
-from pedibench.state import JointCommand, RobotState, quat_to_rotation
+from pedibench.control.stand import static_stance_torques
+from pedibench.core.errors import PedibenchError, check_target
+from pedibench.core.frames import ControlFrame, Frame
+from pedibench.core.state import JointCommand, RobotState, quat_to_rotation
+from pedibench.robots.model import RobotModel
+from pedibench.robots.spec import DEFAULT_ROBOT, RobotSpec
 
 
 @dataclass(frozen=True)
@@ -472,7 +472,7 @@ def stance_workspace(
 
 def bench(quick: bool = True, robot: str = DEFAULT_ROBOT) -> dict[str, float]:
     """``placo_wbik_solve_ms_median``: one placo IK step (solve + kinematics update) per control step, ms."""
-    from pedibench.robot_model import load_robot
+    from pedibench.robots.model import load_robot
 
     model = load_robot(robot)
     L = model.spec.length_scale  # the boxes below are ANYmal C's

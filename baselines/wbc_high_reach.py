@@ -28,8 +28,8 @@ from pedibench.baselines.gait import min_jerk
 from pedibench.baselines.wbc_problem import joint_vector_pin
 from scipy.optimize import minimize
 
-from pedibench.robot_model import RobotModel
-from pedibench.stance import support_margin
+from pedibench.control.stance import support_margin
+from pedibench.robots.model import RobotModel
 
 
 @dataclass(frozen=True)

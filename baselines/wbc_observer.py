@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pedibench.baselines.wbc_tasks import BASE_NV
 
-from pedibench.robot_model import RobotModel
+from pedibench.robots.model import RobotModel
 
 G = 9.81  # m/s^2
 

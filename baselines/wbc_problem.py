@@ -54,8 +54,8 @@ from pedibench.baselines.wbc_tasks import (
 )
 from qpsolvers.warnings import SparseConversionWarning
 
-from pedibench.errors import QPFailure, UnknownNameError
-from pedibench.robot_model import RobotModel
+from pedibench.core.errors import QPFailure, UnknownNameError
+from pedibench.robots.model import RobotModel
 
 if TYPE_CHECKING:  # the settings live with the controller, which imports this module
     from pedibench.baselines.wbc_qp import WbcConfig

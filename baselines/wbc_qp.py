@@ -72,14 +72,14 @@ from pedibench.baselines.wbc_problem import (
     joint_vector_pin,
 )
 
-from pedibench.errors import PedibenchError, QPFailure, UnknownNameError
-from pedibench.frames import ControlFrame, Frame, yaw_rotation
-from pedibench.landing import Landing
-from pedibench.robot_model import RobotModel
-from pedibench.robot_spec import DEFAULT_ROBOT
-from pedibench.stance import stance_on_feet, support_margin, three_leg_stance
-from pedibench.stand import static_stance_torques
-from pedibench.state import JointCommand, RobotState
+from pedibench.control.landing import Landing
+from pedibench.control.stance import stance_on_feet, support_margin, three_leg_stance
+from pedibench.control.stand import static_stance_torques
+from pedibench.core.errors import PedibenchError, QPFailure, UnknownNameError
+from pedibench.core.frames import ControlFrame, Frame, yaw_rotation
+from pedibench.core.state import JointCommand, RobotState
+from pedibench.robots.model import RobotModel
+from pedibench.robots.spec import DEFAULT_ROBOT
 
 
 @dataclass(frozen=True)
@@ -412,7 +412,7 @@ class WbcQPController:
         return p
 
     def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
-        from pedibench.errors import check_target
+        from pedibench.core.errors import check_target
 
         if not self._reset_done:
             raise PedibenchError("wbc_qp: compute() called before reset()")
@@ -560,8 +560,8 @@ def bench(quick: bool = True, n_states: int | None = None, robot: str = DEFAULT_
     solver (by median). ``robot``: a robot name (``pedibench bench --robot``); the target is scaled
     by its ``length_scale``.
     """
-    from pedibench.robot_model import load_robot
-    from pedibench.world import Simulator, WorldConfig
+    from pedibench.robots.model import load_robot
+    from pedibench.sim.world import Simulator, WorldConfig
 
     model = load_robot(robot)
     sim = Simulator(WorldConfig(robot=robot))

@@ -10,11 +10,11 @@ entry-point group of your own package.
 
 import numpy as np
 
-from pedibench.episode import EpisodeSpec, episode_metrics, run_episode
-from pedibench.frames import Frame
-from pedibench.stand import StandController
-from pedibench.state import JointCommand
-from pedibench.world import Simulator, WorldConfig
+from pedibench.control.stand import StandController
+from pedibench.core.frames import Frame
+from pedibench.core.state import JointCommand
+from pedibench.harness.episode import EpisodeSpec, episode_metrics, run_episode
+from pedibench.sim.world import Simulator, WorldConfig
 
 
 class KneeWiggle:

@@ -4,7 +4,7 @@ Runs the far step-response target (1.6, -0.4, -0.1) and the first N far-range ta
 ground, then draws (1) a top view of the base paths, the footholds (touchdown points, from the
 recorded foot contacts) and the targets, and (2) the foot error against time of the step response,
 with the walking phase shaded. About 15 s of CPU per episode. It stores each episode as the harness
-does (``pedibench.episode.episode_trace``) and draws with the functions behind ``pedibench plot``'s
+does (``pedibench.harness.episode.episode_trace``) and draws with the functions behind ``pedibench plot``'s
 ``far_range_tracking_paths`` and ``step_response_walking`` figures, which draw the same from results.
 
     python examples/mpc_wbc_paths.py --out mpc_wbc_paths.png [--n-far 6]
@@ -20,12 +20,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pedibench.controller import make_controller  # noqa: E402
-from pedibench.episode import EpisodeSpec, episode_trace, run_episode  # noqa: E402
-from pedibench.experiment import load_experiment  # noqa: E402
-from pedibench.plots import draw_top_view, shade_walking  # noqa: E402
-from pedibench.robot_model import load_robot  # noqa: E402
-from pedibench.world import Simulator  # noqa: E402
+from pedibench.control.protocol import make_controller  # noqa: E402
+from pedibench.harness.episode import EpisodeSpec, episode_trace, run_episode  # noqa: E402
+from pedibench.harness.experiment import load_experiment  # noqa: E402
+from pedibench.report.figures.plots import draw_top_view, shade_walking  # noqa: E402
+from pedibench.robots.model import load_robot  # noqa: E402
+from pedibench.sim.world import Simulator  # noqa: E402
 
 
 def main() -> None:

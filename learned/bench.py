@@ -59,8 +59,8 @@ def bench(quick: bool = True) -> dict[str, float]:
 
 
 def _inference_us(n_calls: int) -> float:
-    from pedibench.controller import make_controller
-    from pedibench.world import Simulator, WorldConfig
+    from pedibench.control.protocol import make_controller
+    from pedibench.sim.world import Simulator, WorldConfig
 
     sim = Simulator(WorldConfig())
     s = sim.reset()

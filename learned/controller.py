@@ -6,7 +6,7 @@ the training env does each policy step (the paper's command is also fixed in
 the world/control frame and re-expressed in B for the observation).
 
 Start: the policy was trained from the three-leg stance
-(``pedibench.stance.three_leg_stance``), while benchmark episodes start in
+(``pedibench.control.stance.three_leg_stance``), while benchmark episodes start in
 the nominal four-leg stance. So for the first ``duration_s`` (1.0 s) after
 ``reset`` the controller plays the scripted ``StanceTransition`` (CoM shift,
 then swing-foot lift, with gravity feed-forward) and only then hands over to the
@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pedibench.errors import PolicyFileError
-from pedibench.frames import Frame
-from pedibench.robot_model import RobotModel
-from pedibench.state import JointCommand, RobotState
+from pedibench.core.errors import PolicyFileError
+from pedibench.core.frames import Frame
+from pedibench.core.state import JointCommand, RobotState
+from pedibench.robots.model import RobotModel
 
 from .observations import obs_slices, observation_from_state
 from .policy import DEFAULT_POLICY_PATH, NumpyPolicy, validate_meta
@@ -49,7 +49,7 @@ class PolicyController:
     """
 
     target_frame = Frame.WORLD
-    walks = True  # the paper's policy steps towards far targets (pedibench.controller: task scenes that need walking)
+    walks = True  # the paper's policy steps towards far targets (task scenes that need walking)
 
     def __init__(self, policy, meta, name: str, robot: RobotModel, fingerprint: str | None = None):
         validate_meta(meta.raw, name)  # the loaders check too; this covers policies built in memory
@@ -69,7 +69,7 @@ class PolicyController:
         self._transition = None
         start = meta.raw["start"]
         if start["posture"] == "three_leg_stance":
-            from pedibench.stance import stance_transition
+            from pedibench.control.stance import stance_transition
 
             self._transition = stance_transition(
                 robot,

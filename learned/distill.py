@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pedibench.errors import PedibenchError
+from pedibench.core.errors import PedibenchError
 
 from .observations import obs_dim, observation_from_state
 
@@ -136,8 +136,8 @@ def torque_to_action(tau_nm, joint_pos_rad, joint_vel_rad_s, default_joint_pos_r
 def student_meta(robot, hidden_dims, provenance: dict, action_clip: float | None = None) -> dict:
     """Policy-file metadata of a student: the training env's contract (learned.env.EnvConfig),
     with the action clip ``action_clip`` if given."""
-    from pedibench.stance import three_leg_stance
-    from pedibench.stand import static_stance_torques
+    from pedibench.control.stance import three_leg_stance
+    from pedibench.control.stand import static_stance_torques
 
     from .env import EnvConfig
     from .policy import policy_meta
@@ -249,8 +249,8 @@ class DaggerRollout:
         action_clip: float = 3.0,
         teacher_at_policy_rate: bool = False,
     ):
-        from pedibench.stance import stance_transition
-        from pedibench.world import Simulator, WorldConfig
+        from pedibench.control.stance import stance_transition
+        from pedibench.sim.world import Simulator, WorldConfig
 
         from .env import EnvConfig
 
@@ -289,9 +289,9 @@ class DaggerRollout:
         """
         from pedibench.baselines.mpc_wbc import MpcWbcConfig, MpcWbcController
 
-        from pedibench.frames import ControlFrame
-        from pedibench.state import JointCommand
-        from pedibench.world import steps_per_period
+        from pedibench.core.frames import ControlFrame
+        from pedibench.core.state import JointCommand
+        from pedibench.sim.world import steps_per_period
 
         sim, robot = self.sim, self.robot
         state = sim.reset(seed=seed)
@@ -512,8 +512,8 @@ def _refuse_benchmark_seed(seeds) -> None:
 def _run_policy(policy_path, episodes):
     """Run the policy file on each (scenario, index, spec, target) of ``episodes``, in order; yields
     (simulator, record, episode metrics). One simulator per scenario name (same world and disturbances)."""
-    from pedibench.episode import episode_metrics, run_episode
-    from pedibench.world import Simulator
+    from pedibench.harness.episode import episode_metrics, run_episode
+    from pedibench.sim.world import Simulator
 
     from .controller import make_learned
 
@@ -535,7 +535,7 @@ def evaluate_candidate(
     share of walking samples (base speed > 0.1 m/s, after the experiment's settle time) with RF
     off the ground (three-legged gait).
     """
-    from pedibench.experiment import load_experiment
+    from pedibench.harness.experiment import load_experiment
 
     _refuse_benchmark_seed(seeds)
     out = {}
@@ -583,8 +583,8 @@ def evaluate_pushes(policy_path, seeds=(7, 8), experiment=VALIDATION_PUSH) -> di
     Returns the episodes' fall rate, the mean final error of those that stood, the mean base displacement
     (from just before the push) of the +x pushes that stood (NaN if none stood), and the fallen scenarios.
     """
-    from pedibench.experiment import load_experiment
-    from pedibench.robot_model import load_robot
+    from pedibench.harness.experiment import load_experiment
+    from pedibench.robots.model import load_robot
 
     _refuse_benchmark_seed(seeds)
     exp = load_experiment(str(experiment))
@@ -607,7 +607,7 @@ def evaluate_pushes(policy_path, seeds=(7, 8), experiment=VALIDATION_PUSH) -> di
 
 def _flat(exp, seed: int):
     """The experiment's episodes of its first (flat) scenario, robot from the experiment."""
-    from pedibench.robot_model import load_robot
+    from pedibench.robots.model import load_robot
 
     robot = load_robot(exp.robot)
     first = exp.scenarios[0].name

@@ -1,6 +1,6 @@
 """Vectorised pedipulation training env: N MuJoCo worlds stepped with ``mujoco.rollout``.
 
-The model is the core's world (``pedibench.world.build_world_spec``) at
+The model is the core's world (``pedibench.sim.world.build_world_spec``) at
 dt = 0.005 s on the paper's rough terrain, plus contact sensors added here
 (base, hips/thighs, shanks, swing foot against the ground) and one frame sensor
 for the foot-force moment arm. ``mujoco.rollout`` only returns states and
@@ -29,12 +29,12 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from pedibench.errors import PedibenchError
-from pedibench.robot_model import RobotModel, load_robot
-from pedibench.robot_spec import DEFAULT_ROBOT
-from pedibench.stance import three_leg_stance
-from pedibench.stand import static_stance_torques
-from pedibench.world import TerrainConfig, WorldConfig, build_world_spec
+from pedibench.control.stance import three_leg_stance
+from pedibench.control.stand import static_stance_torques
+from pedibench.core.errors import PedibenchError
+from pedibench.robots.model import RobotModel, load_robot
+from pedibench.robots.spec import DEFAULT_ROBOT
+from pedibench.sim.world import TerrainConfig, WorldConfig, build_world_spec
 
 from .curriculum import CommandBox, Curriculum, CurriculumConfig
 from .observations import (

@@ -40,8 +40,8 @@ def evaluate(
     terrain: str = "flat",
 ) -> dict:
     """Summary dict: mean/median/p90 final error (m) over non-fallen episodes, falls, per-episode rows."""
-    from pedibench.episode import EpisodeSpec, episode_metrics, run_episode
-    from pedibench.world import Simulator, TerrainConfig, WorldConfig
+    from pedibench.harness.episode import EpisodeSpec, episode_metrics, run_episode
+    from pedibench.sim.world import Simulator, TerrainConfig, WorldConfig
 
     from .controller import make_learned
 
@@ -97,7 +97,7 @@ def evaluate_in_training_env(policy_path: str | Path, n: int = 30, seed: int = 0
     env.terrain_scale, env.push_scale = 0.0, 0.0  # flat and unpushed from the first episodes on
     obs = env.reset(seed)
     targets = np.random.default_rng(seed).uniform(CLOSE_RANGE_LOW, CLOSE_RANGE_HIGH, (n, 3))
-    from pedibench.world import Simulator, WorldConfig
+    from pedibench.sim.world import Simulator, WorldConfig
 
     nominal_base = Simulator(WorldConfig()).reset().base_pos_world  # the benchmark's control-frame origin
     offset = nominal_base - env.stance.base_pos_world  # control-frame origin relative to the stance base
@@ -155,11 +155,11 @@ def trained_box_split(results_path: str | Path, policy_path: str | Path, control
     the training frame (three-leg stance base). Both are z-up with the same heading, so the target
     moves by the difference of the two base positions.
     """
-    from pedibench.results import ResultsTable
-    from pedibench.robot_model import load_robot
-    from pedibench.robot_spec import DEFAULT_ROBOT
-    from pedibench.stance import three_leg_stance
-    from pedibench.world import Simulator, WorldConfig
+    from pedibench.control.stance import three_leg_stance
+    from pedibench.harness.results import ResultsTable
+    from pedibench.robots.model import load_robot
+    from pedibench.robots.spec import DEFAULT_ROBOT
+    from pedibench.sim.world import Simulator, WorldConfig
 
     from .curriculum import CurriculumConfig
     from .policy import NumpyPolicy

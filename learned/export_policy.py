@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pedibench.robot_model import load_robot
-from pedibench.robot_spec import DEFAULT_ROBOT
+from pedibench.robots.model import load_robot
+from pedibench.robots.spec import DEFAULT_ROBOT
 
 from .observations import obs_dim
 from .policy import DEFAULT_POLICY_PATH, NumpyPolicy, average_policies, policy_meta
@@ -73,8 +73,8 @@ def policy_from_checkpoint(checkpoint: str | Path) -> NumpyPolicy:
     """The numpy policy of a ``learned.train`` checkpoint (needs torch)."""
     import torch
 
-    from pedibench.stance import three_leg_stance
-    from pedibench.stand import static_stance_torques
+    from pedibench.control.stance import three_leg_stance
+    from pedibench.control.stand import static_stance_torques
 
     ck = torch.load(checkpoint, weights_only=False, map_location="cpu")
     env_cfg = ck["env_cfg"]

@@ -43,9 +43,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from pedibench.errors import PedibenchError
-from pedibench.robot_model import load_robot
-from pedibench.robot_spec import DEFAULT_ROBOT
+from pedibench.core.errors import PedibenchError
+from pedibench.robots.model import load_robot
+from pedibench.robots.spec import DEFAULT_ROBOT
 
 from .env import EnvConfig, PedipulationEnv
 from .observations import obs_dim

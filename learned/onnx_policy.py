@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pedibench.errors import PolicyFileError
-from pedibench.robot_model import RobotModel
+from pedibench.core.errors import PolicyFileError
+from pedibench.robots.model import RobotModel
 
 from .controller import PolicyController, file_fingerprint
 from .observations import OBS_SCALES, obs_dim, obs_slices

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pedibench.errors import PolicyFileError
+from pedibench.core.errors import PolicyFileError
 
 from .observations import OBS_SCALES, obs_dim, obs_layout
 

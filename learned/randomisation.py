@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from pedibench.world import ground_height_near, terrain_heights
+from pedibench.sim.world import ground_height_near, terrain_heights
 
 from .observations import quat_to_rotation_batch
 

@@ -165,7 +165,7 @@ def load_policy_into_actor(alg, policy, count: int) -> None:
     """
     import torch
 
-    from pedibench.errors import PolicyFileError
+    from pedibench.core.errors import PolicyFileError
 
     actor = alg.get_policy()
     sd = actor.state_dict()

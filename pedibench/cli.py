@@ -14,15 +14,15 @@ import sys
 import time
 from pathlib import Path
 
-from pedibench.errors import PedibenchError
+from pedibench.core.errors import PedibenchError
 
 DEFAULT_OUT = "results"
 
 
 def _cmd_list(args) -> int:
-    from pedibench.controller import registry
-    from pedibench.experiment import list_experiments, load_experiment
-    from pedibench.robot_spec import ROBOTS
+    from pedibench.control.protocol import registry
+    from pedibench.harness.experiment import list_experiments, load_experiment
+    from pedibench.robots.spec import ROBOTS
 
     print("robots:")
     for name in ROBOTS:
@@ -34,7 +34,7 @@ def _cmd_list(args) -> int:
     print("experiments:")
     for name in list_experiments():
         print(f"  {name:24s} {load_experiment(name).kind}")
-    from pedibench.profile import list_profiles, load_profile
+    from pedibench.fidelity.profile import list_profiles, load_profile
 
     print("profiles (--profile NAME or a .toml path; docs/realism.md):")
     for name in list_profiles():
@@ -70,17 +70,17 @@ def _add_executor_args(s: argparse.ArgumentParser) -> None:
 
 
 def _controllers_or_all(names: list[str] | None) -> list[str]:
-    from pedibench.controller import available_controllers
+    from pedibench.control.protocol import available_controllers
 
     return names or available_controllers()
 
 
 def _cmd_run(args) -> int:
-    from pedibench.executors import make_executor
-    from pedibench.experiment import load_experiment
-    from pedibench.profile import load_profile
-    from pedibench.summary import write_summary
-    from pedibench.sweep import check_run_settings, parse_seeds, run_experiment
+    from pedibench.fidelity.profile import load_profile
+    from pedibench.harness.executors import make_executor
+    from pedibench.harness.experiment import load_experiment
+    from pedibench.harness.sweep import check_run_settings, parse_seeds, run_experiment
+    from pedibench.report.summary import write_summary
 
     exp = load_experiment(args.experiment, quick=args.quick, robot=args.robot)
     profile = load_profile(args.profile)
@@ -109,7 +109,7 @@ def _cmd_run(args) -> int:
     _print_summary(summary)
     print(f"wrote {run_dir}/ in {time.time() - t0:.1f} s")
     if args.plot:
-        from pedibench.plots import plot_run
+        from pedibench.report.figures.plots import plot_run
 
         for p in plot_run(run_dir):
             print(f"wrote {p}")
@@ -141,8 +141,8 @@ def _print_summary(summary: dict) -> None:
 
 
 def _cmd_plot(args) -> int:
-    from pedibench.plots import plot_tree
-    from pedibench.summary import write_summary
+    from pedibench.report.figures.plots import plot_tree
+    from pedibench.report.summary import write_summary
 
     root = Path(args.dir)
     runs = [root] if (root / "results.jsonl").exists() else sorted(p.parent for p in root.glob("*/results.jsonl"))
@@ -158,7 +158,7 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    from pedibench.compare import compare, format_report
+    from pedibench.report.compare import compare, format_report
 
     report = compare(args.dir_a, args.dir_b, controllers=args.controller, experiments=args.experiment)
     print(json.dumps(report, indent=2, sort_keys=True) if args.json else format_report(report))
@@ -166,9 +166,9 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_export_model(args) -> int:
-    from pedibench.robot_model import load_robot
-    from pedibench.robot_spec import DEFAULT_ROBOT, get_robot_spec
-    from pedibench.world import TerrainConfig, WorldConfig, build_world_spec
+    from pedibench.robots.model import load_robot
+    from pedibench.robots.spec import DEFAULT_ROBOT, get_robot_spec
+    from pedibench.sim.world import TerrainConfig, WorldConfig, build_world_spec
 
     if args.robot and args.robot_name and args.robot != args.robot_name:
         raise PedibenchError(f"two robots given: {args.robot_name!r} and --robot {args.robot!r}")
@@ -177,7 +177,7 @@ def _cmd_export_model(args) -> int:
     cfg = WorldConfig(robot=robot, terrain=TerrainConfig(kind=args.terrain))
     spec = build_world_spec(load_robot(robot), cfg)
     spec.compile()
-    from pedibench.results import atomic_write_text
+    from pedibench.harness.results import atomic_write_text
 
     atomic_write_text(args.out, spec.to_xml())
     print(f"wrote {args.out} (open with: python -m mujoco.viewer --mjcf {args.out})")
@@ -185,7 +185,7 @@ def _cmd_export_model(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from pedibench.bench import format_table, run_bench
+    from pedibench.harness.bench import format_table, run_bench
 
     figures = run_bench(quick=not args.full, only=args.only, robot=args.robot)
     print(json.dumps(figures, indent=2, sort_keys=True) if args.json else format_table(figures))
@@ -194,7 +194,7 @@ def _cmd_bench(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     if args.videos:  # the GL backend must be chosen before anything imports mujoco
-        from pedibench.video import select_gl_backend
+        from pedibench.media.video import select_gl_backend
 
         select_gl_backend()
     from pedibench.reproduce import rebuild_summary, reproduce
@@ -236,7 +236,7 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    from pedibench.export import export
+    from pedibench.report.export import export
 
     path, n = export(args.dir, args.out, fmt=args.format)
     print(f"wrote {path} ({n} rows)")
@@ -244,15 +244,15 @@ def _cmd_export(args) -> int:
 
 
 def _cmd_video(args) -> int:
-    from pedibench.errors import check_seed
-    from pedibench.video import VideoConfig, check_output_path, parse_target, select_gl_backend
+    from pedibench.core.errors import check_seed
+    from pedibench.media.video import VideoConfig, check_output_path, parse_target, select_gl_backend
 
     check_seed(args.seed)  # numpy would raise a bare ValueError deep in the target sampling
     cfg = VideoConfig(width=args.width, height=args.height, fps=args.fps, speed=args.speed)
     target = parse_target(args.target) if args.target is not None else None
     check_output_path(args.out)
     select_gl_backend()  # before anything imports mujoco
-    from pedibench.video import make_video
+    from pedibench.media.video import make_video
 
     t0 = time.time()
     path, films = make_video(
@@ -276,7 +276,7 @@ def _cmd_video(args) -> int:
 
 
 def _cmd_viewer(args) -> int:
-    from pedibench.viewer import run_viewer
+    from pedibench.media.viewer import run_viewer
 
     run_viewer(
         args.controller,

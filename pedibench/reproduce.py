@@ -11,18 +11,18 @@ import json
 import time
 from pathlib import Path
 
-from pedibench.controller import available_controllers, controller_walks, make_controller, registry
-from pedibench.errors import PedibenchError, ResultsFileError, read_json
-from pedibench.executors import make_executor
-from pedibench.experiment import list_experiments, load_experiment
-from pedibench.overview import plot_overview
-from pedibench.plots import figures_markdown, plot_run
-from pedibench.profile import IDEAL, Profile, load_profile
-from pedibench.results import ResultsTable, atomic_write_text
-from pedibench.robot_model import load_robot
-from pedibench.robot_spec import DEFAULT_ROBOT, get_robot_spec
-from pedibench.summary import PUSH_REFERENCE_N, push_reference_n, write_summary
-from pedibench.sweep import check_run_settings, run_experiment
+from pedibench.control.protocol import available_controllers, controller_walks, make_controller, registry
+from pedibench.core.errors import PedibenchError, ResultsFileError, read_json
+from pedibench.fidelity.profile import IDEAL, Profile, load_profile
+from pedibench.harness.executors import make_executor
+from pedibench.harness.experiment import list_experiments, load_experiment
+from pedibench.harness.results import ResultsTable, atomic_write_text
+from pedibench.harness.sweep import check_run_settings, run_experiment
+from pedibench.report.figures.overview import plot_overview
+from pedibench.report.figures.plots import figures_markdown, plot_run
+from pedibench.report.summary import PUSH_REFERENCE_N, push_reference_n, write_summary
+from pedibench.robots.model import load_robot
+from pedibench.robots.spec import DEFAULT_ROBOT, get_robot_spec
 
 
 def controllers_for(experiment: str, ctrls: list[str], needs_walking: bool = False, walkers=()) -> list[str]:
@@ -33,7 +33,7 @@ def controllers_for(experiment: str, ctrls: list[str], needs_walking: bool = Fal
 
 
 def _walkers(ctrls: list[str], robot_name: str) -> set[str]:
-    """The controllers that declare ``walks = True`` (pedibench.controller.controller_walks)."""
+    """The controllers that declare ``walks = True`` (pedibench.control.protocol.controller_walks)."""
     robot = load_robot(robot_name)
     return {c for c in ctrls if c != "stand" and controller_walks(make_controller(c, robot))}
 
@@ -64,10 +64,10 @@ def reproduce(
     robot: str | None = None,
 ) -> Path:
     """``robot`` (default ``anymal_c``): every experiment runs on it, its lengths and masses scaled to it
-    (``pedibench.experiment.parse_experiment``); controllers that cannot be built for it are skipped
+    (``pedibench.harness.experiment.parse_experiment``); controllers that cannot be built for it are skipped
     with their reason in SUMMARY.md (the learned policy is trained for ANYmal C's joints).
 
-    ``executor``/``address``: where the episodes run (``pedibench.executors``), one session for all experiments.
+    ``executor``/``address``: where the episodes run (``pedibench.harness.executors``), one session for all experiments.
 
     ``profile`` (default ``ideal``) applies to every experiment but ``sim_to_real``, which is run twice, into
     two tables (a table never mixes profiles): under ``ideal`` into ``OUT/sim_to_real`` and under ``profile``
@@ -91,7 +91,7 @@ def reproduce(
     exps = experiments or list_experiments()
     defs = [load_experiment(e, quick=quick, robot=robot) for e in exps]  # validate everything before running anything
     if videos:  # fail now, not after the run, if nothing can render
-        from pedibench.video import select_gl_backend
+        from pedibench.media.video import select_gl_backend
 
         select_gl_backend()
     ran: dict[str, list[str]] = {}
@@ -134,7 +134,7 @@ def reproduce(
     if ran:
         plot_overview(out)  # out/overview.png: every controller at a glance
     if videos:
-        from pedibench.video import reproduce_videos
+        from pedibench.media.video import reproduce_videos
 
         reproduce_videos(out, ran, seed=seed, quick=quick)
     # this run's labels and those of the tables already in `out` (from runs of other controllers)
@@ -385,7 +385,7 @@ def sim_to_real_block(out: Path, other: str) -> str:
 
 def videos_block(out: Path) -> str:
     """SUMMARY.md's links to the GIFs in OUT/videos/ (``reproduce --videos``); empty if there are none."""
-    from pedibench.video import videos_markdown
+    from pedibench.media.video import videos_markdown
 
     block = videos_markdown(out)
     return f"\n{block}" if block else ""

@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from pedibench.state import RobotState
+from pedibench.core.state import RobotState
 
 
 def standing_state(robot, **changes) -> RobotState:

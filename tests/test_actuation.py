@@ -4,11 +4,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from pedibench.actuation import CommandDelay, Drive, torque_limits
-from pedibench.plant import make_plant
-from pedibench.profile import ActuationConfig, Profile, load_profile
-from pedibench.state import JointCommand
-from pedibench.world import Simulator, WorldConfig
+from pedibench.core.state import JointCommand
+from pedibench.fidelity.actuation import CommandDelay, Drive, torque_limits
+from pedibench.fidelity.plant import make_plant
+from pedibench.fidelity.profile import ActuationConfig, Profile, load_profile
+from pedibench.sim.world import Simulator, WorldConfig
 
 EFFORT = np.full(3, 80.0)
 

@@ -105,7 +105,7 @@ def test_help_reads_like_documentation(capsys):
 
 @pytest.mark.parametrize("prefix", ["learned", "onnx"])
 def test_corrupt_policy_file(capsys, tmp_path, prefix):
-    from pedibench.controller import available_controllers
+    from pedibench.control.protocol import available_controllers
 
     if prefix not in available_controllers():
         pytest.skip(f"{prefix} not installed")
@@ -117,8 +117,8 @@ def test_corrupt_policy_file(capsys, tmp_path, prefix):
 
 
 def test_grid_sampler(tmp_path):
-    from pedibench.experiment import parse_experiment
-    from pedibench.robot_model import load_robot
+    from pedibench.harness.experiment import parse_experiment
+    from pedibench.robots.model import load_robot
 
     raw = {
         "name": "g",

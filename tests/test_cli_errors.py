@@ -5,7 +5,7 @@ import json
 import pytest
 
 from pedibench.cli import main
-from pedibench.errors import ResultsFileError, read_json
+from pedibench.core.errors import ResultsFileError, read_json
 
 BROKEN = '{"config": {"quick": true'  # a provenance.json cut off mid-write or mid-edit
 
@@ -78,7 +78,7 @@ def test_video_with_a_negative_seed(capsys, tmp_path):
 
 @pytest.mark.parametrize("seed", [-1, 2**32, True, 1.5])
 def test_seed_error_carries_the_option_and_value(seed):
-    from pedibench.errors import OptionRangeError, check_seed
+    from pedibench.core.errors import OptionRangeError, check_seed
 
     with pytest.raises(OptionRangeError) as e:
         check_seed(seed)

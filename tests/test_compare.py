@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from pedibench.cli import main
-from pedibench.compare import compare, format_report, pair_rows
-from pedibench.errors import PedibenchError
-from pedibench.results import ResultsTable, RowKey, dumps
+from pedibench.core.errors import PedibenchError
+from pedibench.harness.results import ResultsTable, RowKey, dumps
+from pedibench.report.compare import compare, format_report, pair_rows
 
 EXP = {
     "name": "close_range_tracking",

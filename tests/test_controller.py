@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from pedibench.controller import ENTRY_POINT_GROUP, Controller, available_controllers, make_controller, registry
-from pedibench.episode import EpisodeSpec, run_episode
-from pedibench.errors import PedibenchError, UnknownNameError
-from pedibench.robot_model import load_robot
-from pedibench.state import JointCommand
-from pedibench.world import Simulator, WorldConfig
+from pedibench.control.protocol import ENTRY_POINT_GROUP, Controller, available_controllers, make_controller, registry
+from pedibench.core.errors import PedibenchError, UnknownNameError
+from pedibench.core.state import JointCommand
+from pedibench.harness.episode import EpisodeSpec, run_episode
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig
 
 # Factories that need an argument (e.g. onnx:PATH) are covered by their own tests.
 PARAMETRIC = {n for n, e in registry().items() if getattr(e.factory, "requires_arg", False)}
@@ -57,7 +57,7 @@ def test_a_broken_entry_point_is_listed_with_its_reason_and_refused_by_name(monk
     _with_entry_points(
         monkeypatch,
         missing_extra="pedibench_no_such_package.ctrl:make",  # an optional extra that is not installed
-        typo="pedibench.stand:make_stnad",  # the module imports, the factory is not there
+        typo="pedibench.control.stand:make_stnad",  # the module imports, the factory is not there
         stand="pedibench_no_such_package:make",  # a plug-in may not replace a built-in
     )
     reg = registry()

@@ -126,7 +126,7 @@ def test_infeasible_problem_raises_mpc_failure_with_the_problem():
 
 
 def test_bad_shapes_and_unknown_solver_are_refused():
-    from pedibench.errors import UnknownNameError
+    from pedibench.core.errors import UnknownNameError
 
     with pytest.raises(UnknownNameError):
         MpcConfig(solver="nope")

@@ -12,8 +12,8 @@ from pedibench.learned import distill
 from pedibench.learned.observations import obs_dim
 from pedibench.learned.policy import NumpyPolicy
 
-from pedibench.errors import PedibenchError
-from pedibench.state import JointCommand
+from pedibench.core.errors import PedibenchError
+from pedibench.core.state import JointCommand
 
 TINY = distill.DistillConfig(
     rounds=2,
@@ -431,7 +431,7 @@ def test_select_averages_the_scores_of_a_policy_scored_on_several_seed_pairs(tmp
 
 
 def test_validation_pushes_refuse_the_benchmark_seed_and_push_in_eight_directions():
-    from pedibench.experiment import load_experiment
+    from pedibench.harness.experiment import load_experiment
 
     with pytest.raises(distill.PedibenchError, match="seed 0"):
         distill.evaluate_pushes("unused.npz", seeds=(0, 7))

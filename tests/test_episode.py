@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from pedibench.episode import EpisodeSpec, episode_metrics, run_episode
-from pedibench.errors import InvalidTargetError
-from pedibench.frames import Frame
-from pedibench.state import JointCommand
-from pedibench.world import Simulator, WorldConfig
+from pedibench.core.errors import InvalidTargetError
+from pedibench.core.frames import Frame
+from pedibench.core.state import JointCommand
+from pedibench.harness.episode import EpisodeSpec, episode_metrics, run_episode
+from pedibench.sim.world import Simulator, WorldConfig
 
 
 class Recorder:

@@ -4,13 +4,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from pedibench.estimator import KinematicKF
-from pedibench.plant import make_plant
-from pedibench.profile import EstimatorConfig, load_profile
-from pedibench.robot_model import load_robot
-from pedibench.sensing import SensorSample
-from pedibench.stand import make_stand
-from pedibench.world import ForceDisturbance, Simulator, WorldConfig
+from pedibench.control.stand import make_stand
+from pedibench.fidelity.estimator import KinematicKF
+from pedibench.fidelity.plant import make_plant
+from pedibench.fidelity.profile import EstimatorConfig, load_profile
+from pedibench.fidelity.sensing import SensorSample
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import ForceDisturbance, Simulator, WorldConfig
 
 
 def _errors(disturbances=(), duration_s=6.0, seed=0):
@@ -259,7 +259,7 @@ def _touchdown_drag(settle_s, monkeypatch):
     """Largest base-position error (m) when foot 0 touches down at 1 s still sliding along +x (2 cm at
     0.5 m/s over 40 ms, an impact's skid), the other three standing; the slip gate off, to isolate the
     touchdown rule."""
-    import pedibench.estimator as est
+    import pedibench.fidelity.estimator as est
 
     monkeypatch.setattr(est, "_TOUCHDOWN_SETTLE_S", settle_s)
     robot = load_robot("anymal_c")

@@ -1,4 +1,4 @@
-"""Executors (pedibench/executors.py): the local pool and Ray give the same rows; lost workers, killed drivers.
+"""Executors (pedibench/harness/executors.py): the local pool and Ray give the same rows; lost workers, killed drivers.
 
 The Ray tests share one local Ray instance with 2 CPUs, started by a module fixture and shut down
 at the end of the module.
@@ -18,11 +18,11 @@ from pathlib import Path
 
 import pytest
 
-from pedibench.errors import PedibenchError
-from pedibench.executors import LocalExecutor, RayExecutor, TasksLostError, make_executor
-from pedibench.experiment import load_experiment
-from pedibench.results import ResultsTable
-from pedibench.sweep import run_experiment
+from pedibench.core.errors import PedibenchError
+from pedibench.harness.executors import LocalExecutor, RayExecutor, TasksLostError, make_executor
+from pedibench.harness.experiment import load_experiment
+from pedibench.harness.results import ResultsTable
+from pedibench.harness.sweep import run_experiment
 
 EXP = """
 name = "executor_test"
@@ -191,7 +191,7 @@ def test_ray_address_that_does_not_answer_fails_before_writing(exp_path, tmp_pat
 
 def test_a_worker_rebuilds_a_stale_controller_and_refuses_another_file(monkeypatch):
     """Ray workers outlive a run: their cached controller must be the run's (checked by fingerprint)."""
-    from pedibench import sweep
+    from pedibench.harness import sweep
 
     class Fake:
         def __init__(self, fp):

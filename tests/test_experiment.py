@@ -4,9 +4,9 @@ import tomllib
 
 import pytest
 
-from pedibench.errors import ExperimentFileError, UnknownNameError
-from pedibench.experiment import EXPERIMENTS_DIR, list_experiments, load_experiment, parse_experiment
-from pedibench.robot_model import load_robot
+from pedibench.core.errors import ExperimentFileError, UnknownNameError
+from pedibench.harness.experiment import EXPERIMENTS_DIR, list_experiments, load_experiment, parse_experiment
+from pedibench.robots.model import load_robot
 
 PAPER_EXPERIMENTS = {
     "stand_still",

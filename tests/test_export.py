@@ -1,4 +1,4 @@
-"""Tidy exports (pedibench/export.py): every format gives back exactly the rows of results.jsonl."""
+"""Tidy exports (pedibench/report/export.py): every format gives back exactly the rows of results.jsonl."""
 
 import csv
 import json
@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from pedibench.cli import main
-from pedibench.errors import PedibenchError
-from pedibench.export import export, load_results, tidy_rows
-from pedibench.results import KEY_FIELDS, ResultsTable
+from pedibench.core.errors import PedibenchError
+from pedibench.harness.results import KEY_FIELDS, ResultsTable
+from pedibench.report.export import export, load_results, tidy_rows
 
 ROOT = Path(__file__).resolve().parent.parent
 # Two committed runs: payload has scenario params (payload_kg) and nested info counts;

@@ -15,11 +15,11 @@ from pedibench.baselines.fixed_base_ik import (
     make_fixed_base_ik,
 )
 
-from pedibench.controller import make_controller
-from pedibench.errors import InvalidTargetError, PedibenchError
-from pedibench.frames import ControlFrame, Frame, express
-from pedibench.robot_model import load_robot
-from pedibench.world import Simulator, WorldConfig, steps_per_period
+from pedibench.control.protocol import make_controller
+from pedibench.core.errors import InvalidTargetError, PedibenchError
+from pedibench.core.frames import ControlFrame, Frame, express
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig, steps_per_period
 
 SWING = [3, 4, 5]
 

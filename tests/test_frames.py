@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from pedibench.errors import UnknownNameError
-from pedibench.frames import ControlFrame, Frame, express, world_to_base, yaw_rotation
-from pedibench.state import RobotState, quat_to_rotation
+from pedibench.core.errors import UnknownNameError
+from pedibench.core.frames import ControlFrame, Frame, express, world_to_base, yaw_rotation
+from pedibench.core.state import RobotState, quat_to_rotation
 
 
 def _state(pos, yaw, pitch=0.0):

@@ -1,9 +1,9 @@
-"""pedibench/gait_trace.py: walking time, base travel and the swing foot in the air while walking, from a trace."""
+"""harness/gait_trace.py: walking time, base travel and the swing foot in the air while walking, from a trace."""
 
 import pytest
 
-from pedibench.gait_trace import air_spells, gait_figures, swing_air_while_walking_s
-from pedibench.summary import summarize
+from pedibench.harness.gait_trace import air_spells, gait_figures, swing_air_while_walking_s
+from pedibench.report.summary import summarize
 
 
 def _trace(swing_down_s: tuple[float, float] | None) -> dict:

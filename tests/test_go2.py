@@ -8,14 +8,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from pedibench.controller import make_controller
-from pedibench.episode import EpisodeSpec, run_episode
-from pedibench.errors import PolicyFileError, UnknownNameError
-from pedibench.experiment import load_experiment
-from pedibench.metrics import final_error
-from pedibench.robot_model import load_robot
-from pedibench.robot_spec import ANYMAL_C, GO2, get_robot_spec
-from pedibench.world import Simulator, WorldConfig
+from pedibench.control.protocol import make_controller
+from pedibench.core.errors import PolicyFileError, UnknownNameError
+from pedibench.harness.episode import EpisodeSpec, run_episode
+from pedibench.harness.experiment import load_experiment
+from pedibench.harness.metrics import final_error
+from pedibench.robots.model import load_robot
+from pedibench.robots.spec import ANYMAL_C, GO2, get_robot_spec
+from pedibench.sim.world import Simulator, WorldConfig
 
 
 @pytest.fixture(scope="module")
@@ -202,7 +202,7 @@ def test_anymal_experiments_are_the_files_numbers():
     """Scale 1.0 is exact: ANYmal C's targets and forces are the TOML's floats, bit for bit."""
     import tomllib
 
-    from pedibench.experiment import EXPERIMENTS_DIR
+    from pedibench.harness.experiment import EXPERIMENTS_DIR
 
     raw = tomllib.loads((EXPERIMENTS_DIR / "close_range_tracking.toml").read_text())
     t = load_experiment("close_range_tracking", robot="anymal_c").targets

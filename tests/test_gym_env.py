@@ -18,7 +18,7 @@ from pedibench.learned.gym_env import (  # noqa: E402
     register_envs,
 )
 
-from pedibench.errors import PedibenchError  # noqa: E402
+from pedibench.core.errors import PedibenchError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 # 0.2 s episodes: every world times out after 10 policy steps, so each test crosses an auto-reset.
@@ -158,8 +158,8 @@ def test_random_rollout_example_runs():
 
 def test_outside_policy_example_writes_a_file_the_onnx_controller_loads(tmp_path):
     pytest.importorskip("onnxruntime")
-    from pedibench.controller import make_controller
-    from pedibench.robot_model import load_robot
+    from pedibench.control.protocol import make_controller
+    from pedibench.robots.model import load_robot
 
     r = subprocess.run(
         [sys.executable, str(ROOT / "examples" / "gym_outside_policy_onnx.py"), "--out", str(tmp_path)]

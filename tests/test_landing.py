@@ -1,4 +1,4 @@
-"""Tests for pedibench.landing: blind touchdown on the robot's own state."""
+"""Tests for pedibench.control.landing: blind touchdown on the robot's own state."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from fakes import standing_state
 
-from pedibench.errors import PedibenchError
-from pedibench.landing import Landing, LandingConfig
-from pedibench.robot_model import load_robot
-from pedibench.world import Simulator, TerrainConfig, WorldConfig
+from pedibench.control.landing import Landing, LandingConfig
+from pedibench.core.errors import PedibenchError
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, TerrainConfig, WorldConfig
 
 
 @pytest.fixture(scope="module")

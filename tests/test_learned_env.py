@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from pedibench.learned.env import CurriculumConfig, EnvConfig, PedipulationEnv
 
-from pedibench.robot_spec import ROBOTS
+from pedibench.robots.spec import ROBOTS
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def test_training_obs_equal_the_controller_obs_of_the_same_state():
     import mujoco
     from pedibench.learned.observations import observation_from_state
 
-    from pedibench.world import Simulator, WorldConfig
+    from pedibench.sim.world import Simulator, WorldConfig
 
     cfg = EnvConfig(num_envs=4, obs_noise=False, init_joint_noise_rad=0.0)
     env = PedipulationEnv(cfg, seed=3)
@@ -277,7 +277,7 @@ def test_contact_sensors_are_found_from_the_robot_spec(robot_name):
     import mujoco
     from pedibench.learned.env import build_training_model
 
-    from pedibench.robot_model import load_robot
+    from pedibench.robots.model import load_robot
 
     robot = load_robot(robot_name)
     rs = robot.spec
@@ -305,7 +305,7 @@ def test_contact_sensors_are_found_from_the_robot_spec(robot_name):
 
 def test_a_deferred_reset_is_the_constructor_reset():
     """``reset_now=False`` + ``reset(seed)`` (one build of the episodes) gives the default constructor's env."""
-    from pedibench.errors import PedibenchError
+    from pedibench.core.errors import PedibenchError
 
     cfg = EnvConfig(num_envs=4)
     a = PedipulationEnv(cfg, seed=5)
@@ -345,7 +345,7 @@ def test_level_gate_counts_only_commands_of_the_current_level():
 @pytest.mark.parametrize("robot_name", sorted(ROBOTS))
 def test_the_env_builds_and_steps_for_every_robot(robot_name):
     """No robot-specific code in the training env: sizes from the spec, a zero action keeps a fresh stance."""
-    from pedibench.robot_model import load_robot
+    from pedibench.robots.model import load_robot
 
     robot = load_robot(robot_name)
     env = PedipulationEnv(EnvConfig(num_envs=2, obs_noise=False), robot=robot, seed=0)
@@ -436,7 +436,7 @@ def test_a_snapshot_without_the_base_force_arrays_restores_with_no_force():
 
 
 def _flat():
-    from pedibench.world import TerrainConfig
+    from pedibench.sim.world import TerrainConfig
 
     return TerrainConfig(kind="flat")
 

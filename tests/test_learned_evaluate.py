@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pedibench.results import ResultsTable, RowKey
+from pedibench.harness.results import ResultsTable, RowKey
 
 
 def test_trained_box_split_sorts_targets_by_the_policy_level_box(tmp_path):

@@ -14,7 +14,7 @@ from pedibench.learned.observations import (
     quat_to_rotation_batch,
 )
 
-from pedibench.state import RobotState, quat_to_rotation
+from pedibench.core.state import RobotState, quat_to_rotation
 
 
 def _quat_from_axis_angle(axis, angle):

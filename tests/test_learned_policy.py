@@ -10,8 +10,8 @@ from pedibench.learned.export_policy import policy_from_actor_state
 from pedibench.learned.observations import obs_dim, obs_slices
 from pedibench.learned.policy import NumpyPolicy, average_policies, policy_meta
 
-from pedibench.errors import PolicyFileError
-from pedibench.robot_model import load_robot
+from pedibench.core.errors import PolicyFileError
+from pedibench.robots.model import load_robot
 
 OBS_DIM = obs_dim(12)  # ANYmal C's 12 joints: the robot of every policy here
 
@@ -27,7 +27,7 @@ def _random_policy(robot, seed=0, hidden=(32, 16)):
     weights = [
         (rng.normal(0, 0.3, (dims[i + 1], dims[i])), rng.normal(0, 0.1, dims[i + 1])) for i in range(len(dims) - 1)
     ]
-    from pedibench.stance import three_leg_stance
+    from pedibench.control.stance import three_leg_stance
 
     st = three_leg_stance(robot, 0.08, 0.06)
     meta = policy_meta(EnvConfig(), robot, st.joint_pos_rad, np.zeros(12), list(hidden), {"test": True})
@@ -217,8 +217,8 @@ def test_onnx_without_metadata_is_refused(tmp_path, robot):
 def test_learned_controller_runs_prelude_then_policy(tmp_path, robot):
     from pedibench.learned.controller import make_learned
 
-    from pedibench.frames import Frame
-    from pedibench.world import Simulator, WorldConfig, steps_per_period
+    from pedibench.core.frames import Frame
+    from pedibench.sim.world import Simulator, WorldConfig, steps_per_period
 
     p = tmp_path / "p.npz"
     _random_policy(robot, seed=7, hidden=(16,)).save(p)

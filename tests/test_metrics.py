@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from pedibench import metrics
+from pedibench.harness import metrics
 
 
 def test_tracking_and_final_error():

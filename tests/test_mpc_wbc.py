@@ -10,10 +10,10 @@ from pedibench.baselines.convex_mpc import MpcFailure
 from pedibench.baselines.mpc_wbc import MpcWbcConfig, MpcWbcController, make_mpc_wbc
 from pedibench.baselines.wbc_qp import WbcQPController, _incenter, make_wbc_qp
 
-from pedibench.errors import PedibenchError, UnknownNameError
-from pedibench.robot_model import load_robot
-from pedibench.stance import StanceSolveError, stance_on_feet, support_margin
-from pedibench.world import Simulator, WorldConfig
+from pedibench.control.stance import StanceSolveError, stance_on_feet, support_margin
+from pedibench.core.errors import PedibenchError, UnknownNameError
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig
 
 ROBOT = load_robot("anymal_c")
 FAR = np.array([1.6, -0.4, -0.1])  # the step-response far target, control frame

@@ -8,11 +8,11 @@ import pytest
 from pedibench.baselines import placo_wbik
 from pedibench.baselines.placo_wbik import PlacoWbikConfig, make_placo_wbik, stance_workspace
 
-from pedibench.controller import make_controller
-from pedibench.errors import PedibenchError
-from pedibench.robot_model import load_robot
-from pedibench.stance import support_margin
-from pedibench.world import Simulator, WorldConfig, steps_per_period
+from pedibench.control.protocol import make_controller
+from pedibench.control.stance import support_margin
+from pedibench.core.errors import PedibenchError
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig, steps_per_period
 
 ROBOT = load_robot("anymal_c")
 INSIDE = np.array([[0.6, -0.25, -0.25], [0.5, -0.15, -0.3], [0.55, -0.35, -0.2]])  # control frame, m

@@ -2,7 +2,7 @@
 
 The synthetic results root holds every experiment of ``experiments/`` with rows for four controllers (one of
 them an ``onnx:`` path, which gets a further colour), on flat and rough ground where the paper's figures are
-compared across terrains, and summaries made by ``pedibench.summary.summarize``.
+compared across terrains, and summaries made by ``pedibench.report.summary.summarize``.
 """
 
 from __future__ import annotations
@@ -20,14 +20,21 @@ import pytest
 from matplotlib.container import ErrorbarContainer
 from matplotlib.figure import Figure
 
-from pedibench.experiment import EXPERIMENTS_DIR, list_experiments
-from pedibench.figure_check import layout_problems
-from pedibench.overview import OVERVIEW_NAME, draw_overview, load_runs
-from pedibench.plot_data import load_run, run_dirs
-from pedibench.plot_style import CONTROLLER_COLORS, EXTRA_COLORS, color, controller_order, display_name, save_figure
-from pedibench.plots import draw_run, figure_caption, figures_markdown, paper_reference, plot_tree
-from pedibench.results import RowKey, atomic_write_json, dumps
-from pedibench.summary import summarize
+from pedibench.harness.experiment import EXPERIMENTS_DIR, list_experiments
+from pedibench.harness.results import RowKey, atomic_write_json, dumps
+from pedibench.report.figures.check import layout_problems
+from pedibench.report.figures.data import load_run, run_dirs
+from pedibench.report.figures.overview import OVERVIEW_NAME, draw_overview, load_runs
+from pedibench.report.figures.plots import draw_run, figure_caption, figures_markdown, paper_reference, plot_tree
+from pedibench.report.figures.style import (
+    CONTROLLER_COLORS,
+    EXTRA_COLORS,
+    color,
+    controller_order,
+    display_name,
+    save_figure,
+)
+from pedibench.report.summary import summarize
 
 CONTROLLERS = ["learned", "fixed_base_ik", "wbc_qp", "onnx:/somewhere/else/policy.onnx"]
 ROUGH = {"close_range_tracking", "step_response", "base_disturbance", "close_range_workspace"}

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from pedibench.cli import main
-from pedibench.episode import EpisodeSpec, run_episode
-from pedibench.errors import PedibenchError, UnknownNameError
-from pedibench.experiment import load_experiment
-from pedibench.profile import IDEAL, ProfileFileError, list_profiles, load_profile
-from pedibench.stand import make_stand
-from pedibench.sweep import run_experiment
-from pedibench.world import Simulator, WorldConfig
+from pedibench.control.stand import make_stand
+from pedibench.core.errors import PedibenchError, UnknownNameError
+from pedibench.fidelity.profile import IDEAL, ProfileFileError, list_profiles, load_profile
+from pedibench.harness.episode import EpisodeSpec, run_episode
+from pedibench.harness.experiment import load_experiment
+from pedibench.harness.sweep import run_experiment
+from pedibench.sim.world import Simulator, WorldConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 

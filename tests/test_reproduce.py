@@ -5,11 +5,11 @@ import tomllib
 
 import pytest
 
-from pedibench.experiment import EXPERIMENTS_DIR, list_experiments, parse_experiment
-from pedibench.plots import plot_run
+from pedibench.harness.experiment import EXPERIMENTS_DIR, list_experiments, parse_experiment
+from pedibench.harness.sweep import run_experiment
+from pedibench.report.figures.plots import plot_run
+from pedibench.report.summary import write_summary
 from pedibench.reproduce import summary_markdown
-from pedibench.summary import write_summary
-from pedibench.sweep import run_experiment
 
 COMMON = {"n_episodes", "mean_error_m", "median_error_m", "p90_error_m", "fall_rate", "stance_kept_rate"}
 EXTRA = {
@@ -101,13 +101,13 @@ def _copy_tables(src, dst):
 
 
 def test_summary_only_rebuilds_everything_without_simulating(tiny_runs, tmp_path, monkeypatch):
-    import pedibench.sweep
+    import pedibench.harness.sweep
     from pedibench.reproduce import rebuild_summary
 
     def no_sim(*a, **k):
         raise AssertionError("--summary-only simulated an episode")
 
-    monkeypatch.setattr(pedibench.sweep, "run_episode", no_sim)
+    monkeypatch.setattr(pedibench.harness.sweep, "run_episode", no_sim)
     out = _copy_tables(tiny_runs, tmp_path / "r")
     path = rebuild_summary(out)
     md = path.read_text()
@@ -122,7 +122,7 @@ def test_summary_only_rebuilds_everything_without_simulating(tiny_runs, tmp_path
 
 
 def test_summary_only_refuses_mixed_modes_and_empty_folders(tiny_runs, tmp_path):
-    from pedibench.errors import PedibenchError
+    from pedibench.core.errors import PedibenchError
     from pedibench.reproduce import rebuild_summary
 
     with pytest.raises(PedibenchError, match="holds no experiment table"):
@@ -140,7 +140,7 @@ def test_summary_only_refuses_mixed_modes_and_empty_folders(tiny_runs, tmp_path)
 def test_summary_only_takes_one_profile_recorded_with_and_without_its_path(tiny_runs, tmp_path):
     # `run` records the default profile's file path, `reproduce` none: the same content (digest) is one
     # profile; another digest is a mix
-    from pedibench.errors import PedibenchError
+    from pedibench.core.errors import PedibenchError
     from pedibench.reproduce import rebuild_summary
 
     out = _copy_tables(tiny_runs, tmp_path / "r")
@@ -165,7 +165,7 @@ def test_summary_only_cli_refuses_run_options(tmp_path, capsys):
 
 
 def test_summary_only_names_a_table_without_provenance(tiny_runs, tmp_path):
-    from pedibench.errors import ResultsFileError
+    from pedibench.core.errors import ResultsFileError
     from pedibench.reproduce import rebuild_summary
 
     out = _copy_tables(tiny_runs, tmp_path / "r")

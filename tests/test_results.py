@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from pedibench.results import ResultsTable, RowKey, atomic_write_json, provenance
+from pedibench.harness.results import ResultsTable, RowKey, atomic_write_json, provenance
 
 
 def _key(i):
@@ -45,7 +45,7 @@ def test_atomic_json_and_provenance(tmp_path):
 
 
 def test_read_only_never_truncates_and_mid_file_damage_is_an_error(tmp_path):
-    from pedibench.errors import PedibenchError
+    from pedibench.core.errors import PedibenchError
 
     p = tmp_path / "r.jsonl"
     t = ResultsTable(p)

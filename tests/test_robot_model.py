@@ -5,8 +5,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from pedibench.robot_model import load_robot
-from pedibench.world import Simulator, WorldConfig
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig
 
 
 @pytest.fixture(scope="module")

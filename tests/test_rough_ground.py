@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import pytest
 
-from pedibench.controller import make_controller
-from pedibench.episode import EpisodeSpec, episode_metrics, run_episode
-from pedibench.robot_model import load_robot
-from pedibench.world import Simulator, TerrainConfig, WorldConfig
+from pedibench.control.protocol import make_controller
+from pedibench.harness.episode import EpisodeSpec, episode_metrics, run_episode
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, TerrainConfig, WorldConfig
 
 ROBOT = load_robot("anymal_c")
 TARGET = (0.6, -0.25, -0.25)  # control frame, inside the close-range box

@@ -9,12 +9,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from pedibench.errors import ExperimentFileError
-from pedibench.experiment import load_experiment, parse_experiment
-from pedibench.reproduce import controllers_for, scenes_block
-from pedibench.robot_model import load_robot
-from pedibench.scene_objects import RELEASED_CONAFFINITY, RELEASED_CONTYPE, SCENE_KINDS, SceneConfig
-from pedibench.scenes import (
+from pedibench.core.errors import ExperimentFileError
+from pedibench.harness.experiment import load_experiment, parse_experiment
+from pedibench.harness.scenes import (
     WALKING_KINDS,
     backpack_success,
     box_success,
@@ -24,8 +21,11 @@ from pedibench.scenes import (
     parse_scene_table,
     score,
 )
-from pedibench.summary import scene_figures
-from pedibench.world import Simulator, WorldConfig
+from pedibench.report.summary import scene_figures
+from pedibench.reproduce import controllers_for, scenes_block
+from pedibench.robots.model import load_robot
+from pedibench.sim.scene_objects import RELEASED_CONAFFINITY, RELEASED_CONTYPE, SCENE_KINDS, SceneConfig
+from pedibench.sim.world import Simulator, WorldConfig
 
 SCENE_FILES = ("box_push", "door_push", "button_press", "button_press_low", "backpack_transport", "fridge_pull")
 T = np.linspace(0.0, 5.0, 101)  # 0.05 s steps
@@ -297,11 +297,11 @@ def test_contact_force_counts_only_robot_object_contacts():
 # ------------------------------------------------------------------------------------ smoke, end to end
 def test_box_push_smoke_run(tmp_path):
     """Two quick box_push episodes with fixed_base_ik: rows, summary, figure and the SUMMARY.md table."""
-    from pedibench.figure_check import layout_problems
-    from pedibench.plot_data import load_run
-    from pedibench.plots import draw_run, plot_run
-    from pedibench.summary import write_summary
-    from pedibench.sweep import run_experiment
+    from pedibench.harness.sweep import run_experiment
+    from pedibench.report.figures.check import layout_problems
+    from pedibench.report.figures.data import load_run
+    from pedibench.report.figures.plots import draw_run, plot_run
+    from pedibench.report.summary import write_summary
 
     exp = load_experiment("box_push", quick=True)
     run_dir = run_experiment(exp, ["fixed_base_ik"], tmp_path, quick=True, workers=1, progress=False)
@@ -331,8 +331,8 @@ def test_scene_summary_figures():
 
 def test_a_scene_runs_under_the_realistic_profile():
     """The plant reads the robot's coordinates only, not the scene objects' that follow them."""
-    from pedibench.profile import load_profile
-    from pedibench.sweep import _run_one, jobs_for
+    from pedibench.fidelity.profile import load_profile
+    from pedibench.harness.sweep import _run_one, jobs_for
 
     exp = load_experiment("box_push", quick=True)
     _, values = _run_one(next(iter(jobs_for(exp, ["fixed_base_ik"], 0, profile=load_profile("realistic")))))

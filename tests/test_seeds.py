@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from pedibench.cli import main
-from pedibench.errors import PedibenchError
-from pedibench.experiment import load_experiment
-from pedibench.results import ResultsTable
-from pedibench.summary import oracle_masks, summarize, write_summary
-from pedibench.sweep import check_run_settings, parse_seeds, run_experiment
+from pedibench.core.errors import PedibenchError
+from pedibench.harness.experiment import load_experiment
+from pedibench.harness.results import ResultsTable
+from pedibench.harness.sweep import check_run_settings, parse_seeds, run_experiment
+from pedibench.report.summary import oracle_masks, summarize, write_summary
 
 EXP = """
 name = "seeds_test"
@@ -143,8 +143,8 @@ def test_oracle_layers_are_looked_up_by_seed_and_episode():
 
 
 def test_workspace_figure_keeps_each_seeds_targets(tmp_path):
-    from pedibench.plot_data import load_run
-    from pedibench.plots import _workspace_targets, plot_run
+    from pedibench.report.figures.data import load_run
+    from pedibench.report.figures.plots import _workspace_targets, plot_run
 
     path = tmp_path / "w.toml"
     path.write_text(EXP.replace('kind = "tracking"', 'kind = "workspace"\noracles = true').replace("n = 2", "n = 3"))

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pedibench.profile import SensingConfig
-from pedibench.sensing import Latency, Sensors
+from pedibench.fidelity.profile import SensingConfig
+from pedibench.fidelity.sensing import Latency, Sensors
 
 N = 12
 CFG = SensingConfig(

@@ -1,4 +1,4 @@
-"""Tests for pedibench.stance: the three-leg stance posture and the transition into it."""
+"""Tests for pedibench.control.stance: the three-leg stance posture and the transition into it."""
 
 from __future__ import annotations
 
@@ -6,17 +6,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from pedibench.errors import PedibenchError
-from pedibench.robot_model import load_robot
-from pedibench.stance import (
+from pedibench.control.stance import (
     ThreeLegStance,
     _closest_point_with_margin,
     stance_transition,
     support_margin,
     three_leg_stance,
 )
-from pedibench.state import JointCommand
-from pedibench.world import Simulator, WorldConfig
+from pedibench.core.errors import PedibenchError
+from pedibench.core.state import JointCommand
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig
 
 
 @pytest.fixture(scope="module")
@@ -128,8 +128,8 @@ def _uneven_feet(robot, dz, slope_x=0.0):
     ],
 )
 def test_stance_on_uneven_footprint(robot, dz, slope_x, yaw):
-    from pedibench.frames import yaw_rotation
-    from pedibench.stance import stance_on_feet
+    from pedibench.control.stance import stance_on_feet
+    from pedibench.core.frames import yaw_rotation
 
     feet = _uneven_feet(robot, dz, slope_x)
     st = stance_on_feet(robot, feet, yaw, lift_m=0.08, margin_m=0.06)
@@ -151,7 +151,7 @@ def test_stance_on_uneven_footprint(robot, dz, slope_x, yaw):
 
 
 def test_stance_on_feet_rejects_bad_input(robot):
-    from pedibench.stance import stance_on_feet
+    from pedibench.control.stance import stance_on_feet
 
     with pytest.raises(PedibenchError, match="feet_world"):
         stance_on_feet(robot, np.zeros((3, 3)))
@@ -162,7 +162,7 @@ def test_stance_on_feet_rejects_bad_input(robot):
 
 
 def test_stance_on_nominal_feet_is_the_flat_stance(robot, stance):
-    from pedibench.stance import stance_on_feet
+    from pedibench.control.stance import stance_on_feet
 
     st = stance_on_feet(robot, robot.foot_positions(robot.nominal_pin_q()))
     np.testing.assert_allclose(st.joint_pos_rad, stance.joint_pos_rad, atol=1e-6)
@@ -173,13 +173,13 @@ def test_foothold_transition_keeps_feet_pinned(robot):
     """Every knot of the Cartesian transition keeps the stance feet on their footholds (to 0.1 mm)."""
     from fakes import standing_state
 
-    from pedibench.stance import stance_transition_from
+    from pedibench.control.stance import stance_transition_from
 
     feet = _uneven_feet(robot, [0.03, -0.02, -0.05, 0.04])
     q0 = robot.nominal_pin_q()
     state = standing_state(robot, foot_pos_world=feet)
     # a measured posture consistent with these feet: legs solved for them at the nominal base pose
-    from pedibench.stance import _legs_ik
+    from pedibench.control.stance import _legs_ik
 
     q_meas, err = _legs_ik(robot, q0, feet)
     assert err < 1e-6

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from pedibench.stats import bootstrap_ci, mcnemar_exact, mcnemar_p, paired_difference, rate_ci, wilson_ci
+from pedibench.report.stats import bootstrap_ci, mcnemar_exact, mcnemar_p, paired_difference, rate_ci, wilson_ci
 
 
 @pytest.mark.parametrize(

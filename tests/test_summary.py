@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pedibench.stats import bootstrap_ci, wilson_ci
-from pedibench.summary import row_terrain, scenario_terrains, summarize
+from pedibench.report.stats import bootstrap_ci, wilson_ci
+from pedibench.report.summary import row_terrain, scenario_terrains, summarize
 
 
 def _row(ctrl, scenario, episode, err, fallen=False, kept=True, seed=0, target=(0.6, -0.25, -0.25), params=None):
@@ -170,8 +170,8 @@ def test_step_response_pools_rough_scenarios_per_target():
 
 
 def test_summary_markdown_shows_flat_and_rough_rows_with_intervals(tmp_path):
+    from pedibench.harness.results import atomic_write_json
     from pedibench.reproduce import summary_markdown
-    from pedibench.results import atomic_write_json
 
     exp = _tracking([{"name": "flat"}, {"name": "rough_s1", "terrain": "rough", "target_stride": [3, 0]}])
     exp["name"] = "close_range_tracking"
@@ -196,7 +196,7 @@ def test_plot_command_rebuilds_summaries_from_rows(tmp_path, capsys):
     import json
 
     from pedibench.cli import main
-    from pedibench.results import ResultsTable, RowKey
+    from pedibench.harness.results import ResultsTable, RowKey
 
     run = tmp_path / "close_range_tracking"
     run.mkdir()
@@ -219,8 +219,8 @@ def _write_run(root, exp: dict, rows: list[dict]):
     """A results folder as ``pedibench run`` leaves it: provenance.json, results.jsonl; summary.json from them."""
     import json
 
-    from pedibench.results import ResultsTable, RowKey
-    from pedibench.summary import write_summary
+    from pedibench.harness.results import ResultsTable, RowKey
+    from pedibench.report.summary import write_summary
 
     run = root / exp["name"]
     run.mkdir(parents=True)
@@ -271,7 +271,7 @@ def test_summary_markdown_from_a_results_folder(tmp_path):
 
 def test_workspace_counts_reaches_made_by_stepping_apart():
     """stance_kept starts at settle_s: a reach after walking in the settle time is counted apart."""
-    from pedibench.summary import summarize
+    from pedibench.report.summary import summarize
 
     exp = {"name": "w", "kind": "workspace", "reach_tol_m": 0.05, "scenario": [{"name": "flat"}]}
 

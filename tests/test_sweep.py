@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from pedibench.experiment import load_experiment
-from pedibench.results import ResultsTable
-from pedibench.summary import write_summary
-from pedibench.sweep import run_experiment
+from pedibench.harness.experiment import load_experiment
+from pedibench.harness.results import ResultsTable
+from pedibench.harness.sweep import run_experiment
+from pedibench.report.summary import write_summary
 
 EXP = """
 name = "kill_test"
@@ -88,7 +88,7 @@ def test_sigkill_and_resume_gives_the_uninterrupted_table(tmp_path):
 
 
 def test_failed_episode_is_a_row_not_a_crash(tmp_path, monkeypatch):
-    import pedibench.sweep as sweep
+    import pedibench.harness.sweep as sweep
 
     exp_path = tmp_path / "e.toml"
     exp_path.write_text(EXP.replace("n = 12", "n = 2").replace('[[scenario]]\nname = "rough"\nterrain = "rough"\n', ""))
@@ -103,7 +103,7 @@ def test_failed_episode_is_a_row_not_a_crash(tmp_path, monkeypatch):
 
 
 def test_unknown_controller_writes_nothing(tmp_path):
-    from pedibench.errors import UnknownNameError
+    from pedibench.core.errors import UnknownNameError
 
     with pytest.raises(UnknownNameError, match="valid controllers:.*stand"):
         run_experiment(load_experiment("stand_still"), ["nope"], tmp_path, progress=False)
@@ -111,7 +111,7 @@ def test_unknown_controller_writes_nothing(tmp_path):
 
 
 def test_quick_and_full_runs_never_share_a_table(tmp_path):
-    from pedibench.errors import PedibenchError
+    from pedibench.core.errors import PedibenchError
 
     exp = load_experiment("stand_still", quick=True)
     run_experiment(exp, ["stand"], tmp_path, workers=1, progress=False, quick=True)
@@ -124,7 +124,7 @@ def test_quick_and_full_runs_never_share_a_table(tmp_path):
 
 
 def test_edited_definition_refuses_to_resume(tmp_path):
-    from pedibench.errors import PedibenchError
+    from pedibench.core.errors import PedibenchError
 
     exp_path = tmp_path / "e.toml"
     exp_path.write_text(EXP.replace("n = 12", "n = 1"))
@@ -135,7 +135,7 @@ def test_edited_definition_refuses_to_resume(tmp_path):
 
 
 def test_settling_time_counts_from_the_step():
-    from pedibench.summary import _settling_time
+    from pedibench.report.summary import _settling_time
 
     row = {"series": {"t_s": [0.0, 0.5, 1.0, 1.2, 1.4, 1.6], "error_m": [0.0, 0.0, 0.4, 0.2, 0.04, 0.01]}}
     assert _settling_time(row, 0.05, step_time_s=1.0) == pytest.approx(0.4)
@@ -147,7 +147,7 @@ def test_another_policy_file_under_the_same_name_needs_a_rerun(tmp_path):
     pytest.importorskip("pedibench.learned.policy")
     from pedibench.learned.policy import DEFAULT_POLICY_PATH, NumpyPolicy
 
-    from pedibench.errors import PedibenchError
+    from pedibench.core.errors import PedibenchError
 
     exp_path = tmp_path / "e.toml"
     exp_path.write_text(EXP.replace("n = 12", "n = 1").replace("duration_s = 1.5", "duration_s = 1.2"))

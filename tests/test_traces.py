@@ -9,16 +9,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from pedibench.episode import EpisodeRecord, contact_edges, episode_trace, footholds
-from pedibench.experiment import EXPERIMENTS_DIR, load_experiment
-from pedibench.figure_check import layout_problems
-from pedibench.frames import ControlFrame
-from pedibench.gait_trace import base_travel_m, trace_base_xy, walking_intervals
-from pedibench.plot_data import WALK_MIN_TRAVEL_M, load_run, row_trace, trace_footholds, walked
-from pedibench.plots import draw_extras, draw_run, figures_markdown, plot_run
-from pedibench.results import ResultsTable, RowKey, atomic_write_json, dumps
-from pedibench.summary import summarize
-from pedibench.sweep import run_experiment
+from pedibench.core.frames import ControlFrame
+from pedibench.harness.episode import EpisodeRecord, contact_edges, episode_trace, footholds
+from pedibench.harness.experiment import EXPERIMENTS_DIR, load_experiment
+from pedibench.harness.gait_trace import base_travel_m, trace_base_xy, walking_intervals
+from pedibench.harness.results import ResultsTable, RowKey, atomic_write_json, dumps
+from pedibench.harness.sweep import run_experiment
+from pedibench.report.figures.check import layout_problems
+from pedibench.report.figures.data import WALK_MIN_TRAVEL_M, load_run, row_trace, trace_footholds, walked
+from pedibench.report.figures.plots import draw_extras, draw_run, figures_markdown, plot_run
+from pedibench.report.summary import summarize
 
 REPO_RESULTS = Path(__file__).resolve().parent.parent / "results"
 
@@ -312,7 +312,7 @@ def test_committed_walking_figures_pass_the_layout_check(name):
 
 
 def test_stepping_needs_a_foothold_that_moved_not_a_touchdown_in_place():
-    from pedibench.summary import MIN_STEP_M, stepped
+    from pedibench.report.summary import MIN_STEP_M, stepped
 
     tr = _walk_trace(np.array([1.0, 0.0]), 6.0, (1.0, 5.0))
     assert stepped({"trace": tr})

@@ -13,7 +13,7 @@ def _student(tmp_path, seed: int = 0):
     from pedibench.learned.distill import student_meta
     from pedibench.learned.policy import NumpyPolicy
 
-    from pedibench.robot_model import load_robot
+    from pedibench.robots.model import load_robot
 
     robot = load_robot("anymal_c")
     rng = np.random.default_rng(seed)
@@ -32,7 +32,7 @@ def test_loaded_actor_computes_the_policy_files_action(tmp_path):
     from rsl_rl.algorithms import PPO
     from tensordict import TensorDict
 
-    from pedibench.errors import PolicyFileError
+    from pedibench.core.errors import PolicyFileError
 
     pol, _ = _student(tmp_path)
     env = PedipulationEnv(EnvConfig(num_envs=4, nthread=1), seed=0)

@@ -16,12 +16,11 @@ import types
 import numpy as np
 import pytest
 
-from pedibench import video
 from pedibench.cli import main
-from pedibench.errors import PedibenchError, UnknownNameError
-from pedibench.experiment import load_experiment
-from pedibench.robot_model import load_robot
-from pedibench.video import (
+from pedibench.core.errors import PedibenchError, UnknownNameError
+from pedibench.harness.experiment import load_experiment
+from pedibench.media import video
+from pedibench.media.video import (
     RenderBackendError,
     VideoConfig,
     VideoError,
@@ -30,6 +29,7 @@ from pedibench.video import (
     choose_gl_backend,
     parse_target,
 )
+from pedibench.robots.model import load_robot
 
 W, H, FPS, DURATION_S = 96, 72, 10, 2.0
 CAPTION_ROWS = 26  # the caption band at this height; the scene lies below it
@@ -50,7 +50,7 @@ name = "flat"
 RENDER = """
 import json, sys
 from pedibench.cli import main
-from pedibench.video import _bench_here
+from pedibench.media.video import _bench_here
 toml, gif, mp4 = sys.argv[1:4]
 print("BENCH " + json.dumps(_bench_here(duration_s=1.0)))  # first: it must choose the backend before importing mujoco
 size = ["--width", "{w}", "--height", "{h}", "--fps", "{fps}", "--no-progress"]

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from pedibench.cli import main
-from pedibench.errors import UnknownNameError
-from pedibench.frames import Frame, world_to_base
-from pedibench.state import JointCommand
-from pedibench.viewer import (
+from pedibench.core.errors import UnknownNameError
+from pedibench.core.frames import Frame, world_to_base
+from pedibench.core.state import JointCommand
+from pedibench.media.viewer import (
     KEY_FOOT_FORCE,
     KEY_PUSH,
     KEY_RESET,
@@ -24,7 +24,7 @@ from pedibench.viewer import (
     resolve_scenario,
     viewer_simulator,
 )
-from pedibench.world import Simulator, WorldConfig
+from pedibench.sim.world import Simulator, WorldConfig
 
 
 class _Recorder:

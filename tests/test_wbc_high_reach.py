@@ -9,9 +9,9 @@ import pytest
 from pedibench.baselines.wbc_high_reach import solve_reach_pose
 from pedibench.baselines.wbc_qp import WbcConfig, WbcQPController, make_wbc_qp
 
-from pedibench.robot_model import load_robot
-from pedibench.stance import support_margin, three_leg_stance
-from pedibench.world import Simulator, WorldConfig
+from pedibench.control.stance import support_margin, three_leg_stance
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig
 
 # The button_press foot-frame target (scene script, shank_up): sphere centre at the button's centre
 # height 1.25 m, pressed 3 mm past the end stop of a button whose wall stands 0.75 m ahead.
@@ -74,9 +74,9 @@ def test_mode_stays_off_for_a_close_target(robot):
 def test_button_press_episode_succeeds(robot):
     """One full button_press episode (8 s simulated, ~15 s here) with wbc_qp: the button clicks, gently,
     and the robot stands."""
-    from pedibench.episode import run_episode
-    from pedibench.experiment import load_experiment
-    from pedibench.scenes import score
+    from pedibench.harness.episode import run_episode
+    from pedibench.harness.experiment import load_experiment
+    from pedibench.harness.scenes import score
 
     exp = load_experiment("button_press")
     sc_, _, spec, _ = exp.episodes(robot, 0)[0]

@@ -12,8 +12,8 @@ from pedibench.baselines.wbc_observer import BaseWrenchObserver
 from pedibench.baselines.wbc_qp import WbcConfig, make_wbc_qp
 from pedibench.baselines.wbc_tasks import BASE_NV
 
-from pedibench.robot_model import load_robot
-from pedibench.world import Simulator, WorldConfig
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig
 
 ROBOT = load_robot("anymal_c")
 SWING = ROBOT.spec.swing_index

@@ -9,7 +9,7 @@ import pytest
 from pedibench.baselines import wbc_qp
 from pedibench.baselines.wbc_problem import TaskRefs, WholeBodyQP, installed_solvers, joint_vector_pin
 
-from pedibench.robot_model import load_robot
+from pedibench.robots.model import load_robot
 
 ROBOT = load_robot("anymal_c")
 SPEC = ROBOT.spec

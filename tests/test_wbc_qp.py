@@ -13,10 +13,10 @@ from pedibench.baselines import wbc_qp
 from pedibench.baselines.wbc_problem import joint_vector_pin
 from pedibench.baselines.wbc_qp import TaskRefs, WbcConfig, WbcQPController, WholeBodyQP, make_wbc_qp
 
-from pedibench.controller import make_controller
-from pedibench.errors import PedibenchError, QPFailure, UnknownNameError
-from pedibench.robot_model import load_robot
-from pedibench.world import Simulator, WorldConfig
+from pedibench.control.protocol import make_controller
+from pedibench.core.errors import PedibenchError, QPFailure, UnknownNameError
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig
 
 ROBOT = load_robot("anymal_c")
 SOLVERS = wbc_qp.installed_solvers()
@@ -198,7 +198,7 @@ def test_bench_keys():
 def test_qp_feasible_on_uneven_contacts(dz):
     """Feet up to 16 cm apart in height (the paper's terrain): the QP on the stance posture solved for
     that footprint is feasible, keeps the friction pyramid and balances gravity on three feet."""
-    from pedibench.stance import stance_on_feet
+    from pedibench.control.stance import stance_on_feet
 
     solver = "daqp" if "daqp" in SOLVERS else "osqp"
     cfg = WbcConfig(solver=solver)
@@ -242,7 +242,7 @@ def test_length_settings_scale_with_the_robot_and_stay_exact_for_anymal_c():
 
 
 def test_for_robot_scales_lengths_and_load_forces_and_leaves_anymal_as_written():
-    from pedibench.robot_model import load_robot
+    from pedibench.robots.model import load_robot
 
     cfg = WbcConfig()
     anymal = load_robot("anymal_c")

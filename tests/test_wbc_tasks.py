@@ -25,8 +25,8 @@ from pedibench.baselines.wbc_tasks import (
     regularisation_task,
 )
 
-from pedibench.errors import QPFailure
-from pedibench.robot_model import load_robot
+from pedibench.core.errors import QPFailure
+from pedibench.robots.model import load_robot
 
 ROBOT = load_robot("anymal_c")
 SPEC = ROBOT.spec

@@ -4,10 +4,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from pedibench.episode import EpisodeSpec, episode_metrics, run_episode
-from pedibench.errors import TimingError
-from pedibench.stand import make_stand
-from pedibench.world import (
+from pedibench.control.stand import make_stand
+from pedibench.core.errors import TimingError
+from pedibench.harness.episode import EpisodeSpec, episode_metrics, run_episode
+from pedibench.sim.world import (
     ForceDisturbance,
     Simulator,
     TerrainConfig,
@@ -78,7 +78,7 @@ def test_state_fields_describe_one_instant():
     r = sim.robot
     feet = r.foot_positions(r.pin_q(st.base_pos_world, st.base_quat_wxyz, st.joint_pos_rad))
     np.testing.assert_allclose(st.foot_pos_world, feet, atol=1e-9)
-    from pedibench.state import quat_to_rotation
+    from pedibench.core.state import quat_to_rotation
 
     np.testing.assert_allclose(st.rotation_base_to_world, quat_to_rotation(st.base_quat_wxyz), atol=1e-12)
 
@@ -162,7 +162,7 @@ def test_fall_flag_on_base_contact():
 
 
 def test_torque_only_command_switches_pd_off():
-    from pedibench.state import JointCommand
+    from pedibench.core.state import JointCommand
 
     sim = Simulator(WorldConfig())
     sim.reset()
@@ -175,7 +175,7 @@ def test_torque_only_command_switches_pd_off():
 
 
 def test_ground_height_off_the_terrain_patch_is_an_error():
-    from pedibench.errors import PedibenchError
+    from pedibench.core.errors import PedibenchError
 
     sim = Simulator(WorldConfig(terrain=TerrainConfig(kind="rough", size_m=8.0)))
     assert np.isfinite(sim.ground_height(3.9, 0.0))

@@ -1,0 +1,1 @@
+"""The controller protocol and registry, plus the primitives every controller shares (stand, stance, landing)."""

@@ -1,0 +1,1 @@
+"""Foundations: typed errors, the robot state, frame conversions. Imports nothing else of pedibench."""

@@ -1,0 +1,313 @@
+"""Base-state estimation from what the robot measures: IMU, joint encoders and foot contacts.
+
+``KinematicKF`` is the proprioceptive estimator of legged robots in the form of the MIT Cheetah 3
+linear Kalman filter (Bledt et al. 2018), with the foothold-in-the-state idea of Bloesch et al.
+2013 (ANYmal's predecessor StarlETH):
+
+- **Attitude**: a complementary (Mahony et al. 2008) filter integrates the gyro, pulls roll and
+  pitch towards the accelerometer's gravity direction and integrates a gyro-bias estimate. Yaw is
+  unobservable from these sensors and drifts with the residual gyro bias, as on a robot. The
+  accelerometer reads gravity plus the base's own acceleration; that acceleration, taken from the
+  filter's velocity estimate (low-passed derivative, ``_ACC_LOWPASS_S``), is removed before the
+  gravity direction is used (a velocity-aided attitude filter). Without it a walking robot's
+  accelerations (speeding up, turning) tilted the estimate by up to 0.03-0.06 rad.
+- **Position and velocity**: a linear KF over x = [base position (3), base velocity (3), four foot
+  positions (12)], all in the world (odometry) frame. Prediction integrates the IMU acceleration
+  rotated by the attitude estimate (plus gravity); foot states are random walks, slow in contact
+  and fast in swing. Updates, at every sample: each foot's position relative to the base from leg
+  kinematics (``foot - base = R r(q)``), and, for feet in contact, the base velocity from the leg
+  (``v = -R (w x r + J(q) qd)``: a stance foot does not move).
+
+**Slip gate** (``slip_gate_chi2`` > 0): the measurement model assumes a contact foot does not move.
+A foot that slides breaks it twice: its leg velocity reads ``v_base - v_foot``, and its foothold state,
+held nearly fixed, drags the base position estimate along with the foot. Following the outlier
+rejection of Bloesch et al. 2013 ("State Estimation for Legged Robots on Unstable and Slippery
+Terrain", IROS: a Mahalanobis-distance threshold on each leg's innovation; the papers were not
+re-read for this, see docs/realism.md) and the slip handling of the foothold-in-the-state filter
+(Bloesch et al., RSS 2012, "Consistent Fusion of Leg Kinematics and IMU": a foothold's process noise
+lets it move),
+each contact foot's leg-velocity innovation ``y = v_leg - v_pred`` is tested before the update:
+``y^T S^-1 y > slip_gate_chi2`` (``S = P_vv + R_leg``) marks the foot as slipping for this sample,
+its velocity measurement is dropped and its foothold gets the swing process noise, so the leg's
+relative-position measurement moves the foothold, not the base. Only a minority of the contact
+feet is ever gated: when more than half of them disagree with the prediction, the prediction is the
+likelier outlier and every leg is kept. The gate uses measured quantities only (no ground truth).
+
+**Touchdown wait**: a foot that has just touched down still skids and bounces while its contact flag
+is set (leg-velocity errors of 0.5-1.2 m/s RMS in the first 10 ms of a trotting ``mpc_wbc``'s stances,
+docs/realism.md); it counts as a stance foot only after ``_TOUCHDOWN_SETTLE_S`` of unbroken contact, and
+is tracked as a swing foot until then. Contacts in the first ``_LANDING_S`` after reset are the robot
+settling onto the feet it starts on and count at once.
+
+Nothing measures absolute position, so the base position is odometry: it drifts when stance feet
+slip and with the integrated noise. The filter starts from the true pose (the odometry frame is the
+world frame at the start of an episode, as a robot's is where it boots).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from pedibench.core.state import RobotState, quat_to_rotation
+from pedibench.fidelity.profile import EstimatorConfig
+from pedibench.fidelity.sensing import SensorSample
+from pedibench.robots.model import RobotModel
+
+_ACC_LOWPASS_S = 0.05  # time constant of the base-acceleration estimate that aids the attitude filter
+_TOUCHDOWN_SETTLE_S = 0.06  # a foot is trusted as a stance foot this long after its touchdown
+_LANDING_S = 0.2  # after reset, contacts are the robot settling onto its feet: trusted at once
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    """(3, 3) matrix S with S @ x = w x x."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation vector (rad)."""
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-12:
+        return np.array([1.0, *(0.5 * rotvec)])
+    s = np.sin(0.5 * angle) / angle
+    return np.array([np.cos(0.5 * angle), *(s * rotvec)])
+
+
+class LegKinematics:
+    """Feet relative to the base, in the base frame, from measured joint positions and velocities."""
+
+    def __init__(self, robot: RobotModel):
+        self.robot = robot
+        self.model = robot.pin_model
+        self.data = self.model.createData()
+        self.q = robot.pin_q([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], robot.nominal_joint_pos_rad)
+        self.v = np.zeros(self.model.nv)
+        self.frames = robot.foot_frame_ids
+        self._world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def feet(self, joint_pos_rad: np.ndarray, joint_vel_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(r (4, 3) m, dr (4, 3) m/s): feet in the base frame and their velocity from the joints alone."""
+        r = self.robot
+        self.q[r.pin_q_index] = joint_pos_rad
+        self.v[r.pin_v_index] = joint_vel_rad_s
+        m, d = self.model, self.data
+        pin.forwardKinematics(m, d, self.q, self.v)
+        pos = np.empty((len(self.frames), 3))
+        vel = np.empty((len(self.frames), 3))
+        for i, f in enumerate(self.frames):
+            pos[i] = pin.updateFramePlacement(m, d, f).translation
+            vel[i] = pin.getFrameVelocity(m, d, f, self._world).linear
+        return pos, vel
+
+
+class GroundTruthEstimator:
+    """The simulator's base state (as it was at the sample's time), with the measured joints."""
+
+    def __init__(self, robot: RobotModel):
+        self.last: SensorSample | None = None
+
+    def reset(self, sample: SensorSample) -> None:
+        self.last = sample
+
+    def update(self, sample: SensorSample) -> None:
+        self.last = sample
+
+    def state(self, time_s: float) -> RobotState:
+        s = self.last
+        assert s is not None and s.truth_foot_pos_world is not None, "reset() with a sample of the true feet first"
+        return RobotState(
+            time_s=time_s,
+            base_pos_world=s.truth_base_pos_world,
+            base_quat_wxyz=s.truth_base_quat_wxyz,
+            base_linvel_world=s.truth_base_linvel_world,
+            base_angvel_base=s.truth_base_angvel_base,
+            joint_pos_rad=s.joint_pos_rad,
+            joint_vel_rad_s=s.joint_vel_rad_s,
+            joint_torque_nm=s.joint_torque_nm,
+            foot_pos_world=s.truth_foot_pos_world,
+            foot_contact=s.foot_contact,
+        )
+
+
+class KinematicKF:
+    """IMU + leg kinematics + contacts -> base pose, velocity and footholds (see the module doc)."""
+
+    def __init__(self, robot: RobotModel, cfg: EstimatorConfig, dt_s: float, gravity_m_s2=(0.0, 0.0, -9.81)):
+        self.cfg = cfg
+        self.dt = float(dt_s)
+        self.g = np.asarray(gravity_m_s2, float)
+        self._g_norm = float(np.linalg.norm(self.g))
+        self.legs = LegKinematics(robot)
+        self.n_feet = len(robot.foot_frame_ids)
+        nf = self.n_feet
+        self.nx = 6 + 3 * nf
+        # Measurements: foot - base (3 per foot), then base velocity from each leg (3 per foot).
+        H = np.zeros((6 * nf, self.nx))
+        for i in range(nf):
+            H[3 * i : 3 * i + 3, 0:3] = -np.eye(3)
+            H[3 * i : 3 * i + 3, 6 + 3 * i : 9 + 3 * i] = np.eye(3)
+            H[3 * nf + 3 * i : 3 * nf + 3 * i + 3, 3:6] = np.eye(3)
+        self.H = H
+        self._diag = np.diag_indices(6 + 3 * nf)
+        self._diag_m = np.diag_indices(6 * nf)
+        F = np.eye(self.nx)
+        F[0:3, 3:6] = self.dt * np.eye(3)
+        self.F = F
+        self._I = np.eye(self.nx)
+        self.x = np.zeros(self.nx)
+        self.P = np.eye(self.nx)
+        self.quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self.gyro_bias = np.zeros(3)
+        self.omega = np.zeros(3)
+        self.r_base = np.zeros((nf, 3))
+        self.slipping = np.zeros(nf, bool)  # the slip gate's verdict on the last sample, per foot
+        self.slip_count = np.zeros(nf, int)  # samples each foot was gated out since reset
+        self.acc_lin_world = np.zeros(3)  # low-passed derivative of the velocity estimate, m/s^2 (attitude aid)
+        self._v_post = np.zeros(3)
+        self.contact_age_s = np.zeros(nf)  # time each foot has been in contact (0 out of contact)
+        self._since_reset_s = 0.0
+        self.last: SensorSample | None = None
+
+    # ------------------------------------------------------------------ api
+    def reset(self, sample: SensorSample) -> None:
+        """Start at the sample's true pose and velocity (the odometry frame is the world at start)."""
+        nf = self.n_feet
+        self.quat = np.array(sample.truth_base_quat_wxyz, float)
+        self.gyro_bias = np.zeros(3)
+        self.omega = sample.gyro_rad_s.copy()
+        R = quat_to_rotation(self.quat)
+        r, _ = self.legs.feet(sample.joint_pos_rad, sample.joint_vel_rad_s)
+        self.r_base = r
+        p = np.array(sample.truth_base_pos_world, float)
+        self.x = np.concatenate([p, np.asarray(sample.truth_base_linvel_world, float), (p + r @ R.T).reshape(-1)])
+        self.P = np.diag([1e-6] * 3 + [1e-4] * 3 + [1e-4] * (3 * nf))
+        self.slipping = np.zeros(nf, bool)
+        self.slip_count = np.zeros(nf, int)
+        self.acc_lin_world = np.zeros(3)
+        self._v_post = self.x[3:6].copy()
+        # The robot starts on its feet (an episode sets it down 2 mm above the ground): trusted at once.
+        self.contact_age_s = np.full(nf, np.inf)
+        self._since_reset_s = 0.0
+        self.last = sample
+
+    def update(self, s: SensorSample) -> None:
+        """One prediction over ``dt_s`` with the sample's IMU, then the leg-kinematics correction."""
+        c, dt, nf = self.cfg, self.dt, self.n_feet
+        # --- attitude (Mahony): gravity direction from the accelerometer corrects roll and pitch
+        R = quat_to_rotation(self.quat)
+        up_est = R[2]  # world z in the base frame (R.T @ e_z)
+        a = s.accel_m_s2
+        # Gravity's direction is what the accelerometer reads less the base's own acceleration: that
+        # acceleration is taken from the velocity estimate (legs + IMU), so walking does not tilt the estimate.
+        f = a - self.acc_lin_world @ R
+        norm = math.sqrt(float(f @ f))
+        g = self._g_norm
+        e = _skew(f / norm) @ up_est if 0.5 * g < norm < 1.5 * g else np.zeros(3)
+        self.gyro_bias -= c.gyro_bias_gain_1_s2 * e * dt
+        self.omega = s.gyro_rad_s - self.gyro_bias
+        self.quat = _quat_mul(self.quat, _quat_exp((self.omega + c.attitude_gain_1_s * e) * dt))
+        self.quat /= np.linalg.norm(self.quat)
+        R = quat_to_rotation(self.quat)
+        # --- prediction
+        acc_world = R @ a + self.g
+        x = self.x
+        x[0:3] += x[3:6] * dt + 0.5 * dt * dt * acc_world
+        x[3:6] += acc_world * dt
+        touching = np.asarray(s.foot_contact, bool)
+        # A foot that has just touched down still moves (impact, skid, bounce): it is taken as a stance
+        # foot only after _TOUCHDOWN_SETTLE_S of unbroken contact; until then it is tracked as in swing
+        # (a bounce starts the wait again). In the first _LANDING_S after reset, contacts are the robot
+        # settling onto the feet it started on, trusted at once.
+        self._since_reset_s += dt
+        landing = self._since_reset_s < _LANDING_S
+        self.contact_age_s = np.where(touching, np.inf if landing else self.contact_age_s + dt, 0.0)
+        contact = touching & (self.contact_age_s > _TOUCHDOWN_SETTLE_S)
+        q_acc = (c.accel_process_noise_m_s2 * dt) ** 2
+        foot_sd = np.where(contact, c.stance_foot_noise_m_s, c.swing_foot_noise_m_s)
+        Q = np.concatenate([np.full(3, 0.25 * q_acc * dt * dt), np.full(3, q_acc), np.repeat(foot_sd**2 * dt, 3)])
+        P = self.F @ self.P @ self.F.T
+        P[self._diag] += Q
+        self.P = P
+        # --- correction from the legs
+        r, dr = self.legs.feet(s.joint_pos_rad, s.joint_vel_rad_s)
+        self.r_base = r
+        rel_world = r @ R.T
+        v_from_leg = -(r @ _skew(self.omega).T + dr) @ R.T
+        z = np.concatenate([rel_world.reshape(-1), v_from_leg.reshape(-1)])
+        vel_var = np.where(contact, c.leg_velocity_noise_m_s**2, 1e4)
+        if c.slip_gate_chi2 > 0:
+            self.slipping = self._gate(contact, v_from_leg)
+            self.slip_count += self.slipping
+            vel_var[self.slipping] = 1e4
+            extra = (c.swing_foot_noise_m_s**2 - c.stance_foot_noise_m_s**2) * dt
+            for i in np.flatnonzero(self.slipping):
+                idx = np.arange(6 + 3 * i, 9 + 3 * i)
+                self.P[idx, idx] += extra
+        Rm = np.concatenate([np.full(3 * nf, c.kinematics_noise_m**2), np.repeat(vel_var, 3)])
+        H, P = self.H, self.P
+        PHt = P @ H.T
+        S = H @ PHt
+        S[self._diag_m] += Rm
+        K = np.linalg.solve(S, PHt.T).T
+        self.x = x + K @ (z - H @ x)
+        P = (self._I - K @ H) @ P
+        self.P = 0.5 * (P + P.T)
+        v = self.x[3:6]
+        self.acc_lin_world += (dt / (dt + _ACC_LOWPASS_S)) * ((v - self._v_post) / dt - self.acc_lin_world)
+        self._v_post = v.copy()
+        self.last = s
+
+    def _gate(self, contact: np.ndarray, v_from_leg: np.ndarray) -> np.ndarray:
+        """(n_feet,) bool: contact feet whose leg velocity is an outlier against the predicted base
+        velocity (squared Mahalanobis distance above ``slip_gate_chi2``); see the module doc."""
+        c = self.cfg
+        S = self.P[3:6, 3:6] + c.leg_velocity_noise_m_s**2 * np.eye(3)
+        y = v_from_leg - self.x[3:6]
+        d2 = np.einsum("ij,ij->i", y @ np.linalg.inv(S), y)
+        out = contact & (d2 > c.slip_gate_chi2)
+        if 2 * out.sum() > contact.sum():
+            # More than half the stance legs disagree with the prediction: then the prediction is the
+            # likelier outlier (an impact, or feet spreading symmetrically at touchdown), not the legs.
+            out[:] = False
+        return out
+
+    def state(self, time_s: float) -> RobotState:
+        """The estimate as a ``RobotState`` (joints as measured, feet from the estimate + kinematics)."""
+        s = self.last
+        assert s is not None, "reset() first"
+        R = quat_to_rotation(self.quat)
+        p = self.x[0:3].copy()
+        return RobotState(
+            time_s=time_s,
+            base_pos_world=p,
+            base_quat_wxyz=self.quat.copy(),
+            base_linvel_world=self.x[3:6].copy(),
+            base_angvel_base=self.omega.copy(),
+            joint_pos_rad=s.joint_pos_rad,
+            joint_vel_rad_s=s.joint_vel_rad_s,
+            joint_torque_nm=s.joint_torque_nm,
+            foot_pos_world=p + self.r_base @ R.T,
+            foot_contact=s.foot_contact,
+            base_rotation=R,
+        )
+
+
+def make_estimator(robot: RobotModel, cfg: EstimatorConfig, dt_s: float, gravity_m_s2=(0.0, 0.0, -9.81)):
+    if cfg.kind == "kinematic_kf":
+        return KinematicKF(robot, cfg, dt_s, gravity_m_s2)
+    return GroundTruthEstimator(robot)

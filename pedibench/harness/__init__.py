@@ -1,0 +1,1 @@
+"""Experiments, scenes, the episode loop, metrics, sweeps, executors and the results table."""

@@ -1,0 +1,469 @@
+"""Declarative experiment definitions (``experiments/*.toml``): load, validate, expand.
+
+An experiment is a set of *scenarios* (world + disturbances), optionally
+expanded over a swept parameter, crossed with a set of *targets* (sampled
+in the control frame). Each (scenario, target) pair is one episode. See
+``experiments/README.md`` for the schema.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, overload
+
+import numpy as np
+
+from pedibench.core.errors import ExperimentFileError, UnknownNameError
+from pedibench.harness.episode import EpisodeSpec
+from pedibench.harness.scenes import SceneSpec, parse_scene_table, script
+from pedibench.robots.model import RobotModel
+from pedibench.robots.spec import DEFAULT_ROBOT, ROBOTS
+from pedibench.sim.world import ForceDisturbance, TwistPushes, WorldConfig, scaled_terrain
+
+EXPERIMENTS_DIR = Path(__file__).resolve().parents[2] / "experiments"
+KINDS = ("tracking", "workspace", "step_response", "disturbance", "slippery", "payload", "scene")
+SAMPLERS = ("none", "box", "grid", "list")
+SWEEP_PARAMS = ("base_force_n", "foot_force_n", "payload_kg", "friction")
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")  # the output folder: no path, no ".."
+DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    terrain: str = "flat"
+    terrain_seed: int = 0
+    friction: float = 1.0
+    payload_kg: float = 0.0
+    base_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    foot_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    force_start_s: float = 0.0
+    force_duration_s: float = math.inf
+    force_profile: str = "constant"
+    twist_pushes: bool = False
+    # (k, r): only targets i with i % k == r, so that several terrains share out one target set
+    target_stride: tuple[int, int] | None = None
+    params: tuple[tuple[str, object], ...] = ()  # swept values, for summaries and plots
+
+
+@dataclass(frozen=True)
+class TargetSet:
+    sampler: str = "none"
+    frame: str = "control"
+    low: tuple[float, float, float] | None = None
+    high: tuple[float, float, float] | None = None
+    n: int = 0
+    spacing_m: float = 0.0
+    points: tuple[tuple[float, float, float], ...] = ()
+    step_time_s: float = 0.0  # hold the foot where it starts until then, then jump to the target
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    path: str
+    kind: str
+    description: str
+    robot: str
+    duration_s: float
+    settle_s: float
+    final_window_s: float
+    physics_dt_s: float
+    targets: TargetSet
+    scenarios: tuple[Scenario, ...]
+    record_series: bool = False
+    reach_tol_m: float = 0.05
+    paper: dict = field(default_factory=dict)
+    raw: dict = field(default_factory=dict)
+    scene: SceneSpec | None = None  # kind "scene": the [scene] table (pedibench.harness.scenes)
+
+    # ------------------------------------------------------------- expansion
+    def target_points(self, robot: RobotModel, seed: int) -> np.ndarray:
+        """(N, 3) m targets in ``targets.frame`` (control frame by default)."""
+        t = self.targets
+        if self.scene is not None:  # scripted per episode (scene_episodes): one placeholder per episode
+            return np.full((self.scene.n_episodes, 3), np.nan)
+        if t.sampler == "none":
+            return np.zeros((1, 3)) * np.nan  # placeholder: hold the start foot position
+        if t.sampler == "list":
+            return np.array(t.points, dtype=float)
+        low, high = np.array(t.low), np.array(t.high)
+        if t.sampler == "box":
+            return np.random.default_rng(seed).uniform(low, high, (t.n, 3))
+        axes = [np.arange(lo, hi + 1e-9, t.spacing_m) for lo, hi in zip(low, high, strict=True)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+    def _world(self, sc: Scenario, scene=None) -> WorldConfig:
+        """The world of scenario ``sc`` (with a posed task scene, for scene experiments).
+
+        The rough terrain is the paper's, scaled as a whole by the robot's length scale (heights, grid
+        and patch: the same random field, so ANYmal C's terrain is exactly the paper's)."""
+        return WorldConfig(
+            robot=self.robot,
+            physics_dt_s=self.physics_dt_s,
+            terrain=scaled_terrain(sc.terrain, sc.terrain_seed, ROBOTS[self.robot].length_scale),
+            friction=sc.friction,
+            payload_kg=sc.payload_kg,
+            scene=scene,
+        )
+
+    def nominal_swing_foot_control(self, robot: RobotModel) -> np.ndarray:
+        q = robot.nominal_pin_q()
+        return robot.foot_positions(q)[robot.spec.swing_index] - q[:3]
+
+    def episodes(self, robot: RobotModel, seed: int) -> list[tuple[Scenario, int, EpisodeSpec, np.ndarray]]:
+        """All (scenario, episode index, spec, target) of this experiment."""
+        if self.scene is not None:
+            return self._scene_episodes(robot, seed)
+        points = self.target_points(robot, seed)
+        out = []
+        for sc in self.scenarios:
+            world = self._world(sc)
+            dist: list = []
+            if any(sc.base_force_n):
+                dist.append(
+                    ForceDisturbance("base", sc.base_force_n, sc.force_start_s, sc.force_duration_s, sc.force_profile)
+                )
+            if any(sc.foot_force_n):
+                dist.append(
+                    ForceDisturbance(
+                        robot.spec.swing_leg, sc.foot_force_n, sc.force_start_s, sc.force_duration_s, sc.force_profile
+                    )
+                )
+            if sc.twist_pushes:
+                dist.append(TwistPushes(seed=seed))
+            for i, p in enumerate(points):
+                if sc.target_stride is not None and i % sc.target_stride[0] != sc.target_stride[1]:
+                    continue
+                if self.targets.sampler == "none":
+                    targets: tuple = ()
+                elif self.targets.step_time_s > 0:
+                    start = tuple(self.nominal_swing_foot_control(robot))
+                    targets = ((0.0, start), (self.targets.step_time_s, tuple(p)))
+                else:
+                    targets = ((0.0, tuple(p)),)
+                spec = EpisodeSpec(
+                    world=world,
+                    duration_s=self.duration_s,
+                    targets=targets,
+                    target_frame=self.targets.frame,
+                    disturbances=tuple(dist),
+                    seed=seed + i,
+                    settle_s=self.settle_s,
+                    final_window_s=self.final_window_s,
+                )
+                out.append((sc, i, spec, p))
+        return out
+
+    def _scene_episodes(self, robot: RobotModel, seed: int) -> list[tuple[Scenario, int, EpisodeSpec, np.ndarray]]:
+        """Scene episodes: a seeded object pose each, and the foot targets scripted relative to it (world frame).
+
+        The schedule depends on the object's pose and the robot's nominal start only: it is the same for
+        every controller. The target placeholder is NaN (the series and metrics hold the object's pose).
+        """
+        assert self.scene is not None
+        base_z = robot.standing_base_height(robot.nominal_joint_pos_rad) + 0.002  # as Simulator.reset on flat ground
+        foot0 = self.nominal_swing_foot_control(robot) + [0.0, 0.0, base_z]
+        out = []
+        for sc in self.scenarios:
+            for i in range(self.scene.n_episodes):
+                scene = self.scene.sample(seed, i)
+                world = self._world(sc, scene)
+                spec = EpisodeSpec(
+                    world=world,
+                    duration_s=self.duration_s,
+                    targets=script(
+                        scene,
+                        foot0,
+                        start_s=self.settle_s,
+                        foot_to_sphere_m=robot.spec.foot_frame_to_sphere_centre_m,
+                        sphere_radius_m=robot.foot_geoms[robot.spec.swing_index].radius_m,
+                    ),
+                    target_frame="world",
+                    seed=seed + i,
+                    settle_s=self.settle_s,
+                    final_window_s=self.final_window_s,
+                )
+                out.append((sc, i, spec, np.full(3, np.nan)))
+        return out
+
+
+# ------------------------------------------------------------------ loading
+def list_experiments() -> list[str]:
+    return sorted(p.stem for p in EXPERIMENTS_DIR.glob("*.toml"))
+
+
+def resolve(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.exists():
+            raise ExperimentFileError(str(p), "", "file not found")
+        return p
+    cand = EXPERIMENTS_DIR / f"{name_or_path}.toml"
+    if not cand.exists():
+        raise UnknownNameError("experiment", name_or_path, list_experiments())
+    return cand
+
+
+def load_experiment(name_or_path: str, quick: bool = False, robot: str | None = None) -> Experiment:
+    """Load and validate an experiment; ``quick`` applies its ``[quick]`` overrides.
+
+    ``robot`` (a name in ``ROBOTS``) runs it on that robot instead of the file's ``robot``; lengths
+    and masses are then scaled to it (``parse_experiment``)."""
+    path = resolve(name_or_path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ExperimentFileError(str(path), "", f"not valid TOML ({exc})") from None
+    return parse_experiment(raw, str(path), quick, robot)
+
+
+class _Reader:
+    """Typed access to a TOML table that names the offending field on error."""
+
+    def __init__(self, table: dict, path: str, prefix: str):
+        if not isinstance(table, dict):
+            raise ExperimentFileError(path, prefix, "must be a table")
+        self.t, self.path, self.prefix = table, path, prefix
+        self.used: set[str] = set()
+
+    def _err(self, key, msg):
+        return ExperimentFileError(self.path, f"{self.prefix}{key}", msg)
+
+    def get(self, key, kind, default=...):
+        self.used.add(key)
+        if key not in self.t:
+            if default is ...:
+                raise self._err(key, "required field missing")
+            return default
+        v = self.t[key]
+        if kind is float and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if kind is float and not isinstance(v, float) or kind is not float and not isinstance(v, kind):
+            raise self._err(key, f"expected {getattr(kind, '__name__', kind)}, got {type(v).__name__} {v!r}")
+        if kind is float and math.isnan(v):
+            raise self._err(key, "NaN is not allowed")
+        return v
+
+    def positive(self, key, default=...):
+        v = self.get(key, float, default)
+        if v is not None and not v > 0:
+            raise self._err(key, f"must be > 0, got {v}")
+        return v
+
+    def vec3(self, key, default=...):
+        v = self.get(key, list, default)
+        if v is None or v is default:
+            return v
+        if len(v) != 3 or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+            raise self._err(key, f"expected 3 numbers, got {v!r}")
+        if not all(math.isfinite(x) for x in v):
+            raise self._err(key, f"must be finite, got {v!r}")
+        return tuple(float(x) for x in v)
+
+    def choice(self, key, options, default=...):
+        v = self.get(key, str, default)
+        if v not in options:
+            raise self._err(key, f"{v!r} is not one of {', '.join(options)}")
+        return v
+
+    def finish(self):
+        extra = set(self.t) - self.used
+        if extra:
+            raise self._err(sorted(extra)[0], "unknown field")
+
+
+def _target_stride(r: _Reader) -> tuple[int, int] | None:
+    v = r.get("target_stride", list, None)
+    if v is None:
+        return None
+    if len(v) != 2 or not all(isinstance(x, int) and not isinstance(x, bool) for x in v) or not 0 <= v[1] < v[0]:
+        raise r._err("target_stride", f"expected [k, r] with 0 <= r < k (targets i with i % k == r), got {v!r}")
+    return (v[0], v[1])
+
+
+def _merge_quick(raw: dict, quick: bool) -> dict:
+    raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
+    q = raw.pop("quick", {})
+    if quick and q:
+        for section, over in q.items():
+            if not isinstance(over, dict) or not isinstance(raw.get(section), dict):
+                raise ExperimentFileError("", f"quick.{section}", "must override an existing table")
+            raw[section].update(over)
+    return raw
+
+
+@overload
+def _scaled3(v: tuple[float, float, float], k: float) -> tuple[float, float, float]: ...
+@overload
+def _scaled3(v: None, k: float) -> None: ...
+def _scaled3(v: tuple[float, float, float] | None, k: float) -> tuple[float, float, float] | None:
+    return None if v is None else (v[0] * k, v[1] * k, v[2] * k)
+
+
+def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: str | None = None) -> Experiment:
+    """Validate an experiment table; with ``robot_override`` it runs on that robot.
+
+    Experiment files are written for ANYmal C (experiments/README.md, "Robots"): every length
+    (targets, grid spacing, terrain, scene layout) is multiplied by the robot's ``length_scale`` and
+    every mass and force (payloads, pushes, foot forces, scene masses) by its ``mass_scale``, both
+    exactly 1.0 for ANYmal C, so that its episodes are the file's numbers bit for bit.
+    """
+    if not isinstance(raw.get("quick", {}), dict):
+        raise ExperimentFileError(path, "quick", "must be a table")
+    try:
+        merged = _merge_quick(raw, quick)
+    except ExperimentFileError as exc:
+        raise ExperimentFileError(path, exc.field, exc.reason) from None
+    top = _Reader(merged, path, "")
+    name = top.get("name", str)
+    if not _PLAIN_NAME.fullmatch(name):
+        raise ExperimentFileError(path, "name", f"{name!r} must be a plain file name (letters, digits, _ - .)")
+    kind = top.choice("kind", KINDS)
+    description = top.get("description", str, "")
+    robot = top.get("robot", str, DEFAULT_ROBOT)
+    if robot_override is not None:
+        robot = robot_override
+    if robot not in ROBOTS:
+        if robot_override is not None:
+            raise UnknownNameError("robot", robot, ROBOTS)
+        raise ExperimentFileError(path, "robot", f"unknown robot {robot!r}; valid: {', '.join(ROBOTS)}")
+    L, M = ROBOTS[robot].length_scale, ROBOTS[robot].mass_scale
+    if robot != top.t.get("robot", DEFAULT_ROBOT):
+        # run on another robot than the file's: the definition says so, so that its provenance does and a
+        # results table of one robot is never resumed with another's rows (pedibench.harness.sweep compares it)
+        raw = {**raw, "robot": robot}
+    record_series = top.get("record_series", bool, kind == "scene")
+    reach_tol = top.positive("reach_tol_m", 0.05)
+    paper = top.get("paper", dict, {})
+    top.get("oracles", bool, False)  # read by sweep.write_oracles from the raw definition
+
+    ep = _Reader(top.get("episode", dict), path, "episode.")
+    duration = ep.positive("duration_s")
+    settle = ep.get("settle_s", float, 1.0)
+    window = ep.positive("final_window_s", 0.2)
+    dt = ep.positive("physics_dt_s", 0.0025)
+    ep.finish()
+    if not 0 <= settle < duration:
+        raise ExperimentFileError(path, "episode.settle_s", f"must be in [0, duration_s), got {settle}")
+
+    scene = parse_scene_table(top.get("scene", dict), path, L, M) if kind == "scene" else None
+    if scene is None and "scene" in merged:
+        raise ExperimentFileError(path, "scene", f"only experiments of kind 'scene' have a [scene] table, not {kind!r}")
+    if scene is not None and "targets" in merged:
+        raise ExperimentFileError(path, "targets", "a scene scripts its targets relative to its object: no [targets]")
+    if scene is not None and "sweep" in merged:
+        raise ExperimentFileError(path, "sweep", "a scene experiment cannot be swept")
+    tr = _Reader(top.get("targets", dict, {"sampler": "none"} if scene is not None else ...), path, "targets.")
+    sampler = tr.choice("sampler", SAMPLERS)
+    frame = tr.choice("frame", ("control", "world"), "control")
+    tgt = TargetSet(sampler=sampler, frame=frame, step_time_s=tr.get("step_time_s", float, 0.0))
+    if sampler in ("box", "grid"):
+        low, high = tr.vec3("low"), tr.vec3("high")
+        if not all(lo < hi for lo, hi in zip(low, high, strict=True)):
+            raise ExperimentFileError(path, "targets.low", f"low {low} must be below high {high} on every axis")
+        tgt = replace(tgt, low=_scaled3(low, L), high=_scaled3(high, L))
+        if sampler == "box":
+            n = tr.get("n", int)
+            if n < 1:
+                raise ExperimentFileError(path, "targets.n", f"must be >= 1, got {n}")
+            tgt = replace(tgt, n=n)
+        else:
+            tgt = replace(tgt, spacing_m=tr.positive("spacing_m") * L)
+    if sampler == "list":
+        pts = tr.get("points", list)
+        if not pts:
+            raise ExperimentFileError(path, "targets.points", "must list at least one point")
+        sub = _Reader({f"points[{i}]": p for i, p in enumerate(pts)}, path, "targets.")
+        tgt = replace(tgt, points=tuple(_scaled3(sub.vec3(f"points[{i}]"), L) for i in range(len(pts))))
+    tr.finish()
+
+    scen_raw = top.get("scenario", list)
+    if not scen_raw:
+        raise ExperimentFileError(path, "scenario", "at least one [[scenario]] is required")
+    scenarios = []
+    for i, s in enumerate(scen_raw):
+        r = _Reader(s, path, f"scenario[{i}].")
+        sc = Scenario(
+            name=r.get("name", str),
+            terrain=r.choice("terrain", ("flat", "rough"), "flat"),
+            terrain_seed=r.get("terrain_seed", int, 0),
+            friction=r.positive("friction", 1.0),
+            payload_kg=r.get("payload_kg", float, 0.0) * M,
+            base_force_n=_scaled3(r.vec3("base_force_n", (0.0, 0.0, 0.0)), M),
+            foot_force_n=_scaled3(r.vec3("foot_force_n", (0.0, 0.0, 0.0)), M),
+            force_start_s=r.get("force_start_s", float, 0.0),
+            force_duration_s=r.positive("force_duration_s", math.inf),
+            force_profile=r.choice("force_profile", ("constant", "ramp", "half_sine"), "constant"),
+            twist_pushes=r.get("twist_pushes", bool, False),
+            target_stride=_target_stride(r),
+        )
+        r.finish()
+        if sc.payload_kg < 0:
+            raise ExperimentFileError(path, f"scenario[{i}].payload_kg", f"must be >= 0, got {sc.payload_kg}")
+        scenarios.append(sc)
+    if len({s.name for s in scenarios}) != len(scenarios):
+        raise ExperimentFileError(path, "scenario", "scenario names must be unique")
+
+    if "sweep" in merged:
+        sw = _Reader(top.get("sweep", dict), path, "sweep.")
+        param = sw.choice("param", SWEEP_PARAMS)
+        expanded = []
+        if param in ("base_force_n", "foot_force_n"):
+            mags = sw.get("magnitudes_n", list)
+            dirs = sw.get("directions", list)
+            for d in dirs:
+                if d not in DIRECTIONS:
+                    raise ExperimentFileError(path, "sweep.directions", f"{d!r} is not one of {', '.join(DIRECTIONS)}")
+            for sc in scenarios:
+                for d in dirs:
+                    for m in mags:
+                        mag = float(m) * M
+                        f = tuple(mag * c for c in DIRECTIONS[d])
+                        changes: dict[str, Any] = {
+                            "name": f"{sc.name}/{d}/{mag:g}N",
+                            "params": (("direction", d), ("force_n", mag)),
+                            param: f,
+                        }
+                        expanded.append(replace(sc, **changes))
+        else:
+            values = sw.get("values", list)
+            for sc in scenarios:
+                for v in values:
+                    if not isinstance(v, int | float) or (param == "friction" and v <= 0) or v < 0:
+                        raise ExperimentFileError(path, "sweep.values", f"invalid {param} value {v!r}")
+                    val = float(v) * (M if param == "payload_kg" else 1.0)  # friction has no unit to scale
+                    changes = {
+                        "name": f"{sc.name}/{param}={val:g}",
+                        "params": ((param, val),),
+                        param: val,
+                    }
+                    expanded.append(replace(sc, **changes))
+        sw.finish()
+        if not expanded:
+            raise ExperimentFileError(path, "sweep", "expands to no scenario")
+        scenarios = expanded
+    top.used |= {"sweep", "scenario", "episode", "targets", "scene"}
+    top.finish()
+    return Experiment(
+        name=name,
+        path=path,
+        kind=kind,
+        description=description,
+        robot=robot,
+        duration_s=duration,
+        settle_s=settle,
+        final_window_s=window,
+        physics_dt_s=dt,
+        targets=tgt,
+        scenarios=tuple(scenarios),
+        record_series=record_series,
+        reach_tol_m=reach_tol,
+        paper=paper,
+        raw=raw,
+        scene=scene,
+    )

@@ -1,0 +1,1 @@
+"""One module per figure family; figures read results, never the simulator."""

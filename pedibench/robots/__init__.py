@@ -1,0 +1,1 @@
+"""Robot facts (spec: names, poses, gains) and the URDF-built Pinocchio/MuJoCo model."""

@@ -1,0 +1,1 @@
+"""The MuJoCo world: terrain, friction, disturbances, scene objects. Knows no controller."""
