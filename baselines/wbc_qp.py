@@ -86,7 +86,9 @@ from pedibench.robots.spec import DEFAULT_ROBOT
 class WbcConfig:
     """Gains (1/s^2, 1/s), weights (dimensionless), limits and timing of the controller."""
 
-    solver: str = "osqp"
+    # DAQP: the fastest installed solver that passes the accuracy tests (docs/performance.md); OSQP,
+    # quadprog, proxqp and clarabel stay selectable as ``wbc_qp:<solver>`` or ``wbc_qp:solver=<name>``.
+    solver: str = "daqp"
     mu: float = 0.6  # friction coefficient assumed by the controller (ground is 1.0 by default)
     f_min_n: float = 10.0  # minimum normal force of a stance foot
     f_max_n: float = 600.0
@@ -240,7 +242,8 @@ class WbcQPController:
         self.robot = robot
         # the settings in force: the given ones (ANYmal C's sizes) with their lengths scaled to the robot
         self.cfg = for_robot(cfg or WbcConfig(), robot)
-        self.name = "wbc_qp" if self.cfg.solver == "osqp" else f"wbc_qp:{self.cfg.solver}"
+        # results are keyed by name: the default solver keeps the bare name, another one is named
+        self.name = "wbc_qp" if self.cfg.solver == WbcConfig.solver else f"wbc_qp:{self.cfg.solver}"
         self.qp = WholeBodyQP(robot, self.cfg)
         self.n_qp_failures = 0
         self.last_failure: QPFailure | None = None
@@ -509,7 +512,7 @@ def _stance_posture(robot: RobotModel) -> np.ndarray:
 def parse_arg(arg: str | None, cfg: WbcConfig | None = None) -> WbcConfig:
     """Config from a controller argument: comma-separated solver name and ``field=value`` overrides.
 
-    E.g. ``daqp``, ``mu=0.1`` or ``daqp,mu=0.1,lean_gain=0``; unknown solvers or fields raise
+    E.g. ``osqp`` (or ``solver=osqp``), ``mu=0.1`` or ``osqp,mu=0.1,lean_gain=0``; unknown solvers or fields raise
     ``UnknownNameError`` with the valid names.
     """
     cfg = cfg or WbcConfig()
@@ -524,8 +527,13 @@ def parse_arg(arg: str | None, cfg: WbcConfig | None = None) -> WbcConfig:
             changes["solver"] = tok
             continue
         key, _, val = tok.partition("=")
-        if key not in fields or key == "solver":
-            raise UnknownNameError("wbc_qp setting", key, [k for k in fields if k != "solver"])
+        if key == "solver":  # ``solver=osqp``: the same as the bare name
+            if val not in qpsolvers.available_solvers:
+                raise UnknownNameError("QP solver", val, installed_solvers())
+            changes["solver"] = val
+            continue
+        if key not in fields:
+            raise UnknownNameError("wbc_qp setting", key, list(fields))
         default = getattr(cfg, key)
         try:
             if isinstance(default, bool):
@@ -542,7 +550,7 @@ def parse_arg(arg: str | None, cfg: WbcConfig | None = None) -> WbcConfig:
 
 
 def make_wbc_qp(robot: RobotModel, arg: str | None = None) -> WbcQPController:
-    """Factory: ``wbc_qp`` (OSQP), ``wbc_qp:<solver>`` and/or settings, e.g. ``wbc_qp:daqp,mu=0.1``."""
+    """Factory: ``wbc_qp`` (DAQP), ``wbc_qp:<solver>`` and/or settings, e.g. ``wbc_qp:osqp,mu=0.1``."""
     ctrl = WbcQPController(robot, parse_arg(arg))
     if arg:
         ctrl.name = f"wbc_qp:{arg}"

@@ -171,7 +171,13 @@ def test_far_target_is_clamped_reported_and_survived(high_reach):
 
 
 def test_factory_and_errors():
-    assert make_wbc_qp(ROBOT).cfg.solver == "osqp"
+    ctrl = make_wbc_qp(ROBOT)
+    assert ctrl.cfg.solver == "daqp" and ctrl.name == "wbc_qp"  # results are keyed by the bare name
+    for arg in ("osqp", "solver=osqp"):
+        ctrl = make_wbc_qp(ROBOT, arg)
+        assert ctrl.cfg.solver == "osqp" and ctrl.name == f"wbc_qp:{arg}"
+    with pytest.raises(UnknownNameError, match="daqp"):
+        make_wbc_qp(ROBOT, "solver=no_such_solver")
     with pytest.raises(UnknownNameError):
         make_wbc_qp(ROBOT, "no_such_solver")
     cfg = wbc_qp.parse_arg("mu=0.1,observer=false" + (",daqp" if "daqp" in SOLVERS else ""))
