@@ -34,8 +34,8 @@ rollouts depend only on (config, round index, previous student), and its trainin
 aggregated data, the previous student's weights and a per-round torch seed, so a resumed run
 reproduces an uninterrupted one bit for bit (tested).
 
-    python -m pedibench.learned.distill run --out learned/checkpoints/distill --rounds 8
-    python -m pedibench.learned.distill evaluate learned/checkpoints/distill/round_007.npz --seeds 7 8
+    python -m pedibench.learned.distill run --out runs/distill --rounds 8
+    python -m pedibench.learned.distill evaluate runs/distill/round_007.npz --seeds 7 8
 """
 
 from __future__ import annotations
@@ -789,7 +789,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pedibench.learned.distill", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="DAgger rounds (resumes in --out)")
-    r.add_argument("--out", default="learned/checkpoints/distill")
+    r.add_argument("--out", default="runs/distill")
     for f in dataclasses.fields(DistillConfig):
         if f.name == "hidden_dims":
             continue
@@ -807,9 +807,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     c = sub.add_parser("select", help="apply the checkpoint rule to evaluate --json rows")
     c.add_argument("scores", nargs="+", help="evaluate --json files (their rows together)")
-    c.add_argument("--out-dir", default="learned/candidates")
+    c.add_argument("--out-dir", default="runs/candidates")
     c.add_argument(
-        "--candidates-under", nargs="+", default=["checkpoints/distill/"], help="policy paths containing any of these"
+        "--candidates-under", nargs="+", default=["distill/"], help="policy paths containing any of these"
     )
     c.add_argument("--npz-name", default="distill.npz", help="the winner is copied to OUT_DIR/NPZ_NAME")
     c.add_argument("--json-name", default="selection.json")

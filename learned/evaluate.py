@@ -6,7 +6,7 @@ y [-0.45, -0.05], z [-0.35, -0.15]; flat ground, 400 Hz physics, 50 Hz policy,
 error = swing foot frame to target distance averaged over the last 0.2 s.
 
     python -m pedibench.learned.evaluate [--policy learned/policy.npz | --checkpoint X.pt] [--n 30]
-    python -m pedibench.learned.evaluate --select 'learned/runs/scratch/model_*.pt' --seed 100
+    python -m pedibench.learned.evaluate --select 'runs/scratch/model_*.pt' --seed 100
 
     python -m pedibench.learned.evaluate --trained-box-split results/far_range_tracking/results.jsonl
 

@@ -7,7 +7,7 @@ policy -> onnx_policy -> controller -> policy.
 
 Command line::
 
-    python -m pedibench.learned.export_policy CHECKPOINT.pt [--out learned/policy.npz] [--onnx out.onnx]
+    python -m pedibench.learned.export_policy CHECKPOINT.pt [--out runs/policy.npz] [--onnx out.onnx]
     python -m pedibench.learned.export_policy A.pt B.pt ... --out avg.npz   # their weight average
 
 (``python -m pedibench.learned.policy export CHECKPOINT.pt ...`` runs the same.)
@@ -24,7 +24,10 @@ from pedibench.robots.model import load_robot
 from pedibench.robots.spec import DEFAULT_ROBOT
 
 from .observations import obs_dim
-from .policy import DEFAULT_POLICY_PATH, NumpyPolicy, average_policies, policy_meta
+from .policy import RUNS_DIR, NumpyPolicy, average_policies, policy_meta
+
+# Not the shipped learned/policy.npz: replacing that is a deliberate `--out learned/policy.npz`.
+DEFAULT_EXPORT_PATH = RUNS_DIR / "policy.npz"
 
 
 def policy_from_actor_state(state_dict: dict, meta: dict) -> NumpyPolicy:
@@ -48,12 +51,12 @@ def policy_from_actor_state(state_dict: dict, meta: dict) -> NumpyPolicy:
     return NumpyPolicy(weights, mean, std, meta)
 
 
-def export_checkpoint(checkpoint: str | Path, out: str | Path = DEFAULT_POLICY_PATH) -> NumpyPolicy:
+def export_checkpoint(checkpoint: str | Path, out: str | Path = DEFAULT_EXPORT_PATH) -> NumpyPolicy:
     """Write the shipped ``.npz`` from a ``learned.train`` checkpoint (needs torch)."""
     return _save_checked(policy_from_checkpoint(checkpoint), out)
 
 
-def export_average(checkpoints: list[str | Path], out: str | Path = DEFAULT_POLICY_PATH) -> NumpyPolicy:
+def export_average(checkpoints: list[str | Path], out: str | Path = DEFAULT_EXPORT_PATH) -> NumpyPolicy:
     """Write the weight average of several checkpoints of one run (``policy.average_policies``) as one ``.npz``."""
     pols = [policy_from_checkpoint(c) for c in checkpoints]
     prov = {
@@ -65,6 +68,7 @@ def export_average(checkpoints: list[str | Path], out: str | Path = DEFAULT_POLI
 
 def _save_checked(pol: NumpyPolicy, out: str | Path) -> NumpyPolicy:
     """Write ``pol`` and read it back through the loader's checks (what a user of the file will get)."""
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
     pol.save(out)
     return NumpyPolicy.load(out, pol.meta.joint_names)
 
@@ -109,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "checkpoint", nargs="+", help="checkpoint (.pt) written by pedibench train; several: their weight average"
     )
-    p.add_argument("--out", default=str(DEFAULT_POLICY_PATH), help="policy (.npz) to write")
+    p.add_argument("--out", default=str(DEFAULT_EXPORT_PATH), help="policy (.npz) to write")
     p.add_argument("--onnx", default=None, help="also write an ONNX file here")
     a = p.parse_args(argv)
     one = len(a.checkpoint) == 1

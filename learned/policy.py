@@ -31,6 +31,8 @@ from .observations import OBS_SCALES, obs_dim, obs_layout
 
 FORMAT = "pedibench-policy-v1"
 DEFAULT_POLICY_PATH = Path(__file__).resolve().parent / "policy.npz"
+# Where the training tools write by default: ./runs of the working directory, never the installed package.
+RUNS_DIR = Path("runs")
 # The only action the controller implements: q_target = default + scale * clip(a). Anything else (e.g. the
 # paper's "joint_pos_delta_from_current") would run with the wrong semantics, so it is refused at load.
 ACTION_TYPE = "joint_pos_offset_from_default"

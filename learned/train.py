@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
+from .policy import RUNS_DIR
 
 
 def ppo_config(num_steps_per_env: int = 24, hidden_dims=(256, 128, 128), init_std: float = 0.3) -> dict:
@@ -225,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=100_000,
         help="with --init-from: the sample count the loaded normaliser carries on with",
     )
-    p.add_argument("--log-dir", type=str, default=str(HERE / "runs" / "pedipulation"), help="output folder")
+    p.add_argument("--log-dir", type=str, default=str(RUNS_DIR / "pedipulation"), help="output folder")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--save-interval", type=int, default=50, help="iterations between checkpoints")
     p.add_argument(

@@ -77,16 +77,18 @@ def test_average_refuses_policies_of_different_runs(robot):
 
 def test_export_of_several_checkpoints_writes_their_average(tmp_path, robot):
     pytest.importorskip("torch")
-    from pathlib import Path
-
     from pedibench.learned.export_policy import main, policy_from_checkpoint
+    from pedibench.learned.train import main as train
 
-    ck = Path(__file__).resolve().parents[1] / "learned" / "checkpoints" / "segment9"
-    cks = [str(ck / "model_9000.pt"), str(ck / "latest.pt")]  # iterations 9000 and 9328 of one run
+    run = tmp_path / "run"  # a 2-iteration run of its own, a checkpoint after each iteration
+    assert train(["--quick", "--log-dir", str(run), "--save-interval", "1"]) == 0
+    cks = [str(run / "model_0.pt"), str(run / "model_1.pt")]
     out = tmp_path / "avg.npz"
     assert main([*cks, "--out", str(out)]) == 0
     avg = NumpyPolicy.load(out, robot.joint_names)
-    assert [p["iteration"] for p in avg.meta.raw["provenance"]["averaged"]] == [9000, 9328]
+    assert [p["iteration"] for p in avg.meta.raw["provenance"]["averaged"]] == [0, 1]
+    one = policy_from_checkpoint(cks[0])
+    assert not np.allclose(one.weights[0][0], policy_from_checkpoint(cks[1]).weights[0][0])  # two distinct nets
     expect = average_policies([policy_from_checkpoint(c) for c in cks], cks, {})
     obs = np.random.default_rng(3).normal(size=(5, OBS_DIM))
     np.testing.assert_allclose(avg(obs), expect(obs), atol=1e-4)  # stored as float32
