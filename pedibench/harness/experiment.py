@@ -20,13 +20,23 @@ import numpy as np
 from pedibench.core.errors import ExperimentFileError, UnknownNameError
 from pedibench.harness.episode import EpisodeSpec
 from pedibench.harness.scenes import SceneSpec, parse_scene_table, script
+from pedibench.harness.target_path import PathSampler, TargetPath
 from pedibench.robots.model import RobotModel
 from pedibench.robots.spec import DEFAULT_ROBOT, ROBOTS
 from pedibench.sim.world import ForceDisturbance, TwistPushes, WorldConfig, scaled_terrain
 
-EXPERIMENTS_DIR = Path(__file__).resolve().parents[2] / "experiments"
-KINDS = ("tracking", "workspace", "step_response", "disturbance", "slippery", "payload", "scene")
-SAMPLERS = ("none", "box", "grid", "list")
+
+def _experiments_dir() -> Path:
+    """The experiment files: package data ``pedibench/experiments`` in an installed wheel (pyproject.toml maps
+    the top-level ``experiments/`` there), else the checkout's top-level ``experiments/`` (editable install)."""
+    installed = Path(__file__).resolve().parents[1] / "experiments"
+    return installed if installed.is_dir() else Path(__file__).resolve().parents[2] / "experiments"
+
+
+EXPERIMENTS_DIR = _experiments_dir()
+KINDS = ("tracking", "workspace", "step_response", "disturbance", "slippery", "payload", "scene", "loco")
+SAMPLERS = ("none", "box", "grid", "list", "path", "random_path")
+PATH_SAMPLERS = ("path", "random_path")  # moving targets (harness.target_path): the samplers of kind "loco"
 SWEEP_PARAMS = ("base_force_n", "foot_force_n", "payload_kg", "friction")
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")  # the output folder: no path, no ".."
 DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
@@ -60,6 +70,8 @@ class TargetSet:
     spacing_m: float = 0.0
     points: tuple[tuple[float, float, float], ...] = ()
     step_time_s: float = 0.0  # hold the foot where it starts until then, then jump to the target
+    path: TargetPath | None = None  # sampler "path": one moving target, the same in every episode
+    path_sampler: PathSampler | None = None  # sampler "random_path": a seeded path per episode
 
 
 @dataclass(frozen=True)
@@ -91,11 +103,23 @@ class Experiment:
             return np.zeros((1, 3)) * np.nan  # placeholder: hold the start foot position
         if t.sampler == "list":
             return np.array(t.points, dtype=float)
+        if t.sampler in PATH_SAMPLERS:  # where each moving target ends
+            return np.array([p.waypoints_m[-1] for p in self.target_paths(seed)], dtype=float)
         low, high = np.array(t.low), np.array(t.high)
         if t.sampler == "box":
             return np.random.default_rng(seed).uniform(low, high, (t.n, 3))
         axes = [np.arange(lo, hi + 1e-9, t.spacing_m) for lo, hi in zip(low, high, strict=True)]
         return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+    def target_paths(self, seed: int) -> list[TargetPath]:
+        """The moving targets of kind "loco", one per target index, starting at ``settle_s``: seeded by
+        (seed, index) only, so every controller and every scenario of an episode index meets the same path."""
+        t = self.targets
+        if t.path is not None:
+            return [replace(t.path, start_s=self.settle_s)]
+        if t.path_sampler is not None:
+            return [t.path_sampler.sample(seed, i, self.settle_s) for i in range(t.n)]
+        return []
 
     def _world(self, sc: Scenario, scene=None) -> WorldConfig:
         """The world of scenario ``sc`` (with a posed task scene, for scene experiments).
@@ -120,6 +144,7 @@ class Experiment:
         if self.scene is not None:
             return self._scene_episodes(robot, seed)
         points = self.target_points(robot, seed)
+        paths = self.target_paths(seed)
         out = []
         for sc in self.scenarios:
             world = self._world(sc)
@@ -139,22 +164,24 @@ class Experiment:
             for i, p in enumerate(points):
                 if sc.target_stride is not None and i % sc.target_stride[0] != sc.target_stride[1]:
                     continue
-                if self.targets.sampler == "none":
+                if self.targets.sampler in ("none", *PATH_SAMPLERS):
                     targets: tuple = ()
                 elif self.targets.step_time_s > 0:
                     start = tuple(self.nominal_swing_foot_control(robot))
                     targets = ((0.0, start), (self.targets.step_time_s, tuple(p)))
                 else:
                     targets = ((0.0, tuple(p)),)
+                path = paths[i] if paths else None
                 spec = EpisodeSpec(
                     world=world,
-                    duration_s=self.duration_s,
+                    duration_s=self.duration_s if path is None else path.end_s,  # a path ends its episode
                     targets=targets,
                     target_frame=self.targets.frame,
                     disturbances=tuple(dist),
                     seed=seed + i,
                     settle_s=self.settle_s,
                     final_window_s=self.final_window_s,
+                    path=path,
                 )
                 out.append((sc, i, spec, p))
         return out
