@@ -22,9 +22,23 @@ limited to ``max_step_m`` from the nominal position. Swing trajectories move
 the foot from its lift-off position to the foothold along a minimum-jerk
 profile with a ``swing_height_m`` bump on top.
 
+The schedule is a per-leg table of (clock offset, stance fraction), after
+Cheetah-Software's per-leg offset/duration tables: a leg whose stance fraction is
+0 is a *lifted* leg, never in stance and never swung by the gait (the
+pedipulating foot of the three-legged schedules, whose reference is the
+caller's). Kinds:
+
+- ``trot``: diagonal pairs half a period apart; ``crawl``: one leg at a time;
+- ``walk3``: three legs, one swinging at a time, a third of a period apart, the
+  lifted leg never in stance; between swings all three stand (the three-foot
+  phase in which the CoM shifts toward the next two-foot line of support);
+- ``hop3``: three legs in phase, a short flight when all three are up
+  (the paper's "tripod hopping").
+
 Legs are identified by index in the robot spec's order; the trot pairs and the
 crawl order come from the nominal foot positions (diagonals have opposite
-x and y signs), not from names.
+x and y signs), not from names; the lifted leg is given by index (the spec's
+swing leg).
 """
 
 from __future__ import annotations
@@ -33,12 +47,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+FOUR_LEG_KINDS = ("trot", "crawl")
+THREE_LEG_KINDS = ("walk3", "hop3")
+GAIT_KINDS = FOUR_LEG_KINDS + THREE_LEG_KINDS
+
 
 @dataclass(frozen=True)
 class GaitConfig:
     """Timing (s), heights (m) and gains of a periodic gait."""
 
-    kind: str = "trot"  # "trot" (diagonal pairs) or "crawl" (one leg at a time)
+    kind: str = "trot"  # one of GAIT_KINDS (the three-legged ones need a lifted leg)
     period_s: float = 0.5
     duty: float = 0.6  # stance fraction of the period
     swing_height_m: float = 0.1  # clears the paper's rough terrain (+-0.08 m) from a foot at mid height
@@ -49,8 +67,8 @@ class GaitConfig:
     late_max_s: float = 0.3  # late_descent_m_s x late_max_s = 12 cm below the expected ground
 
     def __post_init__(self):
-        if self.kind not in ("trot", "crawl"):
-            raise ValueError(f"gait kind {self.kind!r}: expected 'trot' or 'crawl'")
+        if self.kind not in GAIT_KINDS:
+            raise ValueError(f"gait kind {self.kind!r}: expected one of {', '.join(GAIT_KINDS)}")
         if not (0.0 < self.duty < 1.0) or self.period_s <= 0:
             raise ValueError(f"gait duty {self.duty} / period {self.period_s} s out of range")
 
@@ -62,15 +80,47 @@ class GaitConfig:
     def stance_s(self) -> float:
         return self.duty * self.period_s
 
+    @property
+    def three_legged(self) -> bool:
+        return self.kind in THREE_LEG_KINDS
 
-def phase_offsets(kind: str, nominal_feet_xy: np.ndarray) -> np.ndarray:
-    """(n_legs,) clock offsets: trot = diagonal pairs half a period apart; crawl = hind then fore, side by side."""
+
+# crawl order: right hind, right fore, left hind, left fore (each leg lifts a quarter period after the last)
+_CRAWL_ORDER = {(-1.0, -1.0): 0.0, (1.0, -1.0): 0.25, (-1.0, 1.0): 0.5, (1.0, 1.0): 0.75}
+
+
+def phase_offsets(kind: str, nominal_feet_xy: np.ndarray, lifted_leg: int | None = None) -> np.ndarray:
+    """(n_legs,) clock offsets: trot = diagonal pairs half a period apart; crawl = hind then fore, side by side;
+    walk3 = the crawl order without ``lifted_leg``, a third of a period apart; hop3 = all in phase."""
     sx, sy = np.sign(nominal_feet_xy[:, 0]), np.sign(nominal_feet_xy[:, 1])
     if kind == "trot":
         return np.where(sx * sy > 0, 0.0, 0.5)
-    # crawl: right hind, right fore, left hind, left fore (each leg lifts a quarter period after the last)
-    order = {(-1.0, -1.0): 0.0, (1.0, -1.0): 0.25, (-1.0, 1.0): 0.5, (1.0, 1.0): 0.75}
-    return np.array([order[(float(a), float(b))] for a, b in zip(sx, sy, strict=True)])
+    crawl = np.array([_CRAWL_ORDER[(float(a), float(b))] for a, b in zip(sx, sy, strict=True)])
+    if kind == "crawl":
+        return crawl
+    if lifted_leg is None:
+        raise ValueError(f"gait kind {kind!r} walks on three legs: it needs a lifted leg")
+    if kind == "hop3":
+        return np.zeros(len(crawl))
+    # walk3: the crawl's cyclic order starting after the lifted leg, one leg per third of a period
+    rank = (crawl - crawl[lifted_leg]) % 1.0  # the lifted leg 0, the others in crawl order after it
+    out = np.zeros(len(crawl))
+    for k, i in enumerate(j for j in np.argsort(rank, kind="stable") if j != lifted_leg):
+        out[i] = k / 3.0
+    return out
+
+
+def schedule_table(cfg: GaitConfig, nominal_feet_xy: np.ndarray, lifted_leg: int | None = None) -> np.ndarray:
+    """(n_legs, 2) per-leg (clock offset, stance fraction of the period); the lifted leg has stance 0.
+
+    The four-legged kinds ignore ``lifted_leg`` (every leg stands); the three-legged ones need it.
+    """
+    three = cfg.three_legged
+    offsets = phase_offsets(cfg.kind, nominal_feet_xy, lifted_leg if three else None)
+    duty = np.full(len(offsets), cfg.duty)
+    if three:
+        duty[lifted_leg] = 0.0
+    return np.c_[offsets, duty]
 
 
 def min_jerk(s: float) -> tuple[float, float, float]:
@@ -124,11 +174,14 @@ def swing_trajectory(
 class Gait:
     """Per-leg stance/swing modes from the clock, the walk/stop request and the measured contacts."""
 
-    def __init__(self, cfg: GaitConfig, nominal_feet_base_xy: np.ndarray):
+    def __init__(self, cfg: GaitConfig, nominal_feet_base_xy: np.ndarray, lifted_leg: int | None = None):
         self.cfg = cfg
         self.nominal_xy = np.asarray(nominal_feet_base_xy, float)  # (n_legs, 2) foot offsets, heading frame
         self.n_legs = len(self.nominal_xy)
-        self.offsets = phase_offsets(cfg.kind, self.nominal_xy)
+        self.table = schedule_table(cfg, self.nominal_xy, lifted_leg)  # (n_legs, 2) offset, stance fraction
+        self.offsets = self.table[:, 0]
+        self.duty = self.table[:, 1]
+        self.lifted = self.duty == 0.0  # never in stance, never swung by the gait: the caller's foot
         self.reset(0.0)
 
     def reset(self, t_s: float) -> None:
@@ -148,13 +201,15 @@ class Gait:
         return ((t_s - self.t_clock0) / self.cfg.period_s + self.offsets) % 1.0
 
     def scheduled_stance(self, t_s: float) -> np.ndarray:
-        return self.phase(t_s) < self.cfg.duty
+        return self.phase(t_s) < self.duty
 
     def start(self, t_s: float, first_leg: int | None = None) -> None:
         """Start walking: the clock is set so that ``first_leg``'s group (default: the first group) lifts off now."""
         if self.walking:
             return
-        first = float(np.min(self.offsets)) if first_leg is None else float(self.offsets[first_leg])
+        if first_leg is not None and self.lifted[first_leg]:
+            first_leg = None
+        first = float(np.min(self.offsets[~self.lifted])) if first_leg is None else float(self.offsets[first_leg])
         self.t_clock0 = t_s - (self.cfg.duty - first) * self.cfg.period_s - 1e-9
         self._prev_sched = np.ones(self.n_legs, bool)
         self.pending[:] = False
@@ -167,6 +222,7 @@ class Gait:
 
     @property
     def all_down(self) -> bool:
+        """No leg in a swing (a lifted leg is not a swing)."""
         return not bool(self.swinging.any())
 
     # ------------------------------------------------------------------ modes
@@ -174,13 +230,13 @@ class Gait:
         """Advance the modes to ``t_s``; returns (n_legs,) bool, True = stance (a contact for the WBC)."""
         cfg = self.cfg
         sched = self.scheduled_stance(t_s)
-        self.pending |= self._prev_sched & ~sched & ~self.swinging
+        self.pending |= self._prev_sched & ~sched & ~self.swinging & ~self.lifted
         self._prev_sched = sched
         self.pending &= ~sched  # a lift-off postponed past its clock swing is skipped
         if self.walking:
             for i in np.flatnonzero(self.pending):
                 # only while every leg of the other groups stands: a late touchdown delays the lift-off
-                others = self.offsets != self.offsets[i]
+                others = (self.offsets != self.offsets[i]) & ~self.lifted
                 if self.swinging[others].any():
                     continue
                 self.pending[i] = False
@@ -198,7 +254,7 @@ class Gait:
                 self.swinging[i] = False
             elif ts >= cfg.swing_s and not foot_contact[i] and ts - 0.0025 < cfg.swing_s:
                 self.n_late += 1
-        return ~self.swinging
+        return ~self.swinging & ~self.lifted
 
     def swing_ref(self, leg: int, t_s: float) -> SwingRef:
         cfg = self.cfg
@@ -223,18 +279,20 @@ class Gait:
         """
         cfg = self.cfg
         out = np.zeros((n, self.n_legs), bool)
-        out[0] = ~self.swinging
+        out[0] = ~self.swinging & ~self.lifted
         for k in range(1, n):
             tk = t_s + k * dt_s
             ph = self.phase(tk)
-            lift_t = tk - (ph - cfg.duty) * cfg.period_s  # start of the clock swing containing tk
+            lift_t = tk - (ph - self.duty) * cfg.period_s  # start of the clock swing containing tk
             for i in range(self.n_legs):
-                if self.swinging[i]:
+                if self.lifted[i]:
+                    out[k, i] = False
+                elif self.swinging[i]:
                     landed = tk - self.swing_t0[i] >= cfg.swing_s
                     out[k, i] = landed and not (
-                        self.walking and ph[i] >= cfg.duty and lift_t[i] > self.swing_t0[i] + 1e-6
+                        self.walking and ph[i] >= self.duty[i] and lift_t[i] > self.swing_t0[i] + 1e-6
                     )
-                elif self.walking and ph[i] >= cfg.duty:
+                elif self.walking and ph[i] >= self.duty[i]:
                     out[k, i] = lift_t[i] <= t_s
                 else:
                     out[k, i] = True

@@ -49,7 +49,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pinocchio as pin
 from pedibench.baselines.convex_mpc import ConvexMpc, MpcConfig, MpcFailure, MpcSolution, rpy_from_rotation, srb_state
-from pedibench.baselines.gait import Gait, GaitConfig, SwingRef
+from pedibench.baselines.gait import FOUR_LEG_KINDS, THREE_LEG_KINDS, Gait, GaitConfig, SwingRef
+from pedibench.baselines.tripod import (
+    THREE_LEG_POLICIES,
+    FootFilterConfig,
+    FootReference,
+    three_leg_footprint,
+    walk_on_three_legs,
+)
 from pedibench.baselines.wbc_problem import TaskRefs, WholeBodyQP, joint_vector_pin
 from pedibench.baselines.wbc_qp import WbcConfig, WbcQPController, _incenter, safe_hold
 from pedibench.baselines.wbc_qp import for_robot as wbc_for_robot
@@ -63,6 +70,11 @@ from pedibench.robots.model import RobotModel
 from pedibench.robots.spec import DEFAULT_ROBOT
 
 
+def _three_leg_gait() -> GaitConfig:
+    # three-beat walk: each stance leg swings 0.2 s, then 0.1 s on all three (the CoM shift), 0.9 s a cycle
+    return GaitConfig(kind="walk3", period_s=0.9, duty=1.0 - 0.2 / 0.9, swing_height_m=0.08)
+
+
 def _walk_wbc() -> WbcConfig:
     # While walking the MPC forces set the base motion: the CoM task only damps the velocity error.
     return WbcConfig(solver="daqp", f_min_n=5.0, w_com=5.0, com_kp=0.0, com_kd=10.0, w_posture=0.2, w_ori=1.0)
@@ -73,7 +85,14 @@ class MpcWbcConfig:
     """Planner limits (m, m/s, rad), timing (s) and the configs of the three parts."""
 
     mpc: MpcConfig = field(default_factory=MpcConfig)
-    gait: GaitConfig = field(default_factory=GaitConfig)
+    gait: GaitConfig = field(default_factory=GaitConfig)  # four legs (the foot put down)
+    gait3: GaitConfig = field(default_factory=_three_leg_gait)  # three legs (the foot kept up)
+    foot3: FootFilterConfig = field(default_factory=FootFilterConfig)  # the lifted foot's reference
+    # when to walk on three legs (baselines/tripod.py): "off", "auto" (the foot already up or loaded),
+    # "always" (a standing start too: the foot lifts first)
+    three_legs: str = "auto"
+    v3_max_m_s: float = 0.3  # forward speed limit on three legs (sideways: v_lat_max_m_s)
+    lift_wait_s: float = 0.3  # "always": the foot is this long into wbc_qp's swing before the walk starts
     wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
     wbc_reach: WbcConfig = field(default_factory=WbcConfig)
     mpc_period_s: float = 0.02  # MPC re-solved this often (the WBC runs every physics step)
@@ -146,6 +165,10 @@ class MpcWbcConfig:
             raise ValueError(f"replant_inradius_frac={self.replant_inradius_frac}: expected a share in [0, 1]")
         if self.mpc_period_s <= 0 or self.v_max_m_s <= 0 or self.goal_tol_m <= 0:
             raise ValueError("mpc_period_s, v_max_m_s and goal_tol_m must be > 0")
+        if self.three_legs not in THREE_LEG_POLICIES:
+            raise ValueError(f"three_legs={self.three_legs!r}: expected one of {', '.join(THREE_LEG_POLICIES)}")
+        if self.gait.kind not in FOUR_LEG_KINDS or self.gait3.kind not in THREE_LEG_KINDS:
+            raise ValueError(f"gait {self.gait.kind!r} must be four-legged and gait3 {self.gait3.kind!r} three-legged")
 
 
 class LocomotionQP(WholeBodyQP):
@@ -237,6 +260,9 @@ def _distance_to_hull(p: np.ndarray, pts: np.ndarray) -> float:
     return best
 
 
+THREE_LEG_MODES = ("walk3", "stopping3", "hold3")  # the foot kept up, the gait on three legs
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -275,6 +301,7 @@ class MpcWbcController:
         stance = list(robot.spec.stance_indices)
         self.reach_shift_xy = _incenter(feet0[stance, :2]) - com0[:2]  # heading frame: base motion in wbc_qp's shift
         self.nominal_inradius_m = support_margin(_incenter(feet0[stance, :2]), feet0[stance, :2])
+        self.three_leg_feet_xy = three_leg_footprint(self.nominal_feet_xy, self.reach_shift_xy)
         self.leg_cols = [robot.pin_v_index[list(robot.spec.leg_joint_indices(leg))] for leg in robot.spec.legs]
         self.n_mpc_failures = 0
         self.n_qp_failures = 0
@@ -287,8 +314,14 @@ class MpcWbcController:
         self.frame = ControlFrame.lock(state)
         self.mpc = ConvexMpc(r.total_mass_kg, self.inertia_body, cfg.mpc)
         self.wbc = LocomotionQP(r, cfg.wbc_walk, cfg.w_swing, cfg.swing_kp, cfg.swing_kd, cfg.w_force_track)
-        self.gait = Gait(cfg.gait, self.nominal_feet_xy)
-        self.gait.reset(state.time_s)
+        self.gait4 = Gait(cfg.gait, self.nominal_feet_xy)
+        self.gait3 = Gait(cfg.gait3, self.three_leg_feet_xy, lifted_leg=r.spec.swing_index)
+        self.gait4.reset(state.time_s)
+        self.gait3.reset(state.time_s)
+        self.gait = self.gait4  # the one in use: gait3 while walking on three legs
+        self.foot_ref = FootReference(cfg.foot3)
+        self.walk3_pending = False  # three_legs="always": walk on three legs once wbc_qp's swing has begun
+        self.n_walks3 = 0
         self.reach = WbcQPController(r, self._wbc_reach_given)
         self.mode = "init"
         self.best_dist: float = np.inf  # walking progress, for the stall check
@@ -444,12 +477,13 @@ class MpcWbcController:
         best = self.reach_point(state.base_pos_world[:2], self._yaw(state), tz, state.base_pos_world[2])
         return bool(np.linalg.norm(best - target_world[:2]) > cfg.walk_min_m)
 
-    def plan(self, state: RobotState, target_world: np.ndarray) -> None:
+    def plan(self, state: RobotState, target_world: np.ndarray, three_legs: bool = False) -> None:
         """Pick the base goal pose for ``target_world``.
 
         The goal heading is the bearing from the base to the goal itself, so the robot walks
         straight ahead to it;
-        the goal puts the target at the reach point after ``wbc_qp``'s CoM shift.
+        the goal puts the target at the reach point after ``wbc_qp``'s CoM shift (``three_legs``:
+        the base walks already shifted, the target at the reach point of the base itself).
         """
         cfg = self.cfg
         base_xy = state.base_pos_world[:2]
@@ -459,7 +493,9 @@ class MpcWbcController:
         if np.linalg.norm(d) > cfg.heading_dist_m:
             yaw = math.atan2(d[1], d[0])
         # the target's offset from the base goal in the heading frame: the reach point, then wbc_qp's shift
-        local = self.reach_point(np.zeros(2), 0.0, tz, bz) + self.reach_shift_xy
+        local = self.reach_point(np.zeros(2), 0.0, tz, bz)
+        if not three_legs:
+            local = local + self.reach_shift_xy
         goal = base_xy
         for _ in range(4):  # fixed point: heading toward the goal that this heading gives
             goal = target_world[:2] - yaw_rotation(yaw)[:2, :2] @ local
@@ -507,9 +543,10 @@ class MpcWbcController:
         v_h = e_h * (speed / dist) if dist > 1e-9 else np.zeros(2)
         # blind roughness estimate: the spread of the heights where the feet last stood; rough
         # ground halves the forward speed limit at most
-        spread = float(np.ptp(self.ground_z))
+        v_top = cfg.v3_max_m_s if self.mode in THREE_LEG_MODES else cfg.v_max_m_s
+        spread = float(np.ptp(self.ground_z[~self.gait.lifted]))
         slow = min(max((spread - cfg.rough_spread_m) / cfg.rough_spread_m, 0.0), 1.0)
-        v_fwd = cfg.v_max_m_s * (1.0 - (1.0 - cfg.rough_speed_factor) * slow)
+        v_fwd = v_top * (1.0 - (1.0 - cfg.rough_speed_factor) * slow)
         v_h[0] = np.clip(v_h[0], -cfg.v_lat_max_m_s, v_fwd)
         v_h[1] = np.clip(v_h[1], -cfg.v_lat_max_m_s, cfg.v_lat_max_m_s)
         if abs(e_yaw) > 0.6:  # turn first, mostly on the spot
@@ -534,9 +571,24 @@ class MpcWbcController:
         dt = max(0.0, t - self.t_prev)
         self.t_prev = t
         moved = self.planned_target is None or np.linalg.norm(target_world - self.planned_target) > cfg.replan_tol_m
+        self.target_world, self.dt_last = target_world, dt  # the lifted foot's goal (_locomotion_step)
         if moved:
             self.planned_target = target_world.copy()
-            if self.needs_walk(state, target_world):
+            walk = self.needs_walk(state, target_world)
+            three = walk and self._three_legs(state)
+            if three and self.mode == "init":  # a standing start ("always"): lift the foot first (wbc_qp)
+                self._enter_reach(state)
+                self.walk3_pending = True
+            elif three:
+                self.plan(state, target_world, three_legs=True)
+                if self.mode != "walk3":
+                    self._enter_walk3(state)
+            elif self.mode in THREE_LEG_MODES:
+                if walk:  # three_legs="off" set after the foot went up cannot happen: a config is frozen
+                    raise PedibenchError("mpc_wbc: a walk from a three-legged mode must stay on three legs")
+                if self.mode == "walk3":  # reachable now: walk on to the re-planned goal, then hold
+                    self.plan(state, target_world, three_legs=True)
+            elif walk:
                 self.plan(state, target_world)
                 if self.mode != "walk":
                     if self.mode == "reach" and self.reach._begun:
@@ -551,6 +603,11 @@ class MpcWbcController:
             elif self.mode == "walk":  # a close target while walking: stop here, then reach
                 self.gait.stop()
                 self._enter("stopping", t)
+        if self.mode == "reach" and self.walk3_pending and self._foot_up_for(state) >= cfg.lift_wait_s:
+            self.walk3_pending = False
+            if self.needs_walk(state, target_world):
+                self.plan(state, target_world, three_legs=True)
+                self._enter_walk3(state)
         if self.mode == "reach":
             begun = self.reach._begun
             try:
@@ -586,6 +643,19 @@ class MpcWbcController:
                     self._enter_reach(state, after_walk=True)
                     return self.compute(state, target)
                 return self._replant(state, problem)
+        if self.mode == "walk3":
+            dist, e_yaw = self._update_command(state, dt)
+            if dist < self.best_dist - cfg.stall_progress_m:
+                self.best_dist, self.best_t = dist, t
+            arrived = dist < cfg.goal_tol_m and abs(e_yaw) < cfg.goal_yaw_tol_rad
+            stalled = dist < 2 * cfg.near_m and t - self.best_t > cfg.stall_s
+            if arrived or stalled:
+                self.gait.stop()
+                self._enter("stopping3", t)
+        if self.mode in ("stopping3", "hold3"):
+            self._brake(dt)
+            if self.mode == "stopping3" and self.gait.all_down:
+                self._enter("hold3", t)
         if self.mode == "replant":
             self._brake(dt)
             # every leg has lifted off since the re-plant began (or the gait is stuck): stop and settle
@@ -594,6 +664,54 @@ class MpcWbcController:
                 self.gait.stop()
                 self._enter("stopping", t)
         return self._locomotion_step(state)
+
+    def _foot_up_for(self, state: RobotState) -> float:
+        """Seconds since ``wbc_qp``'s swing began (the foot unloaded and off), -inf before."""
+        if self.mode != "reach" or not self.reach._begun or self.reach.swing_p is None:
+            return -np.inf
+        return state.time_s - (self.reach.t0 + self.reach.cfg.shift_duration_s)
+
+    def foot_up(self, state: RobotState) -> bool:
+        """True while the pedipulating foot is off the ground: wbc_qp's swing, or walking on three legs."""
+        return self.mode in THREE_LEG_MODES or self._foot_up_for(state) >= 0.0
+
+    def carrying(self) -> bool:
+        """True while the foot holds a load (``wbc_qp``'s observer, ``lift_first_min_load_kg``)."""
+        if self.mode != "reach" or not self.reach._begun:
+            return False
+        need = self.cfg.lift_first_min_load_kg * self.robot.spec.mass_scale
+        return float(self.reach.observer.foot_mass_kg) >= need
+
+    def _three_legs(self, state: RobotState) -> bool:
+        """The mode rule for a walk that is needed now (``tripod.walk_on_three_legs``)."""
+        return walk_on_three_legs(
+            self.cfg.three_legs, self.foot_up(state), self.carrying(), standing_start=self.mode == "init"
+        )
+
+    def _enter_walk3(self, state: RobotState) -> None:
+        """Walk on three legs from here, the foot kept up and following the target."""
+        t, r = state.time_s, self.robot
+        if self.mode == "reach" and self.reach._begun:
+            self.carried_kg = float(self.reach.observer.foot_mass_kg)
+        if self.mode == "reach" and self.reach.swing_p is not None:  # continue wbc_qp's own swing reference
+            self.foot_ref.reset(self.reach.swing_p, self.reach.swing_v)
+        elif self.mode not in THREE_LEG_MODES:
+            self.foot_ref.reset(state.foot_pos_world[r.spec.swing_index])
+        self.gait4.stop()
+        self.gait = self.gait3
+        stance = list(r.spec.stance_indices)
+        self.ground_z[stance] = state.foot_pos_world[stance, 2]
+        self.walk3_pending = False
+        self._enter("walk3", t)
+        self.n_walks += 1
+        self.n_walks3 += 1
+        self.com_des_xy = None
+        self.gait.start(t, first_leg=self._first_swing_leg(state))
+
+    def _lifted_foot_ref(self, state: RobotState) -> SwingRef:
+        """The lifted foot's reference: the target clamped to the reach from here (wbc_qp's clamp), filtered."""
+        goal = self._stance_reach(state).clamp_target(self.target_world)
+        return self.foot_ref.update(goal, self.dt_last)
 
     def _lift_first(self, state: RobotState, target_world: np.ndarray) -> np.ndarray:
         """The goal given to ``wbc_qp``: after a walk with a load (``lift_pending``), the point above where
@@ -657,9 +775,10 @@ class MpcWbcController:
         q = r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
         com = pin.centerOfMass(m, d, q)[:2]
         best, best_d = r.spec.swing_index, np.inf
-        for off in np.unique(self.gait.offsets):
-            group = np.flatnonzero(self.gait.offsets == off)
-            rest = state.foot_pos_world[self.gait.offsets != off, :2]
+        up = self.gait.lifted
+        for off in np.unique(self.gait.offsets[~up]):
+            group = np.flatnonzero((self.gait.offsets == off) & ~up)
+            rest = state.foot_pos_world[(self.gait.offsets != off) & ~up, :2]
             dist = _distance_to_hull(com, rest)
             if dist < best_d - 1e-3:
                 best, best_d = int(group[0]), dist
@@ -711,7 +830,7 @@ class MpcWbcController:
         )
         swinging = np.flatnonzero(self.gait.swinging)
         for i in swinging:  # blind: a foothold is as high as the ground where the legs stand
-            self.gait.foothold[i, 2] = float(np.mean(self.ground_z))
+            self.gait.foothold[i, 2] = self._ground_mean()
         info: dict = {"mode": self.mode, "mpc_failed": False, "qp_failed": False}
         if t >= self.mpc_next_t - 1e-9:
             self.mpc_next_t = t + cfg.mpc_period_s
@@ -719,6 +838,8 @@ class MpcWbcController:
         forces = self._current_forces(t, stance)
         contacts = tuple(int(i) for i in np.flatnonzero(stance))
         self.wbc.swing_refs = {int(i): self.gait.swing_ref(int(i), t) for i in swinging}
+        for i in np.flatnonzero(self.gait.lifted):
+            self.wbc.swing_refs[int(i)] = self._lifted_foot_ref(state)
         for i in np.flatnonzero(hanging):
             down = self.cfg.gait.late_descent_m_s
             self.wbc.swing_refs[int(i)] = SwingRef(
@@ -756,6 +877,10 @@ class MpcWbcController:
         self.last_tau = tau
         return JointCommand(torque_ff_nm=tau, info=info)
 
+    def _ground_mean(self) -> float:
+        """Mean height (m) where the legs the gait walks on last stood (a lifted foot's is stale)."""
+        return float(np.mean(self.ground_z[~self.gait.lifted]))
+
     @staticmethod
     def _hold_ref(state: RobotState, leg: int) -> SwingRef:
         """A reference that keeps a foot where it is (a stance foot that lost its contact)."""
@@ -763,7 +888,7 @@ class MpcWbcController:
 
     def _wbc_refs(self, state: RobotState, yaw: float) -> TaskRefs:
         r = self.robot
-        stance_z = float(np.mean(self.ground_z))
+        stance_z = self._ground_mean()
         posture = joint_vector_pin(r, r.nominal_joint_pos_rad)
         # no CoM position task while walking (com_kp = 0): the reference is the CoM that the whole-body
         # QP's Pinocchio data holds (once it has built a QP), else the base position
@@ -802,7 +927,7 @@ class MpcWbcController:
             self.com_des_xy = com[:2] + lag * (cfg.com_lead_max_m / n)
         x_ref = np.zeros((N, 13))
         feet = np.empty((N, r.spec.n_legs, 3))
-        z_ref = float(np.mean(self.ground_z)) + self.com_height_m
+        z_ref = self._ground_mean() + self.com_height_m
         for k in range(N):
             tk = (k + 1) * dt
             x_ref[k, 2] = rpy[2] + self.yaw_rate_cmd * tk
@@ -849,6 +974,17 @@ class MpcWbcController:
         return safe_hold(self, state, q, contacts, dict(info, qp_failed=True, qp_status=exc.status))
 
 
+_NESTED = ("gait", "gait3", "foot3", "wbc_walk", "wbc_reach")
+
+
+def _three_leg_timing(kind: str) -> dict:
+    """Period, duty and swing height of a three-legged schedule (docs/mpc_wbc.md: how each was measured)."""
+    if kind == "hop3":  # the three in phase: 0.25 s stance, 0.1 s flight
+        return {"period_s": 0.35, "duty": 0.25 / 0.35, "swing_height_m": 0.06}
+    base = _three_leg_gait()
+    return {"period_s": base.period_s, "duty": base.duty, "swing_height_m": base.swing_height_m}
+
+
 def parse_arg(arg: str | None) -> MpcWbcConfig:
     """Config from ``field=value`` overrides (planner fields; ``gait=crawl`` picks the gait kind)."""
     cfg = MpcWbcConfig()
@@ -860,15 +996,20 @@ def parse_arg(arg: str | None) -> MpcWbcConfig:
     for tok in (t.strip() for t in arg.split(",") if t.strip()):
         key, sep, val = tok.partition("=")
         if key == "gait" and sep:
+            # the one gait to walk with: a four-legged one (the foot put down, three_legs off) or a
+            # three-legged one (also from a standing start)
             try:
-                changes["gait"] = replace(cfg.gait, kind=val)
+                if val in THREE_LEG_KINDS:
+                    changes["gait3"] = replace(cfg.gait3, kind=val, **_three_leg_timing(val))
+                    changes["three_legs"] = "always"
+                else:
+                    changes["gait"] = replace(cfg.gait, kind=val)
+                    changes["three_legs"] = "off"
             except ValueError as exc:
                 raise PedibenchError(f"mpc_wbc: {exc}") from None
             continue
-        if not sep or key not in fields or key in ("gait", "wbc_walk", "wbc_reach"):
-            raise UnknownNameError(
-                "mpc_wbc setting", key, ["gait", *(k for k in fields if k not in ("gait", "wbc_walk", "wbc_reach"))]
-            )
+        if not sep or key not in fields or key in _NESTED:
+            raise UnknownNameError("mpc_wbc setting", key, ["gait", *(k for k in fields if k not in _NESTED)])
         default = getattr(cfg, key)
         try:
             changes[key] = type(default)(val)

@@ -1,0 +1,96 @@
+"""Walking on three legs for ``mpc_wbc``: the footprint, the lifted foot's reference, and when to do it.
+
+While ``mpc_wbc`` walks on three legs (``baselines/gait.py``'s ``walk3`` or ``hop3`` schedule, the
+pedipulating foot lifted), the foot is a task of the whole-body QP in the world frame:
+
+- ``three_leg_footprint``: the nominal foot offsets of the three stance legs moved so that their
+  triangle's incentre lies under the CoM, as after ``wbc_qp``'s CoM shift. The gait's Raibert
+  footholds place the stance feet around the base path with these offsets, so the CoM walks over
+  the middle of its support instead of over the edge the lifted foot left.
+- ``FootReference``: the goal (the target clamped to what the leg reaches from where the base is,
+  ``wbc_qp``'s own clamp) filtered to what the leg can follow: a critically damped second-order
+  filter (``omega_rad_s``) with its velocity and acceleration limited. A target that jumps or runs
+  away from the walking robot gives a reference that the foot task can track.
+- ``walk_on_three_legs``: the mode rule (``MpcWbcConfig.three_legs``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pedibench.baselines.gait import SwingRef
+
+# MpcWbcConfig.three_legs: "off" (four-legged stop-walk-reach only), "auto" (walk on three legs when
+# the foot is already up or carries a load; a standing start walks on four), "always" (a standing
+# start lifts the foot first, then walks on three)
+THREE_LEG_POLICIES = ("off", "auto", "always")
+
+
+def three_leg_footprint(nominal_feet_xy: np.ndarray, com_shift_xy: np.ndarray) -> np.ndarray:
+    """(n_legs, 2) foot offsets from the base (heading frame) for walking on three legs.
+
+    ``nominal_feet_xy``: the four-legged nominal offsets; ``com_shift_xy``: how far the base moves
+    from the four-legged stance to put the CoM over the three-leg triangle's incentre (``wbc_qp``'s
+    shift). Relative to the shifted base the feet stand that much the other way.
+    """
+    return np.asarray(nominal_feet_xy, float) - np.asarray(com_shift_xy, float)[None, :]
+
+
+@dataclass(frozen=True)
+class FootFilterConfig:
+    """Bandwidth (rad/s) and limits (m/s, m/s^2) of the lifted foot's reference."""
+
+    omega_rad_s: float = 6.0  # wbc_qp's swing reference bandwidth
+    v_max_m_s: float = 1.0
+    a_max_m_s2: float = 6.0
+
+    def __post_init__(self):
+        if min(self.omega_rad_s, self.v_max_m_s, self.a_max_m_s2) <= 0:
+            raise ValueError(f"foot filter {self}: every value must be > 0")
+
+
+class FootReference:
+    """World-frame reference of the lifted foot: a limited critically damped filter toward its goal."""
+
+    def __init__(self, cfg: FootFilterConfig):
+        self.cfg = cfg
+        self.pos = np.zeros(3)
+        self.vel = np.zeros(3)
+
+    def reset(self, pos_world: np.ndarray, vel_world: np.ndarray | None = None) -> None:
+        self.pos = np.array(pos_world, float)
+        self.vel = np.zeros(3) if vel_world is None else np.array(vel_world, float)
+
+    def update(self, goal_world: np.ndarray, dt_s: float) -> SwingRef:
+        """Advance by ``dt_s`` toward ``goal_world`` (3,); returns position, velocity, acceleration."""
+        c = self.cfg
+        w = c.omega_rad_s
+        acc = w * w * (np.asarray(goal_world, float) - self.pos) - 2.0 * w * self.vel
+        n = float(np.linalg.norm(acc))
+        if n > c.a_max_m_s2:
+            acc *= c.a_max_m_s2 / n
+        vel = self.vel + dt_s * acc
+        n = float(np.linalg.norm(vel))
+        if n > c.v_max_m_s:
+            vel *= c.v_max_m_s / n
+            acc = (vel - self.vel) / dt_s if dt_s > 0 else acc
+        self.pos = self.pos + dt_s * vel
+        self.vel = vel
+        return SwingRef(self.pos.copy(), self.vel.copy(), acc)
+
+
+def walk_on_three_legs(policy: str, foot_up: bool, carrying: bool, standing_start: bool) -> bool:
+    """The mode rule: walk on three legs (the foot kept up) or put the foot down and walk on four.
+
+    A walk is needed (the target is beyond the reach from here). ``foot_up``: the pedipulating foot
+    is off the ground (a reach under way, or already walking on three legs); ``carrying``: it holds a
+    load; ``standing_start``: no reach has begun yet (all four feet down).
+    """
+    if policy not in THREE_LEG_POLICIES:
+        raise ValueError(f"three_legs={policy!r}: expected one of {', '.join(THREE_LEG_POLICIES)}")
+    if policy == "off":
+        return False
+    if foot_up or carrying:
+        return True
+    return policy == "always" and standing_start
