@@ -129,6 +129,13 @@ def _print_summary(summary: dict) -> None:
         print(f"  {name:16s}{vals}")
         if s.get("n_failed_episodes"):
             print(f"    {s['n_failed_episodes']} episodes raised: {s['errors']}")
+        if s.get("n_diverged_episodes"):  # not data: the simulation or the controller's output diverged
+            first = s["diverged"][0]
+            print(
+                f"    {s['n_diverged_episodes']} episodes diverged (left out of every figure), first: "
+                f"{first['scenario']} #{first['episode']} seed {first['seed']}: {first['reason']} at "
+                f"{first['time_s']:.4g} s: {first['detail']}"
+            )
         spread = s.get("seed_spread")
         if spread:  # several sampling seeds pooled above: how much one seed's figure moves
             parts = [

@@ -272,6 +272,24 @@ def _needs_walking(name: str, robot_name: str) -> bool:
 SIM_TO_REAL = "sim_to_real"
 
 
+def diverged_lines(summaries: dict[str, dict]) -> list[str]:
+    """SUMMARY.md's diverged episodes: the count per experiment, then each one listed (controller, scenario,
+    episode, seed, time, reason), as summary.json keeps them. They are in no figure: they are not data."""
+    counts = {k: sum(v.get("n_diverged_episodes", 0) for v in s["controllers"].values()) for k, s in summaries.items()}
+    head = (
+        "Diverged episodes (the simulation or a controller's output stopped being finite or physical; left out of "
+        "every figure, docs/errors.md) per experiment: " + ", ".join(f"{k}: {n}" for k, n in counts.items())
+    )
+    listed = [
+        f"- {k} / {c} / {d['scenario']} #{d['episode']} seed {d['seed']}: {d['reason']} at {d['time_s']:.4g} s: "
+        f"{d['detail']}"
+        for k, s in summaries.items()
+        for c, v in s["controllers"].items()
+        for d in v.get("diverged", [])
+    ]
+    return [head, *([""] + listed if listed else []), ""]
+
+
 def _scenario_figures(run_dir: Path) -> dict[str, dict[str, dict]]:
     """controller -> scenario group (close, push+x, push-x, payload) -> mean figures, from the rows alone."""
     path = run_dir / "results.jsonl"
@@ -593,6 +611,7 @@ def summary_markdown(
         "Failed episodes (exceptions) per experiment: "
         + ", ".join(f"{k}: {sum(v.get('n_failed_episodes', 0) for v in s[k]['controllers'].values())}" for k in s),
         "",
+        *diverged_lines(s),
         *(f"Controller `{c}` was not run: {why}" for c, why in (skipped or {}).items()),
         "",
         ("Run time per experiment [s]: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items())) if timings else "",

@@ -21,6 +21,7 @@ from pedibench.core.state import RobotState
 from pedibench.fidelity.plant import make_plant
 from pedibench.fidelity.profile import IDEAL, Profile
 from pedibench.harness import metrics
+from pedibench.harness.divergence import Divergence, DivergenceDetector
 from pedibench.sim.world import ForceDisturbance, Simulator, TwistPushes, WorldConfig, steps_per_period
 
 RECORD_DT_S = 0.02
@@ -74,6 +75,9 @@ class EpisodeRecord:
     # The control frame locked at the start (targets are given in it) and the swing leg's index, for traces.
     control: ControlFrame | None = None
     swing_index: int | None = None
+    # Set when the episode ended because the simulation or the controller diverged (harness.divergence):
+    # the record up to then is not data, the row says so (status "diverged").
+    divergence: Divergence | None = None
 
     @property
     def error_m(self) -> np.ndarray:
@@ -115,17 +119,27 @@ def run_episode(
     compute_s = np.empty(n_calls)
     info_counts: dict[str, int] = {}
     fallen, fall_time = False, None
+    detector = DivergenceDetector(sim.data, state, robot.spec.length_scale)
+    diverged: Divergence | None = None
+    n_joints = len(robot.joint_names)
     i_sched = 0
     target_world = schedule[0][1]
     perf = time.perf_counter
     for call in range(n_calls):
         state = sim.state()
+        diverged = detector.check_state(state)
+        if diverged is not None:
+            break
         while i_sched + 1 < len(schedule) and state.time_s + 1e-9 >= schedule[i_sched + 1][0]:
             i_sched += 1
             target_world = schedule[i_sched][1]
         if on_control is not None:
             on_control(state, target_world)
         seen = state if plant is None else plant.observe(state)
+        if plant is not None:
+            diverged = detector.check_state(state, seen)
+            if diverged is not None:
+                break
         if call % n_rec == 0:
             rec.add(state, target_world, seen)
             if sim.fallen():
@@ -135,6 +149,10 @@ def run_episode(
         t0 = perf()
         cmd = controller.compute(seen, target)
         compute_s[call] = perf() - t0
+        diverged = detector.check_command(cmd, n_joints, state.time_s)
+        if diverged is not None:
+            call += 1  # this call's compute time is recorded
+            break
         if cmd.info:
             for key, value in cmd.info.items():
                 if value is True:
@@ -145,15 +163,20 @@ def run_episode(
         else:
             plant.apply(cmd)
             plant.step(n_ctrl)
+        diverged = detector.check_sim(state.time_s)
+        if diverged is not None:
+            call += 1
+            break
     else:
         call = n_calls
-    if not fallen:  # one last sample at the end time
+    if not fallen and diverged is None:  # one last sample at the end time
         state = sim.state()
         if on_control is not None:
             on_control(state, target_world)
         rec.add(state, target_world, state if plant is None else plant.observe(state))
         if sim.fallen():
             fallen, fall_time = True, state.time_s
+        diverged = detector.check_state(state)
     s = slice(0, rec.k)
     return EpisodeRecord(
         rec.t[s],
@@ -171,6 +194,7 @@ def run_episode(
         rec.est_foot[s] if rec.est_foot is not None else None,
         control=control,
         swing_index=swing,
+        divergence=diverged,
     )
 
 

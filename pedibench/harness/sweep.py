@@ -71,6 +71,8 @@ def _run_one(job) -> tuple[RowKey, dict]:
                 samples.append((state.time_s, _rt.read(_data)))
 
         rec = run_episode(sim, ctrl, spec, on_control=on_control)
+        if rec.divergence is not None:  # not data: no metrics, the time and reason instead (harness.divergence)
+            return key, diverged_values(rec, target, params)
         stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
         values = {"metrics": episode_metrics(rec, spec, stance), "target": target, "params": params, "error": None}
         values["trace"] = episode_trace(rec)  # base path and footholds (pedibench.harness.episode.episode_trace)
@@ -98,6 +100,21 @@ def _run_one(job) -> tuple[RowKey, dict]:
             "traceback": traceback.format_exc(limit=5),
         }
     return key, values
+
+
+def diverged_values(rec, target, params) -> dict:
+    """The row of an episode that diverged: ``status`` "diverged", ``divergence`` {time_s, reason, detail},
+    no metrics. ``error`` holds the same in words, so that a reader that knows only failed rows
+    (``error`` set, ``metrics`` None) never takes it for data."""
+    div = rec.divergence
+    return {
+        "status": "diverged",
+        "divergence": {**div.as_dict(), "n_calls": int(rec.n_calls)},
+        "metrics": None,
+        "target": target,
+        "params": params,
+        "error": f"Diverged: {div}",
+    }
 
 
 def jobs_for(

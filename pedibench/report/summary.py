@@ -45,6 +45,7 @@ def _wilson(k: int, n: int) -> list[float] | None:
 def _base(rows: list[dict], error_stats: tuple[str, ...] = ("mean", "median", "p90")) -> dict:
     """The common figures of a set of rows; ``error_stats`` get a bootstrap interval."""
     ok = [r for r in rows if r.get("metrics")]
+    diverged = [r for r in rows if is_diverged(r)]
     m = [r["metrics"] for r in ok]
     standing = [x for x in m if not x["fallen"]]
     err_values = np.array([x["final_error_m"] for x in standing if x["final_error_m"] is not None], float)
@@ -58,7 +59,8 @@ def _base(rows: list[dict], error_stats: tuple[str, ...] = ("mean", "median", "p
             info[k] += v
     out = {
         "n_episodes": n,
-        "n_failed_episodes": len(rows) - len(ok),
+        "n_failed_episodes": len(rows) - len(ok) - len(diverged),  # raised an exception
+        "n_diverged_episodes": len(diverged),  # simulation or controller output diverged (harness.divergence)
         "mean_error_m": errs["mean"],
         "median_error_m": errs["median"],
         "p90_error_m": errs["p90"],
@@ -69,7 +71,8 @@ def _base(rows: list[dict], error_stats: tuple[str, ...] = ("mean", "median", "p
         "base_height_change_m_max": _max([x["base_height_change_m"] for x in standing]),
         "compute_us_median": _median([x["compute_us_median"] for x in m]),
         "info_counts": dict(info),
-        "errors": sorted({r["error"] for r in rows if r.get("error")})[:5],
+        "errors": sorted({r["error"] for r in rows if r.get("error") and not is_diverged(r)})[:5],
+        "diverged": [diverged_entry(r) for r in diverged][:MAX_DIVERGED_LISTED],
         "n_fallen": n_fallen,
         "fall_rate_ci95": _wilson(n_fallen, n),
         "stance_kept_rate_ci95": _wilson(n_kept, n),
@@ -77,6 +80,27 @@ def _base(rows: list[dict], error_stats: tuple[str, ...] = ("mean", "median", "p
     for stat in error_stats:
         out[f"{_ERROR_STATS[stat]}_ci95"] = _ci(err_values, stat)
     return out
+
+
+MAX_DIVERGED_LISTED = 20
+
+
+def is_diverged(row: dict) -> bool:
+    """The episode's simulation or controller diverged (pedibench.harness.divergence): not data."""
+    return row.get("status") == "diverged"
+
+
+def diverged_entry(row: dict) -> dict:
+    """Where and why one episode diverged: its scenario, episode, seed, time (s) and reason."""
+    k, d = row["key"], row.get("divergence") or {}
+    return {
+        "scenario": k["scenario"],
+        "episode": k["episode"],
+        "seed": k["seed"],
+        "time_s": d.get("time_s"),
+        "reason": d.get("reason"),
+        "detail": d.get("detail"),
+    }
 
 
 def _mean(v):
