@@ -91,7 +91,14 @@ class MpcWbcConfig:
     # when to walk on three legs (baselines/tripod.py): "off", "auto" (the foot already up or loaded),
     # "always" (a standing start too: the foot lifts first)
     three_legs: str = "auto"
-    v3_max_m_s: float = 0.3  # forward speed limit on three legs (sideways: v_lat_max_m_s)
+    v3_max_m_s: float = 0.45  # forward speed limit on three legs (sideways: v_lat_max_m_s)
+    # a moving target: its velocity (finite differences, each limited to target_speed_max_m_s, low-passed
+    # over target_vel_tau_s) feeds the walk on three legs forward, and the walk starts once the target
+    # will be out of reach target_lead_s ahead
+    target_speed_max_m_s: float = 1.0
+    target_vel_tau_s: float = 0.2
+    target_lead_s: float = 0.5
+    target_still_m_s: float = 0.05  # a walk on three legs stops at its goal only once the target is this slow
     lift_wait_s: float = 0.3  # "always": the foot is this long into wbc_qp's swing before the walk starts
     wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
     wbc_reach: WbcConfig = field(default_factory=WbcConfig)
@@ -322,6 +329,8 @@ class MpcWbcController:
         self.foot_ref = FootReference(cfg.foot3)
         self.walk3_pending = False  # three_legs="always": walk on three legs once wbc_qp's swing has begun
         self.n_walks3 = 0
+        self.target_prev: np.ndarray | None = None
+        self.target_vel_xy = np.zeros(2)
         self.reach = WbcQPController(r, self._wbc_reach_given)
         self.mode = "init"
         self.best_dist: float = np.inf  # walking progress, for the stall check
@@ -497,7 +506,12 @@ class MpcWbcController:
         if not three_legs:
             local = local + self.reach_shift_xy
         goal = base_xy
-        for _ in range(4):  # fixed point: heading toward the goal that this heading gives
+        d_r = float(np.linalg.norm(d))
+        if three_legs and d_r > max(abs(float(local[1])), cfg.heading_dist_m):
+            # the walk starts just beyond the reach: the goal lies near the base, so its bearing is no
+            # heading; face the target instead, with it at the reach point's lateral offset
+            yaw = math.atan2(d[1], d[0]) - math.asin(float(local[1]) / d_r)
+        for _ in range(0 if three_legs else 4):  # fixed point: heading toward the goal that this heading gives
             goal = target_world[:2] - yaw_rotation(yaw)[:2, :2] @ local
             step = goal - base_xy
             if np.linalg.norm(step) < cfg.heading_dist_m:
@@ -541,6 +555,8 @@ class MpcWbcController:
         # trapezoid: cruise, then brake at dec_m_s2 so the robot arrives without overshoot
         speed = min(cfg.pos_gain_1_s * dist, math.sqrt(2.0 * cfg.dec_m_s2 * max(dist - 0.5 * cfg.goal_tol_m, 0.0)))
         v_h = e_h * (speed / dist) if dist > 1e-9 else np.zeros(2)
+        if self.mode == "walk3":  # the goal moves with a moving target
+            v_h = v_h + Rh.T @ self.target_vel_xy
         # blind roughness estimate: the spread of the heights where the feet last stood; rough
         # ground halves the forward speed limit at most
         v_top = cfg.v3_max_m_s if self.mode in THREE_LEG_MODES else cfg.v_max_m_s
@@ -572,9 +588,14 @@ class MpcWbcController:
         self.t_prev = t
         moved = self.planned_target is None or np.linalg.norm(target_world - self.planned_target) > cfg.replan_tol_m
         self.target_world, self.dt_last = target_world, dt  # the lifted foot's goal (_locomotion_step)
+        self._track_target_velocity(target_world, dt)
         if moved:
             self.planned_target = target_world.copy()
             walk = self.needs_walk(state, target_world)
+            if not walk and self.cfg.three_legs != "off" and self.foot_up(state):
+                ahead = target_world.copy()  # where a moving target will be: start walking in time
+                ahead[:2] += cfg.target_lead_s * self.target_vel_xy
+                walk = self.needs_walk(state, ahead)
             three = walk and self._three_legs(state)
             if three and self.mode == "init":  # a standing start ("always"): lift the foot first (wbc_qp)
                 self._enter_reach(state)
@@ -644,11 +665,13 @@ class MpcWbcController:
                     return self.compute(state, target)
                 return self._replant(state, problem)
         if self.mode == "walk3":
+            self.plan(state, target_world, three_legs=True)  # the goal follows a moving target at once
             dist, e_yaw = self._update_command(state, dt)
             if dist < self.best_dist - cfg.stall_progress_m:
                 self.best_dist, self.best_t = dist, t
-            arrived = dist < cfg.goal_tol_m and abs(e_yaw) < cfg.goal_yaw_tol_rad
-            stalled = dist < 2 * cfg.near_m and t - self.best_t > cfg.stall_s
+            still = float(np.linalg.norm(self.target_vel_xy)) < cfg.target_still_m_s
+            arrived = still and dist < cfg.goal_tol_m and abs(e_yaw) < cfg.goal_yaw_tol_rad
+            stalled = still and dist < 2 * cfg.near_m and t - self.best_t > cfg.stall_s
             if arrived or stalled:
                 self.gait.stop()
                 self._enter("stopping3", t)
@@ -664,6 +687,18 @@ class MpcWbcController:
                 self.gait.stop()
                 self._enter("stopping", t)
         return self._locomotion_step(state)
+
+    def _track_target_velocity(self, target_world: np.ndarray, dt: float) -> None:
+        """Low-passed horizontal target velocity (m/s, world); a jump counts as target_speed_max_m_s."""
+        cfg = self.cfg
+        if self.target_prev is not None and dt > 0:
+            v = (target_world[:2] - self.target_prev[:2]) / dt
+            n = float(np.linalg.norm(v))
+            if n > cfg.target_speed_max_m_s:
+                v *= cfg.target_speed_max_m_s / n
+            a = min(1.0, dt / cfg.target_vel_tau_s) if cfg.target_vel_tau_s > 0 else 1.0
+            self.target_vel_xy = (1.0 - a) * self.target_vel_xy + a * v
+        self.target_prev = target_world.copy()
 
     def _foot_up_for(self, state: RobotState) -> float:
         """Seconds since ``wbc_qp``'s swing began (the foot unloaded and off), -inf before."""
