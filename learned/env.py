@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -34,9 +33,9 @@ from pedibench.control.stand import static_stance_torques
 from pedibench.core.errors import PedibenchError
 from pedibench.robots.model import RobotModel, load_robot
 from pedibench.robots.spec import DEFAULT_ROBOT
-from pedibench.sim.world import TerrainConfig, WorldConfig, build_world_spec
 
 from .curriculum import CommandBox, Curriculum, CurriculumConfig
+from .env_config import SMOOTHNESS_TERMS, EnvConfig, EnvSnapshotError, _with_defaults
 from .observations import (
     build_observations,
     obs_dim,
@@ -45,151 +44,20 @@ from .observations import (
     yaw_rotation_batch,
 )
 from .randomisation import DomainRandomisation
-from .rewards import REWARD_WEIGHTS, reward_terms, total_reward
+from .rewards import reward_terms, total_reward
+from .training_model import _copy_model, _swing_hip_offset_base, build_training_model, swing_body_name
 
-__all__ = ["CommandBox", "CurriculumConfig", "EnvConfig", "PedipulationEnv", "build_training_model"]
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Training env settings; times in s, forces in N, angles in rad."""
-
-    num_envs: int = 512
-    physics_dt_s: float = 0.005
-    decimation: int = 4
-    episode_s: float = 12.0
-    command_resample_s: float = 6.0
-    push_interval_s: float = 3.0
-    push_max_lin_m_s: float = 0.6
-    push_max_ang_rad_s: float = 0.6
-    foot_force_max_n: float = 12.0
-    # constant horizontal base force (randomisation.draw_base_force); 0: none (the paper has none)
-    base_force_max_n: float = 0.0
-    base_force_share: float = 0.5
-    # speed (m/s) that earns the full approach term (rewards.base_approach / hip_approach; segment 5: 0.25)
-    approach_speed_m_s: float = 0.5
-    friction_range: tuple[float, float] = (0.4, 1.25)
-    # 14 m: a robot spawned 3 m off-centre still has ground under every target of the final box
-    # (2.2 m ahead, 1.5 m aside) plus 1 m; the height field is the only ground there is.
-    terrain: TerrainConfig = field(default_factory=lambda: TerrainConfig(kind="rough", size_m=14.0, seed=0))
-    spawn_half_extent_m: float = 3.0  # base spawn xy uniform in +-this
-    stance_lift_m: float = 0.08
-    stance_margin_m: float = 0.06
-    init_joint_noise_rad: float = 0.03
-    action_scale: float = 0.5
-    action_clip: float = 3.0
-    obs_noise: bool = True
-    stance_feedforward: bool = True
-    max_tilt_cos: float = 0.5  # terminate when the base z axis is more than 60 deg from vertical
-    nthread: int = 2
-    cone: int = int(mujoco.mjtCone.mjCONE_PYRAMIDAL)
-    impratio: float = 1.0
-    solver_iterations: int = 10
-    noslip_iterations: int = 3
-    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
-    reward_weights: tuple[tuple[str, float], ...] = tuple(REWARD_WEIGHTS.items())
-
-    @property
-    def policy_dt_s(self) -> float:
-        return self.physics_dt_s * self.decimation
-
-    @property
-    def episode_steps(self) -> int:
-        return int(round(self.episode_s / self.policy_dt_s))
-
-
-def _with_defaults(snap_config: dict) -> dict:
-    """A snapshot's config with every field it lacks (top level, or one level down in a nested config such
-    as ``curriculum``) set to EnvConfig's default: a field added after the snapshot was written keeps the
-    old behaviour by its default, so older checkpoints still resume exactly."""
-    defaults = json.loads(json.dumps(dataclasses.asdict(EnvConfig()), default=str))
-    out = {**defaults, **snap_config}
-    for k, v in defaults.items():
-        if isinstance(v, dict) and isinstance(out[k], dict):
-            out[k] = {**v, **out[k]}
-    return out
-
-
-class EnvSnapshotError(PedibenchError, ValueError):
-    """An env snapshot (e.g. a checkpoint's) that does not fit this env; ``reasons`` lists why."""
-
-    def __init__(self, reasons: list[str]):
-        self.reasons = list(reasons)
-        super().__init__("env snapshot does not fit this env: " + "; ".join(self.reasons))
-
-
-# Penalties that exploration noise drives up; train.py ramps their weight from 10 % to 100 %.
-SMOOTHNESS_TERMS = ("joint_vel", "joint_acc", "torque", "action_rate")
-
-
-def swing_body_name(robot: RobotModel) -> str:
-    """The MuJoCo body that carries the swing foot: the one its knee joint moves."""
-    return robot.body_of_joint(robot.spec.knee_joint(robot.spec.swing_leg))
-
-
-def _add_training_sensors(spec: mujoco.MjSpec, robot: RobotModel) -> dict[str, list[str]]:
-    """Contact sensors (count of ground contacts) and the swing shank CoM frame sensor; returns groups.
-
-    Every name comes from the robot spec: bodies by joint role (``RobotModel.body_of_joint``),
-    geoms by the body they belong to, told apart from the foot geoms on the same body by
-    ``foot_geom_keyword``.
-    """
-    S, O = mujoco.mjtSensor, mujoco.mjtObj
-    groups: dict[str, list[str]] = {"base": [], "collision": []}
-
-    def contact(name: str, objtype, objname: str) -> str:
-        spec.add_sensor(
-            name=name,
-            type=S.mjSENS_CONTACT,
-            objtype=objtype,
-            objname=objname,
-            reftype=O.mjOBJ_GEOM,
-            refname="ground",
-            intprm=[1, 0, 1],  # data: "found" (number of matching contacts)
-        )
-        return name
-
-    rs = robot.spec
-    groups["base"] += [contact(f"c_{link}", O.mjOBJ_BODY, link) for link in rs.base_collision_links]
-
-    def knee_body_geoms(leg: str, feet: bool) -> list[str]:
-        """Geoms of the body the knee moves: the foot geoms (``feet``) or the rest (the shank)."""
-        geoms = spec.body(robot.body_of_joint(rs.knee_joint(leg))).geoms
-        return [g.name for g in geoms if (rs.foot_geom_keyword in g.name) == feet]
-
-    swing = rs.swing_leg
-    for leg in rs.legs:
-        # One collision per link (hip+thigh, shank), as the paper counts thigh/shank collisions.
-        thigh = [
-            contact(f"c_{leg}_hip", O.mjOBJ_BODY, robot.body_of_joint(rs.hip_abduction_joint(leg))),
-            contact(f"c_{leg}_thigh", O.mjOBJ_BODY, robot.body_of_joint(rs.hip_flexion_joint(leg))),
-        ]
-        shank = [contact(f"c_{leg}_shank{k}", O.mjOBJ_GEOM, g) for k, g in enumerate(knee_body_geoms(leg, feet=False))]
-        groups[f"{leg}_thigh"] = thigh
-        groups[f"{leg}_shank"] = shank
-        groups["collision"] += [f"{leg}_thigh", f"{leg}_shank"]
-    # The swing foot touching the ground counts as a collision too (as in the port).
-    foot = [contact(f"c_{swing}_foot{k}", O.mjOBJ_GEOM, g) for k, g in enumerate(knee_body_geoms(swing, feet=True))]
-    groups[f"{swing}_foot"] = foot
-    groups["collision"].append(f"{swing}_foot")
-    spec.add_sensor(name="swing_body_com", type=S.mjSENS_FRAMEPOS, objtype=O.mjOBJ_BODY, objname=swing_body_name(robot))
-    return groups
-
-
-def build_training_model(robot: RobotModel, cfg: EnvConfig) -> tuple[mujoco.MjModel, dict[str, list[str]]]:
-    """The core world model at the env's dt and terrain, with the training sensors."""
-    spec = build_world_spec(
-        robot, WorldConfig(robot=robot.spec.name, physics_dt_s=cfg.physics_dt_s, terrain=cfg.terrain)
-    )
-    groups = _add_training_sensors(spec, robot)
-    # Training-only solver settings (measured 2.3x faster than the core's elliptic cones with
-    # impratio 10 and 100 iterations); evaluation runs in the unchanged core world.
-    spec.option.cone = mujoco.mjtCone(cfg.cone)
-    spec.option.impratio = cfg.impratio
-    spec.option.iterations = cfg.solver_iterations
-    spec.option.ls_iterations = cfg.solver_iterations
-    spec.option.noslip_iterations = cfg.noslip_iterations
-    return spec.compile(), groups
+# The config and the training model live in env_config.py and training_model.py; their names stay importable here.
+__all__ = [
+    "SMOOTHNESS_TERMS",
+    "CommandBox",
+    "CurriculumConfig",
+    "EnvConfig",
+    "EnvSnapshotError",
+    "PedipulationEnv",
+    "build_training_model",
+    "swing_body_name",
+]
 
 
 class PedipulationEnv:
@@ -207,7 +75,7 @@ class PedipulationEnv:
 
     def __init__(
         self,
-        cfg: EnvConfig = EnvConfig(),
+        cfg: EnvConfig = EnvConfig(),  # noqa: B008 - frozen dataclass, safe as a default
         robot: RobotModel | None = None,
         seed: int = 0,
         *,
@@ -608,18 +476,3 @@ class PedipulationEnv:
         if self.pool is not None:
             self.pool.close()
             self.pool = None
-
-
-def _swing_hip_offset_base(m: mujoco.MjModel, robot: RobotModel) -> np.ndarray:
-    """Origin of the swing leg's hip-abduction body in the base frame (m): fixed, as that body hangs
-    from the floating base (checked)."""
-    hip = m.body(robot.body_of_joint(robot.spec.hip_abduction_joint(robot.spec.swing_leg)))
-    if m.body_jntnum[hip.parentid] != 1 or m.jnt_type[m.body_jntadr[hip.parentid]] != mujoco.mjtJoint.mjJNT_FREE:
-        raise PedibenchError(f"swing hip body {hip.name!r} does not hang from the floating base")
-    return np.array(m.body_pos[hip.id], float)
-
-
-def _copy_model(m: mujoco.MjModel) -> mujoco.MjModel:
-    import copy
-
-    return copy.copy(m)

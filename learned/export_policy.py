@@ -9,8 +9,6 @@ Command line::
 
     python -m pedibench.learned.export_policy CHECKPOINT.pt [--out runs/policy.npz] [--onnx out.onnx]
     python -m pedibench.learned.export_policy A.pt B.pt ... --out avg.npz   # their weight average
-
-(``python -m pedibench.learned.policy export CHECKPOINT.pt ...`` runs the same.)
 """
 
 from __future__ import annotations

@@ -312,13 +312,3 @@ def policy_meta(env_cfg, robot, default_joint_pos, torque_ff, hidden_dims, prove
         "noise_free": True,
         "provenance": provenance,
     }
-
-
-if __name__ == "__main__":  # ``python -m pedibench.learned.policy export ...``, as learned/README.md documents it
-    import sys
-
-    from pedibench.learned.export_policy import main
-
-    if sys.argv[1:2] != ["export"]:
-        raise SystemExit("usage: python -m pedibench.learned.policy export CHECKPOINT [--out NPZ] [--onnx ONNX]")
-    raise SystemExit(main(sys.argv[2:]))

@@ -19,17 +19,13 @@ them; that order is part of what makes a seeded run and a resumed one bit-exact.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import mujoco
 import numpy as np
 
 from pedibench.sim.world import ground_height_near, terrain_heights
 
+from .env_config import EnvConfig
 from .observations import quat_to_rotation_batch
-
-if TYPE_CHECKING:
-    from .env import EnvConfig
 
 
 class DomainRandomisation:

@@ -473,16 +473,16 @@ def test_the_policy_format_module_imports_no_controller_or_export_code():
     assert out.strip() == "['pedibench.learned.observations', 'pedibench.learned.policy']"
 
 
-def test_the_documented_export_command_line_still_parses(capsys):
-    """learned/README.md runs ``python -m pedibench.learned.policy export CHECKPOINT``."""
+def test_the_documented_export_command_line_parses(capsys):
+    """learned/README.md runs ``python -m pedibench.learned.export_policy CHECKPOINT``."""
     import runpy
     import sys
 
     old = sys.argv
-    sys.argv = ["policy", "export", "--help"]
+    sys.argv = ["export_policy", "--help"]
     try:
         with pytest.raises(SystemExit) as e:
-            runpy.run_module("pedibench.learned.policy", run_name="__main__")
+            runpy.run_module("pedibench.learned.export_policy", run_name="__main__")
     finally:
         sys.argv = old
     assert e.value.code == 0 and "checkpoint" in capsys.readouterr().out

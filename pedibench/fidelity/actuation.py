@@ -164,20 +164,7 @@ def set_joint_properties(sim, cfg: ActuationConfig) -> None:
     """Write the profile's joint damping and friction into ``sim.model``; under an ideal actuation,
     restore the values the model was built with (``Plant`` also changes damping and actuator-force
     ranges per step). A simulator that was never given a non-ideal actuation is left untouched."""
-    m = sim.model
-    dofs = sim.joint_dof
-    jnt = m.dof_jntid[dofs]
-    saved = getattr(sim, "_built_joint_props", None)
     if cfg.is_ideal:
-        if saved is not None:
-            m.dof_damping[dofs], m.dof_frictionloss[dofs], m.jnt_actfrcrange[jnt] = saved
-            sim._built_joint_props = None
-        return
-    if saved is None:
-        sim._built_joint_props = (
-            m.dof_damping[dofs].copy(),
-            m.dof_frictionloss[dofs].copy(),
-            m.jnt_actfrcrange[jnt].copy(),
-        )
-    m.dof_damping[dofs] = cfg.damping_nm_s_per_rad
-    m.dof_frictionloss[dofs] = cfg.friction_nm
+        sim.restore_joint_properties()
+    else:
+        sim.set_joint_properties(cfg.damping_nm_s_per_rad, cfg.friction_nm)

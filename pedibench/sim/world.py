@@ -124,6 +124,7 @@ class Simulator:
             robot_geoms = (self.geom_category >= 0) & (self.geom_category < SCENE_GEOM)
             self.scene = SceneRuntime(self.model, cfg.scene, robot_geoms, swing_site)
         self._pd_on: bool | None = True  # None: mixed per joint (apply_drive)
+        self._built_joint_props: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # set_joint_properties
         self._next_push_s = math.inf
         self._push_rng = np.random.default_rng(0)
         self.reset()
@@ -172,6 +173,31 @@ class Simulator:
         self._geom_category_list = cat.tolist()
         self._contacts_time = -1.0
         self._contacts: tuple[np.ndarray, bool, int] = (np.zeros(len(self.foot_sites), dtype=bool), False, 0)
+
+    # ------------------------------------------------------------------ joint properties (fidelity's hook)
+    def set_joint_properties(self, damping_nm_s_per_rad, friction_nm) -> None:
+        """Write the robot joints' damping (N m s/rad) and dry friction (N m), scalars or (n_joints,);
+        the first call keeps the as-built values (and actuator-force ranges) for ``restore_joint_properties``."""
+        m, dofs = self.model, self.joint_dof
+        if self._built_joint_props is None:
+            jnt = m.dof_jntid[dofs]
+            self._built_joint_props = (
+                m.dof_damping[dofs].copy(),
+                m.dof_frictionloss[dofs].copy(),
+                m.jnt_actfrcrange[jnt].copy(),
+            )
+        m.dof_damping[dofs] = damping_nm_s_per_rad
+        m.dof_frictionloss[dofs] = friction_nm
+
+    def restore_joint_properties(self) -> None:
+        """Put back the as-built joint damping, friction and actuator-force ranges; a no-op when
+        ``set_joint_properties`` was never called (or already restored)."""
+        saved = self._built_joint_props
+        if saved is None:
+            return
+        m, dofs = self.model, self.joint_dof
+        m.dof_damping[dofs], m.dof_frictionloss[dofs], m.jnt_actfrcrange[m.dof_jntid[dofs]] = saved
+        self._built_joint_props = None
 
     def reset(self, joint_pos_rad: np.ndarray | None = None, seed: int = 0) -> RobotState:
         """Nominal stance at the origin, standing on the ground (terrain-aware)."""
