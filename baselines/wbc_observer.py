@@ -45,9 +45,18 @@ class BaseWrenchObserver:
     ``observer_tau_s`` (as the mass fit is). Whatever the QP's model misses on the base (a push,
     contact offsets, the reaction of an object at the foot) is fed back as a known term of the
     base dynamics.
+
+    **Noisy inputs** (``update(..., noisy=True)``: the state is an estimate, ``pedibench.fidelity``): a
+    finite difference of measured velocities at 400 Hz is mostly noise (0.02 rad/s of joint velocity
+    noise is 11 rad/s^2 of ``qdd``), and the mass fit multiplies two such signals, ``f_z`` and ``g +
+    a_z``, so the noise's variance enters the fit as a bias (a spurious or lost mass that filtering
+    the product does not remove). With ``noisy``, ``qdd`` and the applied torques are low-pass filtered
+    alike (``acc_filter_tau_s``) before the residual is formed, so the residual is the filtered one,
+    consistent in time, and the products are of smooth signals. Exact inputs (the ``ideal`` profile)
+    take the unfiltered path, unchanged.
     """
 
-    def __init__(self, robot: RobotModel, cfg: WbcConfig):
+    def __init__(self, robot: RobotModel, cfg: WbcConfig, acc_filter_tau_s: float = 0.02):
         self.robot, self.cfg = robot, cfg
         # (n_legs, 3) Pinocchio v columns of each leg's joints
         self.leg_cols = np.array(
@@ -58,11 +67,16 @@ class BaseWrenchObserver:
         self.foot_mass_kg = 0.0  # kg, the fitted load mass (its weight clipped to foot_load_max_n)
         self._touch_t_s = -np.inf  # s, when the swing foot last touched something
         self._free_xy = np.zeros(2)  # N, world: filtered horizontal swing-foot force the load does not explain
+        self.foot_force_world_n = np.zeros(3)  # (3,) N, world: filtered external force at the swing foot (all of it)
         self._fit = np.zeros(2)  # filtered -f_z (g + a_z) (N m/s^2) and (g + a_z)^2 (m^2/s^4): the mass fit
         self._prev: tuple | None = None
+        self.acc_filter_tau_s = float(acc_filter_tau_s)  # s, the low-pass of qdd and torques on noisy inputs
+        self._qdd_f: np.ndarray | None = None  # filtered qdd (nv,) and applied torque (nv,), noisy inputs only
+        self._tau_f: np.ndarray | None = None
 
-    def update(self, v: np.ndarray, t_s: float, tau_applied_nm: np.ndarray) -> np.ndarray:
-        """Advance with the velocity (nv,) now and the torques (n_joints,) applied since the last call."""
+    def update(self, v: np.ndarray, t_s: float, tau_applied_nm: np.ndarray, noisy: bool = False) -> np.ndarray:
+        """Advance with the velocity (nv,) now and the torques (n_joints,) applied since the last call;
+        ``noisy``: they are measured and estimated, not exact (the class doc)."""
         if self._prev is not None:
             v0, t0, M, nle, Jc, contacts, J_swing, drift_swing, swing_touching = self._prev
             dt = t_s - t0
@@ -71,6 +85,8 @@ class BaseWrenchObserver:
                 qdd = (v - v0) / dt
                 tau = np.zeros(len(v))
                 tau[self.robot.pin_v_index] = tau_applied_nm
+                if noisy:
+                    qdd, tau = self._smooth(qdd, tau, dt)
                 r = M @ qdd + nle - tau
                 J = Jc if J_swing is None else np.vstack([Jc, J_swing])  # (3 n, nv): stance feet, then swing
                 legs = list(contacts) if J_swing is None else [*contacts, self.robot.spec.swing_index]
@@ -88,6 +104,8 @@ class BaseWrenchObserver:
                     free_xy = f[-1, :2] + mass_kg * acc[:2]
                     self._free_xy += a * (free_xy - self._free_xy)
                     touch = max(np.linalg.norm(free_xy), np.linalg.norm(self._free_xy)) > cfg.foot_load_contact_n
+                    # the whole external force at the swing foot, filtered (the controller's foot hold reads it)
+                    self.foot_force_world_n += a * (f[-1] - self.foot_force_world_n)
                     if swing_touching or touch:
                         self._touch_t_s = t_s
                     # a contact that has just ended may come back (a sliding foot): wait before refitting
@@ -102,6 +120,16 @@ class BaseWrenchObserver:
                 w[3:] = np.clip(w[3:], -cfg.observer_max_moment_nm, cfg.observer_max_moment_nm)
                 self.estimate = self.estimate + a * (w - self.estimate)
         return self.estimate
+
+    def _smooth(self, qdd: np.ndarray, tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """First-order low-pass of ``qdd`` and ``tau`` alike (the same lag, so their residual is consistent)."""
+        if self._qdd_f is None or self._tau_f is None:
+            self._qdd_f, self._tau_f = qdd.copy(), tau.copy()
+        else:
+            b = dt / (dt + self.acc_filter_tau_s)
+            self._qdd_f += b * (qdd - self._qdd_f)
+            self._tau_f += b * (tau - self._tau_f)
+        return self._qdd_f, self._tau_f
 
     def _set_mass(self, mass_kg: float) -> None:
         self.foot_load_world_n = np.array([0.0, 0.0, -np.clip(mass_kg * G, 0.0, self.cfg.foot_load_max_n)])

@@ -4,7 +4,7 @@
 ``min 1/2 x'Px + q'x  s.t.  Gx <= h, Ax = b`` over ``x = [qdd (nv), f (3 n_c)]``:
 
 - equalities: ``dynamics`` (the unactuated base rows), ``contact`` (contact feet do not accelerate);
-- inequalities: ``friction``, ``torque_limits``, ``joint_limits`` and, in the swing phase,
+- inequalities: ``friction`` (cones of ``WholeBodyQP.mu``), ``torque_limits``, ``joint_limits`` and, in the swing phase,
   ``com_support`` (the CoM kept inside the support triangle);
 - tasks: the swing foot, CoM ground projection, base height, base orientation, posture and
   regularisation (``WholeBodyQP.cost_terms``; ``mpc_wbc``'s ``LocomotionQP`` adds its own).
@@ -173,6 +173,9 @@ class WholeBodyQP:
             raise UnknownNameError("QP solver", cfg.solver, installed_solvers())
         self.robot = robot
         self.cfg = cfg
+        # The friction coefficient of the cones: the settings' until the controller sets its estimate
+        # (``pedibench.baselines.friction_estimate``).
+        self.mu = cfg.mu
         self.model = robot.pin_model
         self.data = self.model.createData()
         self.nv = self.model.nv
@@ -309,7 +312,7 @@ class WholeBodyQP:
         """(inequality blocks, equality blocks) of this state, in row order."""
         cfg = self.cfg
         ineq = [
-            friction_block(lay, contacts, cfg.mu, cfg.f_min_n, cfg.f_max_n, refs.fz_max_n),
+            friction_block(lay, contacts, self.mu, cfg.f_min_n, cfg.f_max_n, refs.fz_max_n),
             torque_limits(lay, M, nle, Jc, self.tau_max),
             joint_limits(lay, q[BASE_NQ:], v[BASE_NV:], self.q_hi_lo, cfg.joint_limit_horizon_s, cfg.qdd_max_rad_s2),
         ]

@@ -62,6 +62,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pinocchio as pin
 import qpsolvers
+from pedibench.baselines.friction_estimate import FrictionEstimateConfig, FrictionEstimator, foot_force_ratios
 from pedibench.baselines.gait import min_jerk
 from pedibench.baselines.wbc_high_reach import HighReach
 from pedibench.baselines.wbc_observer import BaseWrenchObserver
@@ -89,7 +90,14 @@ class WbcConfig:
     # DAQP: the fastest installed solver that passes the accuracy tests (docs/performance.md); OSQP,
     # quadprog, proxqp and clarabel stay selectable as ``wbc_qp:<solver>`` or ``wbc_qp:solver=<name>``.
     solver: str = "daqp"
-    mu: float = 0.6  # friction coefficient assumed by the controller (ground is 1.0 by default)
+    # Friction coefficient of the QP's cones (ground is 1.0 by default). With ``friction_estimate`` on (the
+    # default) it is the estimate's nominal value, where it starts and where it returns to; ``wbc_qp:mu=X``
+    # alone fixes the cones at X (the estimate off, unless ``friction_estimate=true`` is given too).
+    mu: float = 0.6
+    # Friction estimate (baselines/friction_estimate.py): stance feet that slide lower the cones.
+    friction_estimate: bool = True
+    friction_min_mu: float = 0.05
+    friction_slip_speed_m_s: float = 0.03
     f_min_n: float = 10.0  # minimum normal force of a stance foot
     f_max_n: float = 600.0
     torque_limit_nm: float = 80.0
@@ -161,6 +169,17 @@ class WbcConfig:
     # object (door, box, button) is told by a horizontal foot force the load does not explain, beyond this.
     foot_load_contact_n: float = 8.0
     foot_load_holdoff_s: float = 0.2  # and the fit waits this long after the last contact
+    # Foot hold: a foot that held its goal and is then pushed off it (> foot_hold_push_m from its reference,
+    # the goal unchanged) by an external force beyond foot_hold_min_n holds against that force, up to
+    # foot_hold_max_n: the joints add the observer's estimate of it (as for the load), until the goal moves.
+    # A foot blocked short of its goal by an object never held it, so is not pressed harder (no wind-up).
+    foot_hold: bool = True
+    foot_hold_settle_s: float = 0.3  # the goal unchanged this long, its reference within foot_hold_ref_m
+    foot_hold_ref_m: float = 0.06
+    foot_hold_tol_m: float = 0.01  # and the foot within this of the reference: the foot holds its goal
+    foot_hold_push_m: float = 0.015
+    foot_hold_min_n: float = 8.0
+    foot_hold_max_n: float = 40.0
     com_ref: str = "incenter"  # CoM target in the LF-LH-RH triangle: "incenter" (largest margin) or "centroid"
     lean_gain: float = 0.5  # CoM shifts against the estimated push: this fraction of the CoP shift it causes
     contact_kd: float = 0.0  # optional damping of stance-foot velocity (0: exact zero acceleration)
@@ -178,8 +197,10 @@ class WbcConfig:
 # Lower bounds of the numeric settings (a user may set any field as ``wbc_qp:field=value``):
 # ">0" strictly positive, ">=0" non-negative; fields not named here are free.
 _POSITIVE = (
-    "mu f_max_n torque_limit_nm joint_limit_horizon_s qdd_max_rad_s2 com_hard_horizon_s com_hard_acc_max_m_s2"
+    "mu friction_min_mu friction_slip_speed_m_s"
+    " f_max_n torque_limit_nm joint_limit_horizon_s qdd_max_rad_s2 com_hard_horizon_s com_hard_acc_max_m_s2"
     " shift_duration_s swing_ref_omega_rad_s reach_radius_m unreachable_tol_m foot_err_max_m foot_fade_m"
+    " foot_hold_settle_s foot_hold_ref_m foot_hold_tol_m foot_hold_push_m foot_hold_max_n"
     " observer_tau_s osqp_eps high_reach_ramp_s high_reach_replan_m high_reach_tilt_max_rad"
 ).split()
 
@@ -225,6 +246,8 @@ def _check_ranges(cfg: WbcConfig) -> None:
             raise PedibenchError(f"wbc_qp setting {f.name}={v!r}: must be finite and {need}")
     if not 0 <= cfg.unload_start_s < cfg.shift_duration_s:
         raise PedibenchError(f"wbc_qp setting unload_start_s={cfg.unload_start_s!r}: must be in [0, shift_duration_s)")
+    if cfg.friction_min_mu > cfg.mu:
+        raise PedibenchError(f"wbc_qp setting friction_min_mu={cfg.friction_min_mu!r}: must be <= mu={cfg.mu!r}")
     if cfg.com_ref not in ("incenter", "centroid"):
         raise UnknownNameError("wbc_qp com_ref", cfg.com_ref, ["incenter", "centroid"])
 
@@ -250,6 +273,7 @@ class WbcQPController:
         self.solve_times_s: list[float] = []
         self._stance_joint_pos = _stance_posture(robot)
         self.landing = Landing(robot)
+        self.friction = friction_estimator(self.cfg, robot.spec.n_legs)  # renewed by reset
         self._begun = False
         self._reset_done = False
 
@@ -272,6 +296,12 @@ class WbcQPController:
         self.mass_g = r.total_mass_kg * 9.81
         self.solve_times_s = []  # per episode
         self.observer = BaseWrenchObserver(r, self.cfg)
+        self.friction = friction_estimator(self.cfg, r.spec.n_legs)
+        self._hold_goal: np.ndarray | None = None  # the goal the foot held (None: not holding)
+        self._goal_since: tuple[np.ndarray, float] | None = None  # the goal and since when it is unchanged
+        self.foot_pushed = False  # the held foot was pushed off: the hold force is on
+        self._asked_ratio = np.zeros(r.spec.n_legs)  # |f_t| / f_z the last QP asked of each foot
+        self._asked_loaded = np.zeros(r.spec.n_legs, bool)  # and whether it asked at least f_min_n
         self.lifted_off = False  # the swing foot has left the ground since the swing began
         self.dt_last = 0.0
         self._begun = False
@@ -435,6 +465,8 @@ class WbcQPController:
                 self.observer.probe_load(self.dt_last)
             else:
                 self.lifted_off = True
+        if self.friction is not None:
+            self.qp.mu = self.friction.mu
         t_start = time.perf_counter()
         try:
             sol = self.qp.solve(q, v, refs, contacts)
@@ -442,6 +474,8 @@ class WbcQPController:
             self.solve_times_s.append(time.perf_counter() - t_start)
             return self._safe_hold(state, q, contacts, phase, exc)
         self.solve_times_s.append(time.perf_counter() - t_start)
+        if self.friction is not None:
+            self._update_friction(state, v, sol)
         tau = sol.tau_nm
         if self.cfg.observer:
             prob = sol.problem
@@ -457,12 +491,20 @@ class WbcQPController:
                 f_load = self.observer.foot_load_world_n
                 if self.cfg.foot_load_inertia:
                     f_load = f_load - self.observer.foot_mass_kg * (J_swing @ sol.qdd + drift)
+                f_hold = self._foot_hold_force(state, touching)
+                if f_hold is not None:
+                    f_load = f_load + f_hold
                 tau = tau - self.robot.joints_from_pin_v(J_swing.T @ f_load)
         self.fail_streak = 0
         self.hold_joint_pos = None
         tau = np.clip(tau, -self.cfg.torque_limit_nm, self.cfg.torque_limit_nm)
         self.last_tau = tau
         info = {"qp_failed": False, "phase": phase, "com_margin_m": self._com_margin(), "unreachable": False}
+        if self.friction is not None:
+            info["friction_mu"] = self.friction.mu
+            info["foot_slip"] = bool(self.friction.slipping.any())
+        if self.foot_pushed:
+            info["foot_pushed"] = True
         if phase == "swing":
             # unreachable: the goal had to be clamped, or the settled reference is not met
             clamped = np.linalg.norm(self.goal_world - target_world) > 1e-3
@@ -470,6 +512,43 @@ class WbcQPController:
             err = np.linalg.norm(state.foot_pos_world[self.robot.spec.swing_index] - target_world)
             info["unreachable"] = bool(clamped or (settled and err > self.cfg.unreachable_tol_m))
         return JointCommand(torque_ff_nm=tau, info=info)
+
+    def _foot_hold_force(self, state: RobotState, touching: bool) -> np.ndarray | None:
+        """(3,) N world, the external force at the swing foot the joints hold against (see ``foot_hold``), or None."""
+        cfg = self.cfg
+        if not cfg.foot_hold or self.goal_world is None:
+            return None
+        t, goal = state.time_s, self.goal_world
+        if self._goal_since is None or np.linalg.norm(goal - self._goal_since[0]) > 1e-3:
+            self._goal_since = (goal.copy(), t)
+        if self._hold_goal is not None and np.linalg.norm(goal - self._hold_goal) > cfg.foot_hold_tol_m:
+            self._hold_goal, self.foot_pushed = None, False  # a new goal: the hold is released
+        e_ref = np.linalg.norm(self.swing_p - state.foot_pos_world[self.robot.spec.swing_index])
+        if self._hold_goal is None:
+            steady = t - self._goal_since[1] >= cfg.foot_hold_settle_s
+            if steady and np.linalg.norm(self.swing_p - goal) < cfg.foot_hold_ref_m and e_ref < cfg.foot_hold_tol_m:
+                self._hold_goal = goal.copy()
+            return None
+        f = self.observer.foot_force_world_n - self.observer.foot_load_world_n
+        n = float(np.linalg.norm(f))
+        if not self.foot_pushed:
+            if touching or e_ref < cfg.foot_hold_push_m or n < cfg.foot_hold_min_n:
+                return None
+            self.foot_pushed = True
+        return f * (min(n, cfg.foot_hold_max_n) / n) if n > 0 else None
+
+    def _update_friction(self, state: RobotState, v: np.ndarray, sol) -> None:
+        """Feed the friction estimate: the stance feet's horizontal speed now (``J_c v`` of this step's
+        build, from the state as given) and the force ratio the previous QP asked of each."""
+        legs = sol.contacts
+        foot_vel = (sol.problem["Jc"] @ v).reshape(len(legs), 3)
+        speed = np.hypot(foot_vel[:, 0], foot_vel[:, 1])
+        loaded = self._asked_loaded[list(legs)] & np.asarray(state.foot_contact, bool)[list(legs)]
+        self.friction.update(state.time_s, legs, speed, self._asked_ratio[list(legs)], loaded)
+        self._asked_ratio[:] = 0.0
+        self._asked_loaded[:] = False
+        self._asked_ratio[list(legs)] = foot_force_ratios(sol.forces_world_n)
+        self._asked_loaded[list(legs)] = sol.forces_world_n[:, 2] >= self.cfg.f_min_n - 1e-6
 
     def _com_margin(self) -> float:
         d = self.qp.data
@@ -494,6 +573,18 @@ def safe_hold(ctrl, state: RobotState, q: np.ndarray, contacts: tuple[int, ...],
     feet = tuple(i for i in contacts if state.foot_contact[i]) or contacts
     tau = static_stance_torques(ctrl.robot, q, feet)
     return JointCommand(joint_pos_target_rad=ctrl.hold_joint_pos, torque_ff_nm=tau, info=info)
+
+
+def friction_estimator(cfg: WbcConfig, n_legs: int) -> FrictionEstimator | None:
+    """The friction estimate of ``cfg`` (nominal ``cfg.mu``), or None where it is off."""
+    if not cfg.friction_estimate:
+        return None
+    return FrictionEstimator(
+        n_legs,
+        FrictionEstimateConfig(
+            nominal_mu=cfg.mu, min_mu=cfg.friction_min_mu, slip_speed_m_s=cfg.friction_slip_speed_m_s
+        ),
+    )
 
 
 def _incenter(triangle_xy: np.ndarray) -> np.ndarray:
@@ -544,6 +635,8 @@ def parse_arg(arg: str | None, cfg: WbcConfig | None = None) -> WbcConfig:
                 changes[key] = type(default)(val)
         except ValueError:
             raise PedibenchError(f"wbc_qp setting {key}={val!r}: expected {type(default).__name__}") from None
+    if "mu" in changes and "friction_estimate" not in changes:
+        changes["friction_estimate"] = False  # a given friction is the QP's, fixed
     out = replace(cfg, **changes)
     _check_ranges(out)
     return out
@@ -557,7 +650,7 @@ def make_wbc_qp(robot: RobotModel, arg: str | None = None) -> WbcQPController:
     return ctrl
 
 
-def bench(quick: bool = True, n_states: int | None = None, robot: str = DEFAULT_ROBOT) -> dict[str, float]:
+def bench(quick: bool = True, n_states: int | None = None, robot: str = DEFAULT_ROBOT, rig=None) -> dict[str, float]:
     """QP build + solve time per control step (ms), per installed solver, on states of a short sim.
 
     The states come from one closed-loop run (daqp if installed, else OSQP)
@@ -566,26 +659,20 @@ def bench(quick: bool = True, n_states: int | None = None, robot: str = DEFAULT_
     problems. Keys ``wbc_qp_solve_ms_median[<solver>]`` and
     ``wbc_qp_solve_ms_p99[<solver>]``, plus unsuffixed keys for the fastest
     solver (by median). ``robot``: a robot name (``pedibench bench --robot``); the target is scaled
-    by its ``length_scale``.
+    by its ``length_scale``. ``rig``: the harness's ``BenchRig`` (``pedibench bench`` passes it), which runs
+    the closed loop, so that this package needs no simulator.
     """
     from pedibench.robots.model import load_robot
-    from pedibench.sim.world import Simulator, WorldConfig
 
+    if rig is None:
+        raise PedibenchError("wbc_qp bench: needs the harness's BenchRig (run it through `pedibench bench`)")
     model = load_robot(robot)
-    sim = Simulator(WorldConfig(robot=robot))
-    s0 = sim.reset()
     solvers = installed_solvers()
     driver = make_wbc_qp(model, "daqp" if "daqp" in solvers else None)
-    driver.reset(model, s0)
     # control frame, in ANYmal C's close-range box (scaled to the robot)
     target = np.array([0.6, -0.25, -0.25]) * model.spec.length_scale
     n = n_states or (600 if quick else 1600)  # 1.5 s or 4 s at 400 Hz
-    states = []
-    for _ in range(n):
-        s = sim.state()
-        states.append(s)
-        sim.apply(driver.compute(s, target))
-        sim.step(1)
+    s0, states = rig.physics_step_states(driver, target, n)
     out: dict[str, float] = {}
     for name in solvers:
         ctrl = make_wbc_qp(model, name)

@@ -1,0 +1,153 @@
+"""Friction estimate of the whole-body controllers: the ground's friction coefficient, from what the robot senses.
+
+A stance foot the QP holds still (zero acceleration) moves only if the ground cannot carry the force
+the QP asked of it. So a stance foot that slides tells two things at once: the ground is more slippery
+than the QP's cone assumed, and its friction coefficient is at most the ratio of tangential to normal
+force that the QP asked for that foot when the slide began (the ground gave way at it). This follows
+Focchi et al., "Slip Detection and Recovery for Quadruped Robots" (HyQ): slip from the stance feet's
+velocity, proprioception only; the coefficient from the contact forces at slip; the whole-body
+controller's cones updated with it.
+
+Inputs per control step (``FrictionEstimator.update``), per stance foot:
+
+- its horizontal speed (m/s) from the state the controller gets (``J_foot v``): exact under the
+  ``ideal`` profile, from the state estimate under ``realistic``;
+- the ratio ``|f_t| / f_z`` of the force the QP asked for it at the previous step;
+- whether it carries load (touches the ground and was asked for more than the minimum normal force).
+
+The rule:
+
+- a foot **slips** once its speed has been above ``slip_speed_m_s`` for ``slip_steps`` control steps in a
+  row (a single noisy sample does not count);
+- at slip the estimate drops to ``margin`` x the force ratio asked of that foot when its speed first
+  crossed the threshold (never below ``min_mu``, never up). While a foot keeps slipping it drops again
+  by the factor ``margin`` every ``drop_interval_s``: a foot that slides has lost static friction, so the
+  ratio asked of it meanwhile says nothing about the ground (kinetic friction carries what the ground
+  gives), and the time between drops lets the lower cone stop the slide;
+- once no foot has slipped for ``recover_delay_s``, the estimate rises back toward the nominal value,
+  slowly (``recover_tau_s``): a floor that became less slippery is found again, and one that did not
+  shows it by the next slip.
+
+While nothing slips the estimate is exactly ``nominal_mu``: on ground the controller's assumed friction
+holds, the controller does what it did without the estimator, to the bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pedibench.core.errors import PedibenchError
+
+
+@dataclass(frozen=True)
+class FrictionEstimateConfig:
+    """Settings of ``FrictionEstimator`` (speeds m/s, times s, coefficients dimensionless)."""
+
+    nominal_mu: float = 0.6  # the estimate while nothing slips (the controller's assumed friction)
+    min_mu: float = 0.05  # the estimate never goes lower
+    # A stance foot held still by the QP creeps by < 5 mm/s in MuJoCo's soft contacts (ideal state); a slide
+    # on mu = 0.1 ground is 0.05-0.5 m/s.
+    slip_speed_m_s: float = 0.03
+    slip_steps: int = 3  # consecutive control steps above the speed before a foot counts as slipping
+    margin: float = 0.8  # the estimate goes to this fraction of the force ratio asked at slip
+    drop_interval_s: float = 0.1  # while a foot keeps slipping, the next drop comes this long after the last
+    recover_delay_s: float = 1.0  # no slip for this long before the estimate starts to rise
+    recover_tau_s: float = 10.0  # time constant of the rise toward nominal_mu
+
+    def __post_init__(self):
+        for name in ("nominal_mu", "min_mu", "slip_speed_m_s", "drop_interval_s", "recover_tau_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise PedibenchError(f"friction estimate setting {name}={v!r}: must be finite and > 0")
+        if not self.min_mu <= self.nominal_mu:
+            raise PedibenchError(f"friction estimate: min_mu={self.min_mu!r} must be <= nominal_mu={self.nominal_mu!r}")
+        if not 0 < self.margin <= 1:
+            raise PedibenchError(f"friction estimate setting margin={self.margin!r}: must be in (0, 1]")
+        if not (isinstance(self.slip_steps, int) and self.slip_steps >= 1):
+            raise PedibenchError(f"friction estimate setting slip_steps={self.slip_steps!r}: must be an integer >= 1")
+        if not (math.isfinite(self.recover_delay_s) and self.recover_delay_s >= 0):
+            raise PedibenchError(f"friction estimate setting recover_delay_s={self.recover_delay_s!r}: must be >= 0")
+
+
+class FrictionEstimator:
+    """The ground's friction coefficient as the controller sees it (``mu``), updated once per control step.
+
+    Feet are indexed by leg (``n_legs``); per step only the given stance feet take part. ``slip_events``
+    counts the drops, ``slipping`` (n_legs,) marks the feet that slipped at the last update.
+    """
+
+    def __init__(self, n_legs: int, cfg: FrictionEstimateConfig | None = None):
+        self.cfg = cfg or FrictionEstimateConfig()
+        self.n_legs = n_legs
+        self.reset()
+
+    def reset(self) -> None:
+        self.mu = self.cfg.nominal_mu
+        self._fast = np.zeros(self.n_legs, int)  # consecutive steps above the slip speed, per leg
+        self._ratio_at_onset = np.zeros(self.n_legs)  # the ratio asked when the speed first crossed the threshold
+        self.slipping = np.zeros(self.n_legs, bool)
+        self._t_drop = -math.inf  # s, the last drop
+        self._t_slip = -math.inf  # s, the last step any foot slipped
+        self._t_prev: float | None = None
+        self.slip_events = 0
+
+    def update(
+        self,
+        t_s: float,
+        legs: tuple[int, ...] | list[int],
+        speed_m_s: np.ndarray,
+        force_ratio: np.ndarray,
+        loaded: np.ndarray,
+    ) -> float:
+        """Advance to time ``t_s`` with, per foot of ``legs``: its horizontal speed (m/s), the ratio
+        ``|f_t| / f_z`` the QP asked of it at the previous step, and whether it carried load then.
+        Returns the estimate."""
+        cfg = self.cfg
+        dt = 0.0 if self._t_prev is None else max(0.0, t_s - self._t_prev)
+        self._t_prev = t_s
+        self.slipping[:] = False
+        active = np.zeros(self.n_legs, bool)
+        for k, leg in enumerate(legs):
+            if not loaded[k]:
+                continue
+            active[leg] = True
+            if speed_m_s[k] > cfg.slip_speed_m_s:
+                if self._fast[leg] == 0:
+                    self._ratio_at_onset[leg] = force_ratio[k]
+                self._fast[leg] += 1
+                if self._fast[leg] >= cfg.slip_steps:
+                    self.slipping[leg] = True
+            else:
+                self._fast[leg] = 0
+        self._fast[~active] = 0  # a foot that is lifted or unloaded starts again
+        if self.slipping.any():
+            self._t_slip = t_s
+            # a foot that has just begun to slip: the ratio asked at its onset bounds the ground's friction
+            onset = [self._ratio_at_onset[leg] for leg in range(self.n_legs) if self._fast[leg] == cfg.slip_steps]
+            if onset:
+                new = cfg.margin * min(onset)
+            elif t_s - self._t_drop >= cfg.drop_interval_s - 1e-9:
+                new = cfg.margin * self.mu  # still slipping after the last drop
+            else:
+                new = self.mu
+            new = max(cfg.min_mu, new)
+            if new < self.mu:
+                self.mu = new
+                self.slip_events += 1
+                self._t_drop = t_s
+        elif self.mu < cfg.nominal_mu and t_s - self._t_slip >= cfg.recover_delay_s:
+            self.mu = min(cfg.nominal_mu, self.mu + (cfg.nominal_mu - self.mu) * dt / cfg.recover_tau_s)
+        return self.mu
+
+
+def foot_force_ratios(forces_world_n: np.ndarray, eps_n: float = 1e-6) -> np.ndarray:
+    """(n,) ``|f_t| / f_z`` of contact forces (n, 3) N, world frame (ground normal z); 0 where ``f_z <= eps_n``."""
+    f = np.asarray(forces_world_n, float)
+    fz = f[:, 2]
+    return np.where(fz > eps_n, np.hypot(f[:, 0], f[:, 1]) / np.maximum(fz, eps_n), 0.0)
+
+
+__all__ = ["FrictionEstimateConfig", "FrictionEstimator", "foot_force_ratios"]

@@ -1,0 +1,161 @@
+"""The friction estimate of the whole-body controllers (baselines/friction_estimate.py) and its use in wbc_qp."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pedibench.baselines import wbc_problem
+from pedibench.baselines.friction_estimate import FrictionEstimateConfig, FrictionEstimator, foot_force_ratios
+from pedibench.baselines.wbc_qp import WbcConfig, make_wbc_qp, parse_arg
+
+from pedibench.core.errors import PedibenchError
+from pedibench.harness.episode import run_episode
+from pedibench.harness.experiment import load_experiment
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator
+
+DT = 0.0025  # s, one control step at 400 Hz
+
+
+def _steps(est, n, t0, speed, ratio, legs=(0, 2, 3), loaded=True):
+    t = t0
+    for _ in range(n):
+        t += DT
+        est.update(t, legs, np.full(len(legs), speed), np.full(len(legs), ratio), np.full(len(legs), loaded))
+    return t
+
+
+def test_estimate_drops_to_the_ratio_asked_at_slip_after_the_debounce():
+    cfg = FrictionEstimateConfig(nominal_mu=0.6, slip_steps=3, margin=0.8)
+    est = FrictionEstimator(4, cfg)
+    t = _steps(est, 10, 0.0, speed=0.001, ratio=0.3)
+    assert est.mu == 0.6
+    # the foot speeds up while the QP asks a ratio of 0.25 at the onset, then more
+    t = _steps(est, 2, t, speed=0.1, ratio=0.25)
+    assert est.mu == 0.6  # two fast steps: not yet a slip
+    t = _steps(est, 1, t, speed=0.1, ratio=0.5)
+    assert est.mu == pytest.approx(0.8 * 0.25, abs=1e-12)  # the ratio at the onset, not the one since
+    assert est.slip_events == 1 and est.slipping.sum() == 3
+
+
+def test_estimate_keeps_dropping_while_a_foot_slips_and_then_recovers_slowly():
+    cfg = FrictionEstimateConfig(
+        nominal_mu=0.6, margin=0.8, drop_interval_s=0.02, recover_delay_s=1.0, recover_tau_s=10.0
+    )
+    est = FrictionEstimator(4, cfg)
+    # the QP asks what the cone allows (the estimate); the ground gives 0.1: slides until the estimate is below it
+    t, mu_seen = 0.0, []
+    for _ in range(200):
+        t += DT
+        ratio = est.mu
+        speed = 0.2 if ratio > 0.1 else 0.001
+        est.update(t, (0, 2, 3), np.full(3, speed), np.full(3, ratio), np.ones(3, bool))
+        mu_seen.append(est.mu)
+    assert 0.8 * 0.1 <= est.mu <= 0.1
+    # never up while it slips or within the delay
+    assert all(b <= a for a, b in zip(mu_seen, mu_seen[1:], strict=False))
+    low = est.mu
+    t = _steps(est, int(0.5 / DT), t, speed=0.001, ratio=0.05)
+    assert est.mu == low  # the delay (the last slip was within the first 0.5 s)
+    t = _steps(est, int(0.5 / DT), t, speed=0.001, ratio=0.05)
+    low = est.mu
+    t = _steps(est, int(2.0 / DT), t, speed=0.001, ratio=0.05)
+    # about 2 s of the 10 s time constant: (0.6 - low) (1 - exp(-0.2)) up, to 1 %
+    assert est.mu - low == pytest.approx((0.6 - low) * (1 - math.exp(-0.2)), rel=0.02)
+    assert est.mu < 0.6
+
+
+def test_unloaded_feet_and_short_spikes_do_not_count():
+    est = FrictionEstimator(4, FrictionEstimateConfig(slip_steps=3))
+    t = 0.0
+    for _ in range(20):  # fast but unloaded (a lifted foot), then a 2-step spike, repeated
+        t = _steps(est, 5, t, speed=0.5, ratio=0.2, loaded=False)
+        t = _steps(est, 2, t, speed=0.5, ratio=0.2, loaded=True)
+        t = _steps(est, 1, t, speed=0.0, ratio=0.2, loaded=True)
+    assert est.mu == 0.6 and est.slip_events == 0
+
+
+def test_min_mu_bounds_the_estimate_and_configs_are_checked():
+    est = FrictionEstimator(4, FrictionEstimateConfig(min_mu=0.05))
+    _steps(est, 50, 0.0, speed=0.3, ratio=0.001)
+    assert est.mu == 0.05
+    for bad in (dict(margin=0.0), dict(margin=1.5), dict(min_mu=0.9), dict(slip_steps=0), dict(slip_speed_m_s=-1.0)):
+        with pytest.raises(PedibenchError):
+            FrictionEstimateConfig(**bad)
+
+
+def test_force_ratios():
+    f = np.array([[3.0, 4.0, 50.0], [0.0, 1.0, 0.0], [-6.0, 0.0, 20.0]])
+    np.testing.assert_allclose(foot_force_ratios(f), [0.1, 0.0, 0.3], atol=1e-15)
+
+
+def test_a_given_mu_is_fixed_and_the_default_estimates():
+    assert WbcConfig().friction_estimate
+    assert not parse_arg("mu=0.1").friction_estimate
+    assert parse_arg("mu=0.1,friction_estimate=true").friction_estimate
+    assert make_wbc_qp(load_robot("anymal_c"), "mu=0.1").friction is None
+    with pytest.raises(PedibenchError):
+        parse_arg("mu=0.1,friction_estimate=true,friction_min_mu=0.2")
+
+
+# ------------------------------------------------------------------------------------- closed loop
+def _episode(friction: float, scenario: str = "mu0.1/+x/20N"):
+    """wbc_qp (default: the estimate) in the slippery experiment's episode on ``friction``; returns the
+    controller, the record and (t, mu, contacts, forces (n_c, 3)) of every QP solved."""
+    exp = load_experiment("slippery")
+    robot = load_robot(exp.robot)
+    spec = next(s for sc, _, s, _ in exp.episodes(robot, 0) if sc.name == scenario)
+    spec = replace(spec, world=replace(spec.world, friction=friction), duration_s=4.0)
+    ctrl = make_wbc_qp(robot)
+    solved = []
+    orig = wbc_problem.WholeBodyQP.solve
+
+    def solve(self, q, v, refs, contacts):
+        sol = orig(self, q, v, refs, contacts)
+        solved.append((self.mu, sol.contacts, sol.forces_world_n.copy()))
+        return sol
+
+    wbc_problem.WholeBodyQP.solve = solve
+    try:
+        rec = run_episode(Simulator(spec.world, spec.disturbances), ctrl, spec)
+    finally:
+        wbc_problem.WholeBodyQP.solve = orig
+    return ctrl, rec, solved
+
+
+@pytest.fixture(scope="module")
+def slippery_run():
+    return _episode(0.1)
+
+
+def test_estimate_falls_to_within_30_percent_of_the_floor_after_slip(slippery_run):
+    ctrl, rec, solved = slippery_run
+    assert not rec.fallen
+    assert ctrl.friction.slip_events >= 1
+    mus = np.array([m for m, _, _ in solved])
+    first_low = int(np.argmax(mus < 0.6))
+    assert first_low > 0
+    # the first drop already lands within 30 % of the floor's 0.1, and the lowest value too
+    assert abs(mus[first_low] - 0.1) <= 0.03 and abs(mus.min() - 0.1) <= 0.03, (mus[first_low], mus.min())
+    # and it stays there while the feet stick (no rise before the recovery delay, 1 s = 400 steps)
+    last_drop = int(np.flatnonzero(np.diff(mus) < 0)[-1]) + 1
+    assert np.all(np.abs(mus[last_drop : last_drop + 380] - 0.1) <= 0.03)
+
+
+def test_qp_stance_forces_stay_inside_the_estimated_cone(slippery_run):
+    _, _, solved = slippery_run
+    n_low = 0
+    for mu, _contacts, f in solved:
+        lim = mu / math.sqrt(2.0) * f[:, 2]  # the inner pyramid, per axis
+        assert np.all(np.abs(f[:, 0]) <= lim + 1e-6) and np.all(np.abs(f[:, 1]) <= lim + 1e-6)
+        n_low += mu < 0.6
+    assert n_low > 0.5 * len(solved)
+
+
+def test_estimate_stays_nominal_on_a_high_friction_floor_under_the_same_force():
+    ctrl, rec, _ = _episode(1.0)
+    assert not rec.fallen
+    assert ctrl.friction.mu == 0.6 and ctrl.friction.slip_events == 0
