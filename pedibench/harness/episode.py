@@ -20,8 +20,9 @@ from pedibench.core.frames import ControlFrame, Frame, express
 from pedibench.core.state import RobotState
 from pedibench.fidelity.plant import make_plant
 from pedibench.fidelity.profile import IDEAL, Profile
-from pedibench.harness import metrics
+from pedibench.harness import loco_metrics, metrics
 from pedibench.harness.divergence import Divergence, DivergenceDetector
+from pedibench.harness.target_path import TargetPath
 from pedibench.sim.world import ForceDisturbance, Simulator, TwistPushes, WorldConfig, steps_per_period
 
 RECORD_DT_S = 0.02
@@ -34,6 +35,8 @@ class EpisodeSpec:
 
     ``targets``: piecewise-constant schedule of (start time s, (3,) m) in
     ``target_frame`` ("control" or "world"); empty = hold the swing foot where it starts.
+    ``path``: a moving target (``pedibench.harness.target_path``) in ``target_frame``; when set, the target
+    at every controller call is the path's point at that time, and ``targets`` is not used.
     """
 
     world: WorldConfig = field(default_factory=WorldConfig)
@@ -45,6 +48,7 @@ class EpisodeSpec:
     settle_s: float = 1.0  # contact, slip and displacement metrics start here
     final_window_s: float = 0.2
     profile: Profile = IDEAL  # what the controller sees and drives (fidelity.profile); metrics use ground truth
+    path: TargetPath | None = None
 
     def __post_init__(self):
         frame = Frame.parse(self.target_frame)
@@ -75,6 +79,7 @@ class EpisodeRecord:
     # The control frame locked at the start (targets are given in it) and the swing leg's index, for traces.
     control: ControlFrame | None = None
     swing_index: int | None = None
+    moving_target: bool = False  # the target followed a path (EpisodeSpec.path): the trace keeps it
     # Set when the episode ended because the simulation or the controller diverged (harness.divergence):
     # the record up to then is not data, the row says so (status "diverged").
     divergence: Divergence | None = None
@@ -108,6 +113,7 @@ def run_episode(
         (t, control.to_world(np.asarray(p, float)) if frame is Frame.CONTROL else np.asarray(p, float))
         for t, p in sorted(spec.targets, key=lambda x: x[0])
     ] or [(0.0, state.foot_pos_world[swing].copy())]
+    moving = _path_in_world(spec.path, control if frame is Frame.CONTROL else None)
 
     dt = sim.cfg.physics_dt_s
     n_ctrl = steps_per_period(dt, controller.control_dt_s) if controller.control_dt_s else 1
@@ -133,6 +139,8 @@ def run_episode(
         while i_sched + 1 < len(schedule) and state.time_s + 1e-9 >= schedule[i_sched + 1][0]:
             i_sched += 1
             target_world = schedule[i_sched][1]
+        if moving is not None:
+            target_world = moving(state.time_s)
         if on_control is not None:
             on_control(state, target_world)
         seen = state if plant is None else plant.observe(state)
@@ -171,6 +179,8 @@ def run_episode(
         call = n_calls
     if not fallen and diverged is None:  # one last sample at the end time
         state = sim.state()
+        if moving is not None:
+            target_world = moving(state.time_s)
         if on_control is not None:
             on_control(state, target_world)
         rec.add(state, target_world, state if plant is None else plant.observe(state))
@@ -195,7 +205,21 @@ def run_episode(
         control=control,
         swing_index=swing,
         divergence=diverged,
+        moving_target=spec.path is not None,
     )
+
+
+def _path_in_world(path: TargetPath | None, control: ControlFrame | None) -> Callable[[float], np.ndarray] | None:
+    """time s -> the path's point (3,) m in the world; ``control``: the frame the path is given in (None: world)."""
+    if path is None:
+        return None
+    R = np.eye(3) if control is None else control.rotation_control_to_world
+    origin = np.zeros(3) if control is None else control.origin_world
+
+    def at(t_s: float) -> np.ndarray:
+        return origin + R @ path.target_at(t_s)
+
+    return at
 
 
 class _Samples:
@@ -266,7 +290,7 @@ def episode_trace(record: EpisodeRecord, dt_s: float = TRACE_DT_S) -> dict:
     step = max(1, int(round(dt_s / max(float(np.diff(t).mean()), 1e-9)))) if len(t) > 1 else 1
     idx = np.unique(np.r_[np.arange(0, len(t), step), len(t) - 1])
     down, up = contact_edges(record.foot_contact)
-    return {
+    out = {
         "frame": "control",
         "t_s": np.round(t[idx], 2).tolist(),
         "base_xy_m": np.round(base[idx, :2], 3).tolist(),
@@ -275,6 +299,9 @@ def episode_trace(record: EpisodeRecord, dt_s: float = TRACE_DT_S) -> dict:
         "feet_xy_start_m": np.round(feet[0, :, :2], 3).tolist(),
         "swing_leg": record.swing_index,
     }
+    if record.moving_target:  # the moving target's path over time, (n, 3) m in the control frame
+        out["target_m"] = np.round((record.target_world[idx] - origin) @ R, 3).tolist()
+    return out
 
 
 def episode_metrics(record: EpisodeRecord, spec: EpisodeSpec, stance: tuple[int, ...]) -> dict:
@@ -308,4 +335,17 @@ def episode_metrics(record: EpisodeRecord, spec: EpisodeSpec, stance: tuple[int,
         row["estimator_base_error_max_m"] = float(base_err.max())
         row["estimator_base_error_final_m"] = metrics.final_error(base_err, t, spec.final_window_s)
         row["estimator_foot_error_final_m"] = metrics.final_error(foot_err, t, spec.final_window_s)
+    if spec.path is not None and record.swing_index is not None and len(t):
+        # following a moving target (harness.loco_metrics, docs/metrics.md): from settle to the last motion's end
+        row.update(
+            loco_metrics.episode_loco_metrics(
+                t,
+                record.swing_foot_world,
+                record.target_world,
+                record.foot_contact[:, record.swing_index],
+                episode_trace(record),
+                spec.settle_s,
+                spec.path.motion_end_s,
+            )
+        )
     return row

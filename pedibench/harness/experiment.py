@@ -313,6 +313,96 @@ def _target_stride(r: _Reader) -> tuple[int, int] | None:
     return (v[0], v[1])
 
 
+def _numbers(r: _Reader, key: str, n: int | None = None, default=...) -> list[float]:
+    """A list of finite numbers (``n`` of them when given); errors name the field."""
+    v = r.get(key, list, default)
+    if n is not None and len(v) != n:
+        raise r._err(key, f"expected {n} numbers, got {len(v)}: {v!r}")
+    for i, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            raise r._err(f"{key}[{i}]", f"expected a number, got {x!r}")
+        if not math.isfinite(x):
+            raise r._err(f"{key}[{i}]", f"must be finite, got {x}")
+    return [float(x) for x in v]
+
+
+def _span(r: _Reader, key: str, lo: float = -math.inf, hi: float = math.inf, positive: bool = False):
+    """A ``[low, high]`` range with low <= high, inside [lo, hi] (and > 0 with ``positive``)."""
+    a, b = _numbers(r, key, 2)
+    if a > b:
+        raise r._err(key, f"low {a} must not exceed high {b}")
+    if positive and a <= 0:
+        raise r._err(key, f"must be > 0, got {[a, b]}")
+    if a < lo or b > hi:
+        raise r._err(key, f"must lie in [{lo:g}, {hi:g}], got {[a, b]}")
+    return (a, b)
+
+
+def _hold(r: _Reader, key: str, value: float, moving_s: float) -> float:
+    if value < 0:
+        raise r._err(key, f"must be >= 0, got {value}")
+    if value > moving_s:
+        raise r._err(key, f"a hold of {value:g} s is longer than the episode ({moving_s:g} s after settle_s)")
+    return value
+
+
+def _path_targets(r: _Reader, tgt: TargetSet, duration_s: float, settle_s: float, L: float) -> TargetSet:
+    """The moving-target fields of ``[targets]`` (sampler path / random_path); lengths and speeds x ``L``."""
+    moving_s = duration_s - settle_s
+    if tgt.sampler == "path":
+        pts = r.get("waypoints", list)
+        if not pts:
+            raise r._err("waypoints", "must list at least one waypoint")
+        sub = _Reader({f"waypoints[{i}]": p for i, p in enumerate(pts)}, r.path, r.prefix)
+        waypoints = tuple(sub.vec3(f"waypoints[{i}]") for i in range(len(pts)))
+        speeds = _numbers(r, "speeds_m_s", len(pts) - 1, [])
+        for i, v in enumerate(speeds):
+            if v <= 0:
+                raise r._err(f"speeds_m_s[{i}]", f"must be > 0, got {v}")
+        holds = _numbers(r, "holds_s", len(pts), [0.0] * len(pts))
+        for i, h in enumerate(holds):
+            _hold(r, f"holds_s[{i}]", h, moving_s)
+        tp = TargetPath(waypoints, tuple(speeds), tuple(holds), settle_s)
+        if tp.end_s > duration_s + 1e-9:
+            raise r._err("waypoints", f"the path ends at {tp.end_s:.2f} s, after episode.duration_s {duration_s:g} s")
+        return replace(tgt, path=tp.scaled(L))
+    low, high = r.vec3("start_low"), r.vec3("start_high")
+    if not all(lo <= hi for lo, hi in zip(low, high, strict=True)):
+        raise r._err("start_low", f"start_low {low} must not exceed start_high {high} on any axis")
+    n = r.get("n", int)
+    if n < 1:
+        raise r._err("n", f"must be >= 1, got {n}")
+    ps = PathSampler(
+        start_low=low,
+        start_high=high,
+        heading_deg=_span(r, "heading_deg", -180.0, 180.0),
+        length_m=_span(r, "length_m", positive=True),
+        speed_m_s=_span(r, "speed_m_s", positive=True),
+        height_m=_span(r, "height_m"),
+        hold_s=_hold(r, "hold_s", r.get("hold_s", float), moving_s),
+        start_hold_s=_hold(r, "start_hold_s", r.get("start_hold_s", float, 0.0), moving_s),
+        return_fraction=_span(r, "return_fraction", 0.0, 1.0) if "return_fraction" in r.t else (0.0, 0.0),
+        return_hold_s=_hold(r, "return_hold_s", r.get("return_hold_s", float, 0.0), moving_s),
+    )
+    if ps.longest_s(settle_s) > duration_s + 1e-9:
+        raise r._err(
+            "length_m",
+            f"the longest path ends at {ps.longest_s(settle_s):.2f} s, after episode.duration_s {duration_s:g} s",
+        )
+    return replace(tgt, n=n, path_sampler=ps.scaled(L))
+
+
+def _check_scenario(path: str, prefix: str, sc: Scenario, duration_s: float, mass_scale: float) -> None:
+    """The bounds of one scenario's seed, friction, payload and forces (``sc`` holds them scaled to the robot)."""
+    M = mass_scale
+    _check_range(path, f"{prefix}terrain_seed", sc.terrain_seed, 0, 2**32 - 1)
+    _check_range(path, f"{prefix}friction", sc.friction, 0.0, MAX_FRICTION, open_lo=True)
+    _check_range(path, f"{prefix}payload_kg", sc.payload_kg / M, 0.0, MAX_PAYLOAD_KG, "kg")
+    _check_vec(path, f"{prefix}base_force_n", _scaled3(sc.base_force_n, 1.0 / M), MAX_FORCE_N, "N")
+    _check_vec(path, f"{prefix}foot_force_n", _scaled3(sc.foot_force_n, 1.0 / M), MAX_FORCE_N, "N")
+    _check_range(path, f"{prefix}force_start_s", sc.force_start_s, 0.0, duration_s, "s")
+
+
 def _merge_quick(raw: dict, quick: bool) -> dict:
     raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
     q = raw.pop("quick", {})
@@ -407,6 +497,13 @@ def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: 
             raise ExperimentFileError(path, "targets.points", "must list at least one point")
         sub = _Reader({f"points[{i}]": p for i, p in enumerate(pts)}, path, "targets.")
         tgt = replace(tgt, points=tuple(_scaled3(sub.vec3(f"points[{i}]"), L) for i in range(len(pts))))
+    if sampler in PATH_SAMPLERS:
+        tgt = _path_targets(tr, tgt, duration, settle, L)
+    if (kind == "loco") != (sampler in PATH_SAMPLERS):
+        why = "a loco experiment moves its target: sampler path or random_path" if kind == "loco" else (
+            f"moving targets (sampler {sampler!r}) belong to experiments of kind 'loco', not {kind!r}"
+        )
+        raise ExperimentFileError(path, "targets.sampler", why)
     tr.finish()
 
     scen_raw = top.get("scenario", list)

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from pedibench.core.errors import ExperimentFileError
+from pedibench.harness.loco_metrics import contact_time_s, first_lift_s
 from pedibench.sim.scene_objects import SCENE_KINDS, SCENE_PARAMS, SceneConfig
 
 SCRIPT_DT_S = 0.05  # ramps between waypoints are sampled this finely
@@ -36,6 +37,7 @@ WALKING_KINDS = ("backpack_transport",)  # only controllers that walk attempt th
 NOMINAL_POSE = {  # (x m, y m, yaw deg) in the world frame; the robot starts at the origin facing +x
     "button_press": (0.75, -0.2, 0.0),
     "door_push": (0.65, -0.45, 0.0),
+    "door_walk_through": (0.65, -0.55, 0.0),  # the 0.9 m doorway spans y -0.55 to 0.35: the robot stands in it
     "box_push": (0.58, -0.25, 0.0),
     "backpack_transport": (1.5, -0.25, 0.0),
     "fridge_pull": (0.8, 0.15, 0.0),
@@ -198,6 +200,21 @@ def script(
         wp = [(0.0, f0), (t, f0), (t + 1.0, W([-0.20 * L, r, above])), (t + 1.8, W([-0.04 * L, r, above]))]
         wp += [(t + 3.0, W([-0.04 * L, r, on_lever - 0.09 * L])), (t + 3.5, W([-0.04 * L, r, on_lever - 0.09 * L]))]
         wp += [(t + 6.5, W([0.20 * L, r, on_lever - 0.09 * L]))]
+    elif sc.kind == "door_walk_through":
+        # As door_push (press the lever, push the door), then push it on along its arc to hold_deg, hold it
+        # there, and move on through the doorway: the robot has to walk through beside the held door.
+        hh, r = sc.p("handle_height_m"), sc.p("push_radius_m")
+        z = hh + 0.012 * L + sphere_radius_m - up - 0.09 * L  # the door_push pushing height
+        above = hh + 0.08 * L
+        wp = [(0.0, f0), (t, f0), (t + 1.0, W([-0.20 * L, r, above])), (t + 1.8, W([-0.04 * L, r, above]))]
+        wp += [(t + 3.0, W([-0.04 * L, r, z])), (t + 3.5, W([-0.04 * L, r, z])), (t + 6.5, W([0.20 * L, r, z]))]
+        rho, a0 = math.hypot(0.20 * L, r), math.atan2(0.20 * L, r)  # the pushed point on the leaf
+        for k, a in enumerate(np.linspace(a0, math.radians(sc.p("hold_deg")), 9)[1:], 1):
+            wp.append((t + 6.5 + 0.4 * k, W([rho * math.sin(a), rho * math.cos(a), z])))
+        t_hold = t + 6.5 + 0.4 * 8 + 1.5
+        wp += [(t_hold, wp[-1][1])]
+        end = W([1.25 * L, 0.3 * L, z])  # far enough through that a base behind the foot ends past_m beyond
+        wp += [(t_hold + float(np.linalg.norm(end - np.asarray(wp[-1][1]))) / (0.25 * L), end)]
     elif sc.kind == "box_push":
         s, h = sc.p("side_m"), sc.p("height_m")
         z = 0.55 * h - up  # push below the box's centre: it slides rather than tips
@@ -255,6 +272,32 @@ def door_success(t_s, handle_rad, door_rad, latch_rad: float, open_rad: float) -
     return Outcome(t is not None, t)
 
 
+def walk_through_success(t_s, door_rad, base_past_m, open_rad: float, past_m: float) -> Outcome:
+    """The door was opened at least ``open_rad`` and the base ends at least ``past_m`` past the door plane;
+    the time is when both first held (the base's last crossing of ``past_m``)."""
+    t_s, past = np.asarray(t_s, float), np.asarray(base_past_m, float)
+    t_open = _first(t_s, np.asarray(door_rad) >= open_rad)
+    if t_open is None or not len(past) or past[-1] < past_m:
+        return Outcome(False, None)
+    short = np.flatnonzero(past < past_m)
+    t_past = float(t_s[short[-1] + 1]) if len(short) else float(t_s[0])
+    return Outcome(True, max(t_open, t_past))
+
+
+def carried_without_touch(t_s, swing_contact, released) -> tuple[bool, float | None]:
+    """backpack_transport's second criterion: the swing foot (carrying the bag) never touched anything between
+    its first lift-off and the drop (the episode's end if the bag was never dropped). Returns (criterion,
+    contact time between lift and drop s, None if the foot never lifted)."""
+    t = np.asarray(t_s, float)
+    lift = first_lift_s(t, swing_contact)
+    if lift is None:
+        return False, None
+    rel = np.flatnonzero(np.asarray(released, bool))
+    drop = float(t[rel[0]]) if len(rel) else math.inf
+    touched = contact_time_s(t, swing_contact, lift, drop)
+    return touched == 0.0, touched
+
+
 def fridge_success(t_s, door_rad, open_rad: float) -> Outcome:
     """The fridge door, pulled by friction alone (it has no handle), opened at least ``open_rad``."""
     t = _first(t_s, np.asarray(door_rad) >= open_rad)
@@ -285,6 +328,9 @@ def object_series(sc: SceneConfig, reads: list[dict]) -> dict[str, np.ndarray]:
         col["displacement_m"] = np.hypot(col["box_x_m"] - sc.x_m, col["box_y_m"] - sc.y_m)
     if sc.kind == "backpack_transport" and col:
         col["bag_to_box_m"] = np.hypot(col["bag_x_m"] - sc.x_m, col["bag_y_m"] - sc.y_m)
+    if sc.kind == "door_walk_through" and col:  # the base along the object's x: past the door plane when > 0
+        c, s_ = math.cos(sc.yaw_rad), math.sin(sc.yaw_rad)
+        col["base_past_door_m"] = (col["base_x_m"] - sc.x_m) * c + (col["base_y_m"] - sc.y_m) * s_
     return col
 
 
@@ -292,6 +338,10 @@ def object_series(sc: SceneConfig, reads: list[dict]) -> dict[str, np.ndarray]:
 PLOTTED = {
     "button_press": [("travel_m", "button travel [mm]", 1e3)],
     "door_push": [("handle_rad", "handle angle [deg]", 180 / math.pi), ("door_rad", "door angle [deg]", 180 / math.pi)],
+    "door_walk_through": [
+        ("door_rad", "door angle [deg]", 180 / math.pi),
+        ("base_past_door_m", "base past the door plane [m]", 1.0),
+    ],
     "box_push": [("out_of_path_m", "box moved out of the path [m]", 1.0)],
     "fridge_pull": [("door_rad", "fridge door angle [deg]", 180 / math.pi)],
     "backpack_transport": [
@@ -307,6 +357,8 @@ def thresholds(sc: SceneConfig) -> dict[str, float]:
         return {"travel_m": sc.p("click_depth_m") * 1e3}
     if sc.kind == "door_push":
         return {"handle_rad": sc.p("latch_deg"), "door_rad": sc.p("open_deg")}
+    if sc.kind == "door_walk_through":
+        return {"door_rad": sc.p("open_deg"), "base_past_door_m": sc.p("past_m")}
     if sc.kind == "box_push":
         return {"out_of_path_m": sc.p("out_of_path_m")}
     if sc.kind == "fridge_pull":
@@ -314,8 +366,13 @@ def thresholds(sc: SceneConfig) -> dict[str, float]:
     return {"bag_z_m": sc.p("box_height_m")}
 
 
-def score(sc: SceneConfig, t_s, reads: list[dict], fallen: bool, peak_force_n: float) -> dict:
-    """The scene metrics of one episode: ``success``, ``time_to_success_s``, ``peak_force_n``."""
+def score(
+    sc: SceneConfig, t_s, reads: list[dict], fallen: bool, peak_force_n: float, swing_contact=None
+) -> dict:
+    """The scene metrics of one episode: ``success``, ``time_to_success_s``, ``peak_force_n``.
+
+    ``swing_contact``: (t_s (K,), contact (K,) bool) of the swing foot at the record samples; for
+    ``backpack_transport`` it gives ``carried_without_touch`` (``carried_without_touch``)."""
     col = object_series(sc, reads)
     t_s = np.asarray(t_s, float)
     if not len(t_s):
@@ -328,6 +385,10 @@ def score(sc: SceneConfig, t_s, reads: list[dict], fallen: bool, peak_force_n: f
         out = door_success(
             t_s, col["handle_rad"], col["door_rad"], math.radians(sc.p("latch_deg")), math.radians(sc.p("open_deg"))
         )
+    elif sc.kind == "door_walk_through":
+        out = walk_through_success(
+            t_s, col["door_rad"], col["base_past_door_m"], math.radians(sc.p("open_deg")), sc.p("past_m")
+        )
     elif sc.kind == "box_push":
         out = box_success(t_s, col["out_of_path_m"], sc.p("out_of_path_m"))
     else:
@@ -335,6 +396,18 @@ def score(sc: SceneConfig, t_s, reads: list[dict], fallen: bool, peak_force_n: f
         out = backpack_success(t_s, bag, col["released"], sc)
     if fallen:
         out = replace(out, success=False, time_to_success_s=None)
+    extra: dict[str, Any] = {}
+    if sc.kind == "door_walk_through" and col:
+        extra["door_open_max_deg"] = float(np.degrees(np.max(col["door_rad"])))
+        extra["base_past_door_m"] = float(col["base_past_door_m"][-1])
+    if sc.kind == "backpack_transport" and swing_contact is not None and col:
+        # the drop: the first record sample at or after the first read-out that says released
+        t_rel = _first(t_s, np.asarray(col["released"], bool))
+        t_rec, c_rec = (np.asarray(x) for x in swing_contact)
+        released = t_rec >= t_rel - 1e-9 if t_rel is not None else np.zeros(len(t_rec), bool)
+        ok, touched = carried_without_touch(t_rec, c_rec, released)
+        extra["carried_without_touch"] = bool(ok and not fallen)
+        extra["swing_contact_carrying_s"] = touched
     return {
         "success": bool(out.success),
         "time_to_success_s": out.time_to_success_s,
@@ -343,6 +416,7 @@ def score(sc: SceneConfig, t_s, reads: list[dict], fallen: bool, peak_force_n: f
         "object_x_m": sc.x_m,  # the episode's (randomised) object pose, world frame
         "object_y_m": sc.y_m,
         "object_yaw_rad": sc.yaw_rad,
+        **extra,
     }
 
 

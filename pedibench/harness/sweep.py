@@ -80,7 +80,14 @@ def _run_one(job) -> tuple[RowKey, dict]:
             # success, time_to_success_s, peak_force_n (the per-physics-step peak), object pose
             t_s = [t for t, _ in samples]
             values["metrics"].update(
-                scene_score(spec.world.scene, t_s, [r for _, r in samples], rec.fallen, sim.scene.peak_force_n)
+                scene_score(
+                    spec.world.scene,
+                    t_s,
+                    [r for _, r in samples],
+                    rec.fallen,
+                    sim.scene.peak_force_n,
+                    swing_contact=(rec.t_s, rec.foot_contact[:, sim.robot.spec.swing_index]),
+                )
             )
         if record_series:
             step = max(1, int(round(SERIES_DT_S / max(np.diff(rec.t_s).mean(), 1e-9)))) if len(rec.t_s) > 1 else 1
@@ -91,6 +98,9 @@ def _run_one(job) -> tuple[RowKey, dict]:
             }
             if spec.world.scene is not None:
                 values["series"]["scene"] = scene_row_series(spec.world.scene, samples, SERIES_DT_S)
+            if spec.path is not None and rec.control is not None:  # the moving target, (n, 3) m control frame
+                tgt = (rec.target_world[::step] - rec.control.origin_world) @ rec.control.rotation_control_to_world
+                values["series"]["target_m"] = np.round(tgt, 4).tolist()
     except Exception as exc:  # noqa: BLE001 - a failing episode is a result, not a crash
         values = {
             "metrics": None,

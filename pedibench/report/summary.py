@@ -25,7 +25,7 @@ from pedibench.core.errors import read_json
 from pedibench.harness.gait_trace import gait_figures
 from pedibench.harness.metrics import percentile_summary
 from pedibench.harness.results import ResultsTable, atomic_write_json
-from pedibench.report.stats import bootstrap_ci, wilson_ci
+from pedibench.report.stats import N_BOOT, SEED, bootstrap_ci, wilson_ci
 
 PUSH_REFERENCE_N = 132.0  # the largest push in the paper
 DEFAULT_TERRAIN = "flat"
@@ -301,6 +301,8 @@ def _figures(experiment: dict, rs: list[dict], layers: dict, vol: float | None, 
         # from t = 0: mpc_wbc starts walking inside the settle time.
         stood = [row_trace(r) for r in rs if r.get("metrics") and not r["metrics"]["fallen"]]
         s.update(gait_figures([tr for tr in stood if tr is not None]))
+    if kind == "loco":
+        s.update(loco_figures(rs, tol))
     if kind == "disturbance":
         s.update(_disturbance(rs, push_reference_n(experiment)))
     if kind == "scene":
@@ -422,7 +424,7 @@ def scene_figures(rs: list[dict]) -> dict:
     n, k = len(m), sum(bool(x.get("success")) for x in m)
     times = [x["time_to_success_s"] for x in m if x.get("success") and x.get("time_to_success_s") is not None]
     peaks = [x.get("peak_force_n") for x in m]
-    return {
+    out = {
         "n_success": k,
         "success_rate": k / n if n else None,
         "success_rate_ci95": _wilson(k, n),
@@ -431,6 +433,71 @@ def scene_figures(rs: list[dict]) -> dict:
         "peak_force_n": _median(peaks),
         "peak_force_n_max": _max(peaks),
     }
+    if any("carried_without_touch" in x for x in m):  # backpack_transport: carried with the foot up throughout
+        kc = sum(bool(x.get("carried_without_touch")) for x in m)
+        out.update(
+            n_carried_without_touch=kc, carried_without_touch_rate=kc / n, carried_without_touch_rate_ci95=_wilson(kc, n)
+        )
+    if any("door_open_max_deg" in x for x in m):  # door_walk_through: how far the door opened, the base got
+        for key in ("door_open_max_deg", "base_past_door_m"):
+            out[f"{key}_median"] = _median([x.get(key) for x in m])
+    return out
+
+
+LOCO_MEANS = ("moving_error_mean_m", "moving_error_rms_m", "lag_s", "swing_ground_contact_s", "distance_walked_m")
+
+
+def loco_success(m: dict, tol_m: float) -> bool:
+    """A moving-target episode succeeds when the robot stood, the final error is at most ``tol_m`` and the
+    swing foot never touched anything after its first lift-off (docs/metrics.md)."""
+    return bool(
+        not m["fallen"]
+        and m.get("final_error_m") is not None
+        and m["final_error_m"] <= tol_m
+        and m.get("swing_contact_after_lift_s") == 0.0
+    )
+
+
+def _ratio_ci(num: np.ndarray, den: np.ndarray) -> list[float] | None:
+    """Percentile bootstrap (over episodes) of sum(num) / sum(den); None for fewer than two episodes."""
+    num, den = np.asarray(num, float), np.asarray(den, float)
+    if len(num) < 2 or den.sum() <= 0:
+        return None
+    idx = np.random.default_rng(SEED).integers(0, len(num), size=(N_BOOT, len(num)))
+    d = den[idx].sum(axis=1)
+    r = num[idx].sum(axis=1)[d > 0] / d[d > 0]
+    return [float(np.percentile(r, 2.5)), float(np.percentile(r, 97.5))] if len(r) else None
+
+
+def loco_figures(rs: list[dict], tol_m: float) -> dict:
+    """Moving targets (kind ``loco``), over the episodes that stood: means of the per-episode loco metrics
+    with bootstrap intervals, the pooled share of walking time with the swing foot in the air (and how many
+    walking episodes did so on four legs, gait_trace.FOUR_LEGGED_AIR_SHARE), steps, and the success rate
+    over every episode (``loco_success``, Wilson)."""
+    from pedibench.harness.gait_trace import FOUR_LEGGED_AIR_SHARE, MIN_WALKING_S
+
+    m = [r["metrics"] for r in rs if r.get("metrics")]
+    stood = [x for x in m if not x["fallen"] and x.get("moving_error_mean_m") is not None]
+    out: dict = {}
+    for k in LOCO_MEANS:
+        v = np.array([x[k] for x in stood if x.get(k) is not None], float)
+        out[f"{k}_mean"] = float(np.nanmean(v)) if len(v) and np.isfinite(v).any() else None
+        out[f"{k}_mean_ci95"] = _ci(v, "mean")
+    steps = np.array([x["n_steps"] for x in stood], float)
+    out["n_steps_mean"] = float(steps.mean()) if len(steps) else None
+    out["n_steps_mean_ci95"] = _ci(steps, "mean")
+    walk = np.array([x["walking_s"] for x in stood], float)
+    air = np.array([x["swing_air_while_walking_s"] for x in stood], float)
+    enough = len(walk) and walk.sum() >= MIN_WALKING_S * len(walk)
+    out["walking_s_mean"] = float(walk.mean()) if len(walk) else None
+    out["swing_air_share"] = float(air.sum() / walk.sum()) if enough else None
+    out["swing_air_share_ci95"] = _ratio_ci(air, walk) if enough else None
+    walked = walk >= MIN_WALKING_S
+    out["n_walked_episodes"] = int(walked.sum())
+    out["n_four_legged_episodes"] = int(np.sum(walked & (air < FOUR_LEGGED_AIR_SHARE * walk)))
+    k = sum(loco_success(x, tol_m) for x in m)
+    out.update(n_success=k, success_rate=k / len(m) if m else None, success_rate_ci95=_wilson(k, len(m)))
+    return out
 
 
 def push_reference_n(experiment: dict) -> float:

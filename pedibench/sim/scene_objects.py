@@ -9,7 +9,7 @@ keeps the peak robot-object contact force. It never knows the controller.
 Object frame: origin at the object's reference point on the ground, x pointing away from the robot
 (into the wall or door, the direction of a push), z up; ``yaw_rad`` turns it about the world z axis.
 Reference points: ``button_press`` the button centre on the wall face (at ground height),
-``door_push`` the hinge axis on the door's robot-side face, ``box_push`` the box centre,
+``door_push`` and ``door_walk_through`` the hinge axis on the door's robot-side face, ``box_push`` the box centre,
 ``backpack_transport`` the container's centre, ``fridge_pull`` the hinge axis on the door's front face
 (the door extends to -y and opens towards the robot).
 
@@ -74,6 +74,19 @@ SCENE_PARAMS: dict[str, dict[str, float]] = {
         "pull_height_m": 0.25,  # where the foot presses on the free edge's side face
         "open_deg": 30.0,  # success: door opened this far
     },
+    "door_walk_through": {  # a push door in a wall, wide enough to walk through (the paper's task A)
+        "handle_height_m": 0.28,
+        "width_m": 0.9,  # ANYmal C is 0.53 m wide: it fits through the door once it is opened past ~70 deg
+        "hinge_stiffness_nm_rad": 4.0,
+        "hinge_damping_nms_rad": 2.0,
+        "handle_stiffness_nm_rad": 0.8,
+        "latch_deg": 20.0,
+        "open_deg": 60.0,  # success: the door was opened this far ...
+        "past_m": 0.5,  # ... and the base ends this far past the door plane
+        "push_radius_m": 0.33,  # where the script presses the handle and pushes, from the hinge
+        "hold_deg": 80.0,  # the script then pushes the door this far open and holds it there while walking
+        "wall_m": 1.5,  # the wall on either side of the doorway (no way around it)
+    },
     "backpack_transport": {
         "mass_kg": 2.0,  # the paper's backpack
         "backpack_side_m": 0.14,
@@ -83,6 +96,7 @@ SCENE_PARAMS: dict[str, dict[str, float]] = {
     },
 }
 SCENE_KINDS = tuple(SCENE_PARAMS)
+DOOR_KINDS = ("door_push", "door_walk_through")  # a latched door on a hinge, opened through its lever handle
 
 
 def unit_scale(name: str, length_scale: float, mass_scale: float) -> float:
@@ -176,6 +190,7 @@ def add_scene_objects(spec: mujoco.MjSpec, scene: SceneConfig, swing_foot_site: 
     build = {
         "button_press": _button,
         "door_push": _door,
+        "door_walk_through": _door_in_wall,
         "box_push": _box,
         "backpack_transport": _backpack,
         "fridge_pull": _fridge,
@@ -231,6 +246,19 @@ def _door(spec, root, sc: SceneConfig, _site) -> None:
     _geom(hd, "handle", _v(L, 0.015, 0.075, 0.012), _v(L, 0, -0.075, 0), (0.75, 0.75, 0.8, 1))
     _geom(hd, "handle_neck", _v(L, 0.01, 0.01, 0.01), _v(L, 0.025, 0, 0), (0.75, 0.75, 0.8, 1))
     _inertial(hd, 0.1 * M, _v(L, 0.015, 0.075, 0.012), _v(L, 0, -0.075, 0))
+
+
+def _door_in_wall(spec, root, sc: SceneConfig, site) -> None:
+    """``_door`` in a wall: ``wall_m`` of wall on either side of the doorway, in the door's closed plane."""
+    _door(spec, root, sc, site)
+    L = sc.length_scale
+    w, t, h, wall = sc.p("width_m"), 0.04 * L, 1.1 * L, sc.p("wall_m")
+    gap = 0.05 * L  # the door's hinge-side edge swings into -y as it opens: the wall leaves it room
+    col = (0.8, 0.8, 0.75, 1)
+    _geom(root, "wall_hinge_side", (t / 2, wall / 2, h / 2), (t / 2, -gap - wall / 2, h / 2), col)
+    _geom(root, "wall_latch_side", (t / 2, wall / 2, h / 2), (t / 2, w + 0.005 * L + wall / 2, h / 2), col)
+    # the door leaf turns in the wall's plane: the static walls and the door never collide
+    spec.add_exclude(bodyname1=root.name, bodyname2=SCENE_PREFIX + "door")
 
 
 def _fridge(spec, root, sc: SceneConfig, _site) -> None:
@@ -327,7 +355,7 @@ class SceneRuntime:
         j = {n: model.joint(SCENE_PREFIX + n) for n in names if _has(model, n)}
         self.qadr = {n: int(v.qposadr[0]) for n, v in j.items()}
         self.jid = {n: int(v.id) for n, v in j.items()}
-        if self.kind == "door_push":
+        if self.kind in DOOR_KINDS:
             self.door_range = model.jnt_range[self.jid["door"]].copy()
             self.latch_rad = math.radians(scene.p("latch_deg"))
         if self.kind == "backpack_transport":
@@ -338,9 +366,9 @@ class SceneRuntime:
     def reset(self, data: mujoco.MjData | None) -> None:
         self.peak_force_n = 0.0
         self.window_force_n = 0.0
-        self.latched = self.kind == "door_push"
+        self.latched = self.kind in DOOR_KINDS
         self.released = False
-        if self.kind == "door_push":
+        if self.kind in DOOR_KINDS:
             self.model.jnt_range[self.jid["door"]] = (0.0, 0.005)  # latched: the bolt lets it move 0.3 deg
         if self.kind == "backpack_transport":
             self._set_bag_collisions(CARRIED_CONTYPE, CARRIED_CONAFFINITY)
@@ -396,10 +424,12 @@ class SceneRuntime:
         q = data.qpos
         if self.kind == "button_press":
             out["travel_m"] = float(q[self.qadr["button"]])
-        elif self.kind == "door_push":
+        elif self.kind in DOOR_KINDS:
             out["handle_rad"] = float(q[self.qadr["handle"]])
             out["door_rad"] = float(q[self.qadr["door"]])
             out["latched"] = float(self.latched)
+            if self.kind == "door_walk_through":  # where the robot's base is (its free joint comes first)
+                out["base_x_m"], out["base_y_m"] = float(q[0]), float(q[1])
         elif self.kind == "fridge_pull":
             out["door_rad"] = float(q[self.qadr["fridge_door"]])
         elif self.kind == "box_push":

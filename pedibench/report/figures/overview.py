@@ -6,7 +6,8 @@ marked (star: simulation, diamond: real robot), 95 % intervals as error bars whe
 
 (a) close-range mean error, (b) far-range mean error, (c) workspace volume reached (with the fixed-base IK
 kinematic set for reference), (d) largest constant base push survived per direction, (e) mean error with
-0-3 kg at the foot, (f) fall rates of every experiment. A missing experiment leaves its panel empty with a
+0-3 kg at the foot, (f) fall rates of every experiment, (g) the loco-pedipulation map of ``teleop_tracking``
+(share of walking time with the swing foot in the air against the error while the target moves). A missing experiment leaves its panel empty with a
 note; extra controllers and rough-ground results join automatically.
 """
 
@@ -40,7 +41,9 @@ from pedibench.report.figures.style import (  # noqa: E402
 OVERVIEW_NAME = "overview"
 OVERVIEW_CAPTION = (
     "every controller on the paper's evaluations: close- and far-range mean error (paper Sec. IV-B), workspace "
-    "volume reached (Fig. 6), largest base push survived (Fig. 7), payload error (Sec. IV-A) and fall rates; "
+    "volume reached (Fig. 6), largest base push survived (Fig. 7), payload error (Sec. IV-A), fall rates and the "
+    "loco-pedipulation map of teleop_tracking (swing foot in the air while walking against the error while the "
+    "target moves); "
     "the paper's numbers are marked, 95 % intervals drawn as error bars."
 )
 # (experiment, short label) of the fall-rate panel, in this order
@@ -52,7 +55,10 @@ FALL_EXPERIMENTS = [
     ("base_disturbance", "base push"),
     ("payload", "payload"),
     ("slippery", "slippery"),
+    ("teleop_tracking", "teleop"),
+    ("carry", "carry"),
 ]
+LOCO_MAP_EXPERIMENT = "teleop_tracking"
 _DIR_ORDER = ["+x", "-x", "+y", "-y", "+z", "-z"]
 
 
@@ -181,12 +187,48 @@ def _fall_panel(ax, runs: dict[str, Run], ctrls: list[str]) -> None:
     ax.set_title("(f) falls [%] per experiment")
 
 
+def _loco_map_panel(ax, run: Run | None, ctrls: list[str]) -> None:
+    """(g): per controller and ground type, the share of walking time with the swing foot in the air (x) against
+    the tracking error while the target moves (y); hollow at x = 0: never walked."""
+    ax.set_title("(g) teleop tracking: loco-pedipulation map")
+    if run is None:
+        ax.text(0.5, 0.5, f"{LOCO_MAP_EXPERIMENT} not run", transform=ax.transAxes, ha="center", va="center")
+        ax.set_yticks([])
+        return
+    for c in [c for c in ctrls if c in run.controllers]:
+        for t in run.terrains:
+            st = run.stats(c, t)
+            y, share = st.get("moving_error_mean_m_mean"), st.get("swing_air_share")
+            if y is None:
+                continue
+            x = 0.0 if share is None else share
+            yci, xci = st.get("moving_error_mean_m_mean_ci95"), st.get("swing_air_share_ci95")
+            ax.errorbar(
+                [x],
+                [y],
+                xerr=[[x - xci[0]], [xci[1] - x]] if xci and share is not None else None,
+                yerr=[[y - yci[0]], [yci[1] - y]] if yci else None,
+                fmt=terrain_style(t)["marker"],
+                color=color(c),
+                mfc="white" if share is None or t != "flat" else color(c),
+                mec=color(c),
+                ms=6,
+                capsize=2,
+                lw=1.0,
+                gid=gid(c, terrain=t, panel="loco_map"),
+            )
+    ax.set_xlim(-0.05, 1.05)
+    ax.set_ylim(bottom=0)
+    ax.set_xlabel("swing foot in the air, share of walking")
+    ax.set_ylabel("error while moving [m]")
+
+
 def draw_overview(runs: dict[str, Run]) -> Figure:
     """The overview figure from the runs of a results root (keyed by experiment name)."""
     runs = {k: v for k, v in runs.items() if k != "stand_still"}  # stand only; not a comparison
     ctrls = controller_order({c for r in runs.values() for c in r.controllers} - {"stand"})
-    fig, axes = plt.subplots(2, 3, figsize=(12.5, 6.4), layout="constrained")
-    (a, b, w), (p, m, f) = axes
+    fig, axes = plt.subplot_mosaic("abwg;pmff", figsize=(15.5, 6.4), layout="constrained")
+    a, b, w, g, p, m, f = (axes[k] for k in "abwgpmf")
     drawn = _value_panel(a, runs.get("close_range_tracking"), ctrls, "mean_error_m")
     a.set_title("(a) close-range tracking: mean error")
     drawn |= _value_panel(b, runs.get("far_range_tracking"), ctrls, "mean_error_m")
@@ -218,6 +260,7 @@ def draw_overview(runs: dict[str, Run]) -> Figure:
         ax.set_xlim(0, max(ax.get_xlim()[1], 1e-6))
         ax.set_xlim(-0.04 * ax.get_xlim()[1], ax.get_xlim()[1])
     _fall_panel(f, runs, ctrls)
+    _loco_map_panel(g, runs.get(LOCO_MAP_EXPERIMENT), ctrls)
     styles: list = []
     if "sim" in drawn:
         styles.append(Line2D([], [], **{**PAPER_STYLE, "label": "paper, simulation"}))

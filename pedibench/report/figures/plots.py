@@ -42,6 +42,7 @@ from pedibench.report.figures.data import (  # noqa: E402
     trace_footholds,
     walked,
 )
+from pedibench.report.figures.loco import draw_loco, draw_loco_map  # noqa: E402
 from pedibench.report.figures.overview import OVERVIEW_CAPTION, OVERVIEW_NAME, plot_overview  # noqa: E402
 from pedibench.report.figures.style import (  # noqa: E402
     PAPER_REAL_STYLE,
@@ -949,6 +950,7 @@ DRAWERS = {
     "payload": draw_by_param,
     "slippery": draw_by_param,
     "tracking": draw_tracking,
+    "loco": draw_loco,
 }
 
 # What each figure shows, for captions (SUMMARY.md); the paper reference comes from the experiment's
@@ -961,6 +963,8 @@ _WHAT = {
     "slippery": "error, falls and stance-foot slip on slippery ground against a force on the foot "
     "(the paper's Fig. 7 A is a photo of this on a wet whiteboard)",
     "tracking": "final foot-tracking error per controller (boxes) and fall rates",
+    "loco": "the foot's error over time while the target moves, every episode and the median, against the "
+    "target's speed, per controller",
     "stand": "base height change and stance-foot slip while standing still",
     "scene": "the scene's object over time for every episode and controller, against the success threshold, "
     "and each controller's success rate (the paper shows this task as a real-robot demo, without numbers)",
@@ -991,8 +995,14 @@ def draw_run(run: Run) -> Figure | None:
 
 
 # Further figures of a run, drawn from its rows' traces when they show walking: kind -> (file suffix, drawer).
-EXTRA_DRAWERS = {"tracking": (("paths", draw_paths),), "step_response": (("walking", draw_step_walking),)}
+EXTRA_DRAWERS = {
+    "tracking": (("paths", draw_paths),),
+    "step_response": (("walking", draw_step_walking),),
+    "loco": (("map", draw_loco_map),),
+}
 _EXTRA_WHAT = {
+    "map": "loco-pedipulation map: share of walking time with the swing foot in the air against the tracking "
+    "error while the target moves, per controller and ground",
     "paths": "top view of every episode's base path, footholds (touchdowns) and target per controller",
     "walking": "far target: base paths and footholds, and the foot error with the walking phase shaded",
 }
