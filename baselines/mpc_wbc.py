@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -1064,27 +1063,23 @@ def make_mpc_wbc(robot: RobotModel, arg: str | None = None) -> MpcWbcController:
     return ctrl
 
 
-def bench(quick: bool = True, robot: str = DEFAULT_ROBOT) -> dict[str, float]:
+def bench(quick: bool = True, robot: str = DEFAULT_ROBOT, rig=None) -> dict[str, float]:
     """MPC build+solve time, controller step time and realtime factor over one walking episode (ms, x).
 
     ``robot``: a robot name (``pedibench bench --robot``); the far step-response target is scaled by
-    its ``length_scale``.
+    its ``length_scale``. ``rig``: the harness's ``BenchRig`` (``pedibench bench`` passes it), which runs
+    the episode, so that this package needs no simulator.
     """
-    from pedibench.harness.episode import EpisodeSpec, run_episode
     from pedibench.robots.model import load_robot
-    from pedibench.sim.world import Simulator, WorldConfig
 
+    if rig is None:
+        raise PedibenchError("mpc_wbc bench: needs the harness's BenchRig (run it through `pedibench bench`)")
     model = load_robot(robot)
-    world = WorldConfig(robot=robot)
-    sim = Simulator(world)
     ctrl = make_mpc_wbc(model)
     duration = 4.0 if quick else 10.0
     L = model.spec.length_scale
     far = (1.6 * L, -0.4 * L, -0.1 * L)
-    spec = EpisodeSpec(world=world, duration_s=duration, targets=((0.0, far),))
-    t0 = time.perf_counter()
-    rec = run_episode(sim, ctrl, spec)
-    wall = time.perf_counter() - t0
+    rec, wall = rig.timed_episode(ctrl, duration, far)
     ms = 1e3 * np.asarray(ctrl.mpc_solve_times_s[1:] or [np.nan])
     return {
         "mpc_wbc_mpc_solve_ms_median": float(np.median(ms)),

@@ -6,10 +6,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from fakes import standing_state
+from pedibench.baselines.fixed_base_bench import bench
 from pedibench.baselines.fixed_base_ik import (
     FixedBaseIKConfig,
     FixedBaseIKController,
-    bench,
     close_range_box_control,
     kinematic_workspace,
     make_fixed_base_ik,

@@ -193,7 +193,9 @@ def test_factory_and_errors():
 
 
 def test_bench_keys():
-    out = wbc_qp.bench(quick=True, n_states=200)  # past the ~0.2 s landing: QPs to time
+    from pedibench.harness.bench import BenchRig
+
+    out = wbc_qp.bench(quick=True, n_states=200, rig=BenchRig())  # past the ~0.2 s landing: QPs to time
     for s in SOLVERS:
         assert out[f"wbc_qp_solve_ms_median[{s}]"] > 0
         assert out[f"wbc_qp_solve_ms_p99[{s}]"] >= out[f"wbc_qp_solve_ms_median[{s}]"]

@@ -5,6 +5,8 @@ physics-step rate while it runs the ``stand`` controller, and their ratio.
 Controller packages add their own figures through the ``pedibench.bench``
 entry-point group (``f(quick: bool) -> dict[str, float]``); one that also takes ``robot`` (a robot
 name) is measured on ``--robot``, one that does not is listed as skipped for robots other than the default.
+One that takes ``rig`` gets a ``BenchRig``: the harness's simulation lent to a controller package, so
+that the package times its controller in closed loop without importing the simulator or the harness.
 """
 
 from __future__ import annotations
@@ -16,10 +18,53 @@ import time
 import mujoco
 import numpy as np
 
-from pedibench.control.protocol import make_controller
-from pedibench.harness.episode import EpisodeSpec, run_episode
+from pedibench.control.protocol import Controller, make_controller
+from pedibench.core.state import RobotState
+from pedibench.harness.episode import EpisodeRecord, EpisodeSpec, run_episode
+from pedibench.harness.experiment import load_experiment
 from pedibench.robots.spec import DEFAULT_ROBOT, get_robot_spec
 from pedibench.sim.world import Simulator, WorldConfig
+
+
+class BenchRig:
+    """What ``pedibench bench`` lends a controller package's ``bench(quick, robot, rig)``: fresh worlds of
+    ``robot``, a controller driven in closed loop, a timed episode and the benchmark's target boxes."""
+
+    def __init__(self, robot: str = DEFAULT_ROBOT):
+        self.robot = robot
+
+    def physics_step_states(
+        self, controller: Controller, target_control: np.ndarray, n_steps: int
+    ) -> tuple[RobotState, list[RobotState]]:
+        """Reset a fresh world, ``controller.reset`` on its first state, then call ``controller`` at every
+        physics step for ``n_steps`` steps; returns the first state and the states it was called with."""
+        sim = Simulator(WorldConfig(robot=self.robot))
+        s0 = sim.reset()
+        controller.reset(sim.robot, s0)
+        states = []
+        for _ in range(n_steps):
+            s = sim.state()
+            states.append(s)
+            sim.apply(controller.compute(s, target_control))
+            sim.step(1)
+        return s0, states
+
+    def timed_episode(
+        self, controller: Controller, duration_s: float, target_control: tuple[float, float, float]
+    ) -> tuple[EpisodeRecord, float]:
+        """One episode of ``duration_s`` on flat ground with one control-frame target from t = 0 (the
+        harness's ``run_episode``) and its wall time in s."""
+        world = WorldConfig(robot=self.robot)
+        sim = Simulator(world)
+        spec = EpisodeSpec(world=world, duration_s=duration_s, targets=((0.0, tuple(target_control)),))
+        t0 = time.perf_counter()
+        rec = run_episode(sim, controller, spec)
+        return rec, time.perf_counter() - t0
+
+    def target_box_control(self, experiment: str) -> tuple[np.ndarray, np.ndarray]:
+        """An experiment's target box (lower (3,), upper (3,)) m in the control frame, scaled to the robot."""
+        t = load_experiment(experiment, robot=self.robot).targets
+        return np.array(t.low), np.array(t.high)
 
 
 def core_bench(quick: bool = True, robot: str = DEFAULT_ROBOT) -> dict[str, float]:
@@ -55,10 +100,12 @@ def run_bench(quick: bool = True, only: list[str] | None = None, robot: str | No
             continue
         try:
             fn = ep.load()
+            params = inspect.signature(fn).parameters
+            extra = {"rig": BenchRig(robot)} if "rig" in params else {}
             if robot == DEFAULT_ROBOT:
-                figures.update(fn(quick))
-            elif "robot" in inspect.signature(fn).parameters:
-                figures.update(fn(quick, robot=robot))
+                figures.update(fn(quick, **extra))
+            elif "robot" in params:
+                figures.update(fn(quick, robot=robot, **extra))
             else:
                 figures[f"{ep.name}_skipped"] = f"measures {DEFAULT_ROBOT} only (no robot argument)"
         except Exception as exc:  # noqa: BLE001 - a missing extra must not hide the other figures
