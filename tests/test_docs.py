@@ -1,0 +1,76 @@
+"""The user docs (docs/*.md) keep up with the code: links resolve, and every experiment, kind, controller
+and module the code has is documented where the docs promise a complete list."""
+
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from pedibench.harness.experiment import KINDS, SAMPLERS
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+PAGES = sorted(DOCS.glob("*.md"))
+LINK = re.compile(r"\]\(([^)#\s]+)(#[^)\s]*)?\)")
+
+
+def _text(name: str) -> str:
+    return (DOCS / name).read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_relative_links_resolve(page):
+    broken = []
+    for target, _ in LINK.findall(page.read_text(encoding="utf-8")):
+        if "://" in target or target.startswith("mailto:"):
+            continue
+        if not (page.parent / target).exists():
+            broken.append(target)
+    assert not broken, f"{page.name} links to missing files: {broken}"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_no_issue_numbers(page):
+    # user docs describe the product as it is; history belongs in CHANGELOG.md
+    hits = re.findall(r"\bissues? \d+\b", page.read_text(encoding="utf-8"), flags=re.IGNORECASE)
+    assert not hits, f"{page.name} mentions {hits}"
+
+
+def test_index_links_every_page():
+    linked = {t for t, _ in LINK.findall(_text("index.md"))}
+    missing = [p.name for p in PAGES if p.name != "index.md" and p.name not in linked]
+    assert not missing, f"docs/index.md does not link {missing}"
+
+
+def test_every_shipped_experiment_and_kind_is_documented():
+    text = _text("experiments.md")
+    table = {m for m in re.findall(r"^\| `([a-z0-9_.-]+)` \|", text, flags=re.MULTILINE)}
+    names = {tomllib.loads(p.read_text(encoding="utf-8"))["name"] for p in (ROOT / "experiments").glob("*.toml")}
+    assert names, "no experiment files found"
+    assert names - table == set(), f"docs/experiments.md does not list {sorted(names - table)}"
+    unknown = table - names - set(KINDS)
+    assert not unknown, f"docs/experiments.md lists experiments that do not exist: {sorted(unknown)}"
+    for kind in KINDS:
+        assert f"| `{kind}` |" in text, f"kind {kind!r} has no row in docs/experiments.md"
+    for sampler in SAMPLERS:
+        assert f"{sampler}" in text, f"sampler {sampler!r} is not documented"
+
+
+def test_every_registered_builtin_controller_is_documented():
+    groups = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["entry-points"]
+    text = _text("controllers.md")
+    missing = [n for n in groups["pedibench.controllers"] if f"`{n}" not in text]
+    assert not missing, f"docs/controllers.md does not describe {missing}"
+
+
+def test_every_module_is_in_the_architecture_page():
+    text = _text("architecture.md")
+    missing = []
+    for pkg in ("pedibench", "baselines", "learned"):
+        for f in sorted((ROOT / pkg).rglob("*.py")):
+            if f.name == "__init__.py":
+                continue
+            if f"`{f.name}`" not in text and f"{f.stem}.py" not in text and f"`{f.stem}`" not in text:
+                missing.append(str(f.relative_to(ROOT)))
+    assert not missing, f"docs/architecture.md does not list {missing}"
