@@ -219,6 +219,7 @@ def _cmd_reproduce(args) -> int:
             "--seed": args.seed,
             "--workers": args.workers,
             "--executor": args.executor != "local",
+            "--timing": args.timing,
         }
         given = [f for f, v in options.items() if v is not None and v is not False]
         if given:
@@ -238,6 +239,7 @@ def _cmd_reproduce(args) -> int:
         address=args.address,
         profile=args.profile,
         robot=args.robot,
+        timing=args.timing,
     )
     return 0
 
@@ -434,6 +436,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also film one chosen episode per experiment (all its controllers side by side) as OUT/EXPERIMENT/"
         "EXPERIMENT.gif (at most 2 MB each), linked from SUMMARY.md; needs EGL or OSMesa (docs/videos.md)",
+    )
+    s.add_argument(
+        "--timing",
+        action="store_true",
+        help="also measure where the time goes (per experiment, controller and phase: model building, landing, "
+        "stance plan, controller calls, physics, metrics, figures) into OUT/timing.md and OUT/timing.json "
+        "(docs/performance.md)",
     )
     s.add_argument(
         "--summary-only",

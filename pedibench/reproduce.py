@@ -8,12 +8,14 @@ other experiment.
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
 from pedibench.control.protocol import available_controllers, controller_walks, make_controller, registry
 from pedibench.core.errors import PedibenchError, ResultsFileError, read_json
 from pedibench.fidelity.profile import IDEAL, Profile, load_profile
+from pedibench.harness import timing as time_profile
 from pedibench.harness.executors import make_executor
 from pedibench.harness.experiment import list_experiments, load_experiment
 from pedibench.harness.results import ResultsTable, atomic_write_text
@@ -62,6 +64,7 @@ def reproduce(
     address: str | None = None,
     profile: str | Profile | None = None,
     robot: str | None = None,
+    timing: bool = False,
 ) -> Path:
     """``robot`` (default ``anymal_c``): every experiment runs on it, its lengths and masses scaled to it
     (``pedibench.harness.experiment.parse_experiment``); controllers that cannot be built for it are skipped
@@ -72,6 +75,9 @@ def reproduce(
     ``profile`` (default ``ideal``) applies to every experiment but ``sim_to_real``, which is run twice, into
     two tables (a table never mixes profiles): under ``ideal`` into ``OUT/sim_to_real`` and under ``profile``
     (``realistic`` when that is ideal) into ``OUT/sim_to_real.PROFILE``.
+
+    ``timing``: measure where the time goes, per experiment, controller and phase (``pedibench.harness.timing``;
+    local executor only), into ``OUT/timing.json`` and ``OUT/timing.md``, and print it.
     """
     check_run_settings(out, seed, workers)
     robot_name = robot or DEFAULT_ROBOT
@@ -101,6 +107,9 @@ def reproduce(
     not_applicable = {e.name: [c for c in controllers_for(e.name, ctrls) if c not in walkers] for e in walking}
     t_start = time.time()
     timings = {}
+    if timing:
+        time_profile.enable()
+        time_profile.reset_profile(workers or os.cpu_count())
     try:
         ex.start()
         for exp in defs:
@@ -124,15 +133,25 @@ def reproduce(
                     profile=run_profile,
                     run_name=run_name,
                 )
+                t_fig = time.perf_counter()
                 write_summary(run_dir)
                 plot_run(run_dir)
+                if timing:
+                    time_profile.PROFILE.add(run_dir.name, "(tables)", "figures", time.perf_counter() - t_fig)
             timings[exp.name] = time.time() - t0
+            if timing:
+                time_profile.PROFILE.wall_s[exp.name] = timings[exp.name]
             ran[exp.name] = run_ctrls
             print(f"{exp.name}: {timings[exp.name]:.0f} s ({', '.join(run_ctrls)})", flush=True)
     finally:
         ex.close()
+        time_profile.enable(False)
     if ran:
+        t_fig = time.perf_counter()
         plot_overview(out)  # out/overview.png: every controller at a glance
+        if timing:
+            time_profile.PROFILE.add("overview", "(tables)", "figures", time.perf_counter() - t_fig)
+            time_profile.PROFILE.wall_s["overview"] = time.perf_counter() - t_fig
     if videos:
         from pedibench.media.video import reproduce_videos
 
@@ -145,6 +164,10 @@ def reproduce(
     path = _write_summary_md(
         out, quick, time.time() - t_start, timings, skipped, robot_name, prof, other.name, not_applicable
     )
+    if timing:
+        print(time_profile.PROFILE.markdown())
+        (out / "timing.md").write_text(time_profile.PROFILE.markdown() + "\n")
+        print(f"wrote {time_profile.PROFILE.write(out / 'timing.json')} and {out / 'timing.md'}")
     print(f"wrote {path} in {time.time() - t_start:.0f} s total")
     return path
 

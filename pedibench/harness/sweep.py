@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.metadata
 import json
 import platform
+import time
 import traceback
 from collections.abc import Sequence
 from dataclasses import replace
@@ -22,6 +23,7 @@ from tqdm import tqdm
 from pedibench.control.protocol import controller_fingerprint, make_controller
 from pedibench.core.errors import OptionRangeError, PedibenchError, check_seed, read_json
 from pedibench.fidelity.profile import IDEAL, Profile, load_profile
+from pedibench.harness import timing
 from pedibench.harness.episode import RECORD_DT_S, EpisodeSpec, episode_metrics, episode_trace, run_episode
 from pedibench.harness.executors import Executor, LocalExecutor
 from pedibench.harness.experiment import Experiment, Scenario
@@ -59,9 +61,12 @@ def _controller(name: str, robot_name: str, fingerprint=_ANY):
 
 def _run_one(job) -> tuple[RowKey, dict]:
     key, ctrl_name, spec, target, params, record_series, *fingerprint = job
+    clock = timing.EpisodeClock() if timing.enabled() else None  # reproduce --timing (harness.timing)
     try:
         sim = Simulator(spec.world, spec.disturbances)
         ctrl = _controller(ctrl_name, spec.world.robot, *fingerprint[:1])
+        if clock is not None:
+            ctrl = clock.instrument(sim, ctrl)
         samples: list[tuple[float, dict]] = []  # scene episodes: (time s, object read-out) at every control call
         on_control = None
         if sim.scene is not None:
@@ -71,8 +76,10 @@ def _run_one(job) -> tuple[RowKey, dict]:
                 samples.append((state.time_s, _rt.read(_data)))
 
         rec = run_episode(sim, ctrl, spec, on_control=on_control)
+        if clock is not None:
+            clock.episode_done()
         if rec.divergence is not None:  # not data: no metrics, the time and reason instead (harness.divergence)
-            return key, diverged_values(rec, target, params)
+            return key, timing.attach(diverged_values(rec, target, params), clock)
         stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
         values = {"metrics": episode_metrics(rec, spec, stance), "target": target, "params": params, "error": None}
         values["trace"] = episode_trace(rec)  # base path and footholds (pedibench.harness.episode.episode_trace)
@@ -109,7 +116,7 @@ def _run_one(job) -> tuple[RowKey, dict]:
             "error": f"{type(exc).__name__}: {exc}",
             "traceback": traceback.format_exc(limit=5),
         }
-    return key, values
+    return key, timing.attach(values, clock)
 
 
 def diverged_values(rec, target, params) -> dict:
@@ -218,7 +225,10 @@ def run_experiment(
     # Fail fast, before any file is written: unknown names and timings that don't divide.
     steps_per_period(exp.physics_dt_s, RECORD_DT_S)
     for c in controllers:
+        t_build = time.perf_counter()
         period = _controller(c, exp.robot).control_dt_s
+        if timing.enabled():  # built here once per run; forked workers inherit it
+            timing.PROFILE.add(run_name or exp.name, c, "model_build", time.perf_counter() - t_build)
         if period is not None:
             steps_per_period(exp.physics_dt_s, period)
     run_dir = Path(out_dir) / (run_name or exp.name)
@@ -288,6 +298,9 @@ def run_experiment(
     bar = tqdm(total=len(todo), desc=exp.name, disable=not progress, unit="ep")
     try:
         for key, values in executor.map_unordered(_run_one, todo):
+            phases = values.pop("timing", None)  # reproduce --timing: the profile's, not the row's
+            if phases is not None:
+                timing.PROFILE.add_episode(run_dir.name, key.controller, phases)
             table.append(key, values)
             bar.update()
     finally:
