@@ -6,7 +6,8 @@ A controller never sees the simulator: it gets a ``RobotState`` and a target
 Controllers register through the ``pedibench.controllers`` entry-point group;
 the value is a factory ``f(robot: RobotModel, arg: str | None) -> Controller``.
 A name ``prefix:arg`` (e.g. ``onnx:policy.onnx``) calls factory ``prefix``
-with ``arg``; a factory that needs one sets ``factory.requires_arg = True``.
+with ``arg``; a factory that needs one sets ``factory.requires_arg = True``, and one that takes none
+refuses any (a ``PedibenchError`` naming the controller), so that a setting is never silently ignored.
 Entry points whose import fails (a missing optional extra) are listed as
 unavailable with the reason, not as errors.
 """

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from pedibench.core.errors import PedibenchError
 from pedibench.core.frames import Frame
 from pedibench.core.state import JointCommand, RobotState
 from pedibench.robots.model import RobotModel
@@ -53,4 +54,7 @@ class StandController:
 
 
 def make_stand(robot: RobotModel, arg: str | None = None) -> StandController:
+    """Factory; ``stand`` has no settings, so any (``stand:foo=1``) is refused rather than ignored."""
+    if arg:
+        raise PedibenchError(f"controller stand takes no settings, got {arg!r}")
     return StandController(robot)

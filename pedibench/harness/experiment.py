@@ -17,7 +17,7 @@ from typing import Any, overload
 
 import numpy as np
 
-from pedibench.core.errors import ExperimentFileError, UnknownNameError
+from pedibench.core.errors import ExperimentFileError, OptionRangeError, UnknownNameError
 from pedibench.harness.episode import EpisodeSpec
 from pedibench.harness.scenes import SceneSpec, parse_scene_table, script
 from pedibench.harness.target_path import PathSampler, TargetPath
@@ -40,6 +40,19 @@ PATH_SAMPLERS = ("path", "random_path")  # moving targets (harness.target_path):
 SWEEP_PARAMS = ("base_force_n", "foot_force_n", "payload_kg", "friction")
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")  # the output folder: no path, no ".."
 DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
+
+# What an experiment file may ask for; beyond it the world cannot represent the run, or the run cannot end.
+# Files are written for ANYmal C: lengths are bounded before the robot's length_scale, masses and forces
+# before its mass_scale (so the bounds scale with the robot, as the numbers do). docs/errors.md lists them.
+MAX_DURATION_S = 3600.0
+PHYSICS_DT_RANGE_S = (1e-4, 0.01)  # MuJoCo's step: finer never ends, coarser is not the PD the paper runs
+MAX_FORCE_N = 1e4  # |push| on base or foot: ~20x ANYmal C's weight; a 1e4 N push is a fall, 3e4 N a flight
+MAX_PAYLOAD_KG = 50.0  # about the robot's own mass, at its foot
+MAX_FRICTION = 10.0
+MAX_TARGET_M = 10.0  # |coordinate| of a target (control frame: from the base at start; world: from the origin)
+MAX_TARGETS = 100_000  # targets per seed, whatever the sampler
+MAX_SCENARIOS = 10_000  # scenarios after the sweep's expansion
+MAX_EPISODES_PER_RUN = 50_000  # episodes x seeds x controllers of one run; --max-episodes N raises it
 
 
 @dataclass(frozen=True)
@@ -304,6 +317,66 @@ class _Reader:
             raise self._err(sorted(extra)[0], "unknown field")
 
 
+def _check_range(path: str, field: str, value: float, lo: float, hi: float, unit: str = "", open_lo: bool = False):
+    """Refuse ``value`` outside [lo, hi] (``open_lo``: (lo, hi]) with the field and the allowed range."""
+    if not (lo < value <= hi if open_lo else lo <= value <= hi):
+        u = f" {unit}" if unit else ""
+        raise ExperimentFileError(path, field, f"{value:g}{u} is out of range: allowed {'(' if open_lo else '['}"
+                                  f"{lo:g}, {hi:g}]{u}")
+
+
+def _check_vec(path: str, field: str, v: tuple[float, float, float], limit: float, unit: str) -> None:
+    """Every component of ``v`` within [-limit, limit]; a force or target beyond it is not representable."""
+    for axis, x in zip("xyz", v, strict=True):
+        if abs(x) > limit:
+            raise ExperimentFileError(path, field, f"{axis} = {x:g} {unit} is out of range: allowed [-{limit:g}, {limit:g}] {unit}")
+
+
+def _grid_count(low, high, spacing_m: float) -> int:
+    """How many targets ``np.arange(lo, hi + 1e-9, spacing)`` per axis makes (target_points), not building them."""
+    n = 1
+    for lo, hi in zip(low, high, strict=True):
+        n *= max(0, math.ceil((hi + 1e-9 - lo) / spacing_m))
+    return n
+
+
+def episodes_per_seed(exp: Experiment) -> tuple[int, str]:
+    """The episodes of one controller and one seed, counted without building them, and the field that sets it."""
+    t = exp.targets
+    if exp.scene is not None:
+        n, field = exp.scene.n_episodes, "scene.n_episodes"
+    elif t.sampler == "grid":
+        n, field = _grid_count(t.low, t.high, t.spacing_m), "targets.spacing_m"
+    elif t.sampler == "list":
+        n, field = len(t.points), "targets.points"
+    elif t.n > 0:  # box, and samplers of n sampled targets
+        n, field = t.n, "targets.n"
+    else:
+        n, field = 1, "scenario"
+    if exp.scene is not None:
+        return n * len(exp.scenarios), field
+    total = sum(n if sc.target_stride is None else len(range(sc.target_stride[1], n, sc.target_stride[0]))
+                for sc in exp.scenarios)
+    return total, field
+
+
+def check_episode_budget(exp: Experiment, n_seeds: int, n_controllers: int, max_episodes: int = MAX_EPISODES_PER_RUN):
+    """Refuse a run of more than ``max_episodes`` episodes (``--max-episodes``), before anything is built or written."""
+    if isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1:
+        raise OptionRangeError("--max-episodes", max_episodes, "an integer >= 1")
+    per_seed, field = episodes_per_seed(exp)
+    total = per_seed * n_seeds * n_controllers
+    if total > max_episodes:
+        raise ExperimentFileError(
+            exp.path,
+            field,
+            f"{per_seed} episodes per seed ({len(exp.scenarios)} scenarios) x {n_seeds} seeds x {n_controllers} "
+            f"controllers = {total} episodes: out of range, allowed [1, {max_episodes}] per run "
+            "(--max-episodes N allows more)",
+        )
+    return total
+
+
 def _target_stride(r: _Reader) -> tuple[int, int] | None:
     v = r.get("target_stride", list, None)
     if v is None:
@@ -467,6 +540,9 @@ def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: 
     ep.finish()
     if not 0 <= settle < duration:
         raise ExperimentFileError(path, "episode.settle_s", f"must be in [0, duration_s), got {settle}")
+    _check_range(path, "episode.duration_s", duration, 0.0, MAX_DURATION_S, "s", open_lo=True)
+    _check_range(path, "episode.physics_dt_s", dt, *PHYSICS_DT_RANGE_S, "s")
+    _check_range(path, "episode.final_window_s", window, 0.0, duration, "s", open_lo=True)
 
     scene = parse_scene_table(top.get("scene", dict), path, L, M) if kind == "scene" else None
     if scene is None and "scene" in merged:
@@ -479,24 +555,37 @@ def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: 
     sampler = tr.choice("sampler", SAMPLERS)
     frame = tr.choice("frame", ("control", "world"), "control")
     tgt = TargetSet(sampler=sampler, frame=frame, step_time_s=tr.get("step_time_s", float, 0.0))
+    _check_range(path, "targets.step_time_s", tgt.step_time_s, 0.0, duration, "s")
     if sampler in ("box", "grid"):
         low, high = tr.vec3("low"), tr.vec3("high")
         if not all(lo < hi for lo, hi in zip(low, high, strict=True)):
             raise ExperimentFileError(path, "targets.low", f"low {low} must be below high {high} on every axis")
+        _check_vec(path, "targets.low", low, MAX_TARGET_M, "m")
+        _check_vec(path, "targets.high", high, MAX_TARGET_M, "m")
         tgt = replace(tgt, low=_scaled3(low, L), high=_scaled3(high, L))
         if sampler == "box":
             n = tr.get("n", int)
             if n < 1:
                 raise ExperimentFileError(path, "targets.n", f"must be >= 1, got {n}")
+            _check_range(path, "targets.n", n, 1, MAX_TARGETS)
             tgt = replace(tgt, n=n)
         else:
             tgt = replace(tgt, spacing_m=tr.positive("spacing_m") * L)
+            n_grid = _grid_count(tgt.low, tgt.high, tgt.spacing_m)
+            if n_grid > MAX_TARGETS:
+                raise ExperimentFileError(
+                    path, "targets.spacing_m", f"{tgt.spacing_m / L:g} m makes a grid of {n_grid} targets: out of "
+                    f"range, allowed [1, {MAX_TARGETS}] targets (a larger spacing)"
+                )
     if sampler == "list":
         pts = tr.get("points", list)
         if not pts:
             raise ExperimentFileError(path, "targets.points", "must list at least one point")
         sub = _Reader({f"points[{i}]": p for i, p in enumerate(pts)}, path, "targets.")
         tgt = replace(tgt, points=tuple(_scaled3(sub.vec3(f"points[{i}]"), L) for i in range(len(pts))))
+        _check_range(path, "targets.points", len(pts), 1, MAX_TARGETS)
+        for i, p in enumerate(pts):
+            _check_vec(path, f"targets.points[{i}]", p, MAX_TARGET_M, "m")
     if sampler in PATH_SAMPLERS:
         tgt = _path_targets(tr, tgt, duration, settle, L)
     if (kind == "loco") != (sampler in PATH_SAMPLERS):
@@ -529,6 +618,7 @@ def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: 
         r.finish()
         if sc.payload_kg < 0:
             raise ExperimentFileError(path, f"scenario[{i}].payload_kg", f"must be >= 0, got {sc.payload_kg}")
+        _check_scenario(path, f"scenario[{i}].", sc, duration, M)
         scenarios.append(sc)
     if len({s.name for s in scenarios}) != len(scenarios):
         raise ExperimentFileError(path, "scenario", "scenario names must be unique")
@@ -540,8 +630,13 @@ def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: 
         if param in ("base_force_n", "foot_force_n"):
             mags = sw.get("magnitudes_n", list)
             dirs = sw.get("directions", list)
+            for j, m in enumerate(mags):
+                if isinstance(m, bool) or not isinstance(m, int | float) or not math.isfinite(m):
+                    raise ExperimentFileError(path, f"sweep.magnitudes_n[{j}]", f"expected a finite number, got {m!r}")
+                _check_range(path, f"sweep.magnitudes_n[{j}]", abs(m), 0.0, MAX_FORCE_N, "N")
+            _check_range(path, "sweep", len(scenarios) * len(dirs) * len(mags), 0, MAX_SCENARIOS)
             for d in dirs:
-                if d not in DIRECTIONS:
+                if not isinstance(d, str) or d not in DIRECTIONS:
                     raise ExperimentFileError(path, "sweep.directions", f"{d!r} is not one of {', '.join(DIRECTIONS)}")
             for sc in scenarios:
                 for d in dirs:
@@ -556,10 +651,15 @@ def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: 
                         expanded.append(replace(sc, **changes))
         else:
             values = sw.get("values", list)
+            _check_range(path, "sweep", len(scenarios) * len(values), 0, MAX_SCENARIOS)
             for sc in scenarios:
                 for v in values:
-                    if not isinstance(v, int | float) or (param == "friction" and v <= 0) or v < 0:
+                    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                         raise ExperimentFileError(path, "sweep.values", f"invalid {param} value {v!r}")
+                    if (param == "friction" and v <= 0) or v < 0:
+                        raise ExperimentFileError(path, "sweep.values", f"invalid {param} value {v!r}")
+                    hi, unit = (MAX_FRICTION, "") if param == "friction" else (MAX_PAYLOAD_KG, "kg")
+                    _check_range(path, "sweep.values", float(v), 0.0, hi, unit)
                     val = float(v) * (M if param == "payload_kg" else 1.0)  # friction has no unit to scale
                     changes = {
                         "name": f"{sc.name}/{param}={val:g}",

@@ -111,10 +111,7 @@ class ResultsTable:
             raise ValueError(f"duplicate row {key}")
         row = {"key": key.as_dict(), **values}
         line = dumps(row) + "\n"
-        with open(self.path, "a", encoding="utf-8") as f:
-            f.write(line)
-            f.flush()
-            os.fsync(f.fileno())
+        _append_whole(self.path, line.encode("utf-8"), len(self._rows))
         self._rows[key] = json.loads(line)
 
     def rows(self) -> Iterator[dict]:
@@ -136,15 +133,62 @@ class ResultsTable:
         return len(self._rows)
 
 
+class ResultsWriteError(PedibenchError, OSError):
+    """A results file that could not be written (disk full, read-only folder, no permission); ``path``, ``reason``.
+
+    What was on disk before stays whole: a table keeps its complete rows (a partial one is cut off again), a
+    file written atomically keeps its previous version, so the same command resumes once there is room."""
+
+    def __init__(self, path: str | Path, exc: OSError, kept: str):
+        self.path = str(path)
+        self.reason = exc.strerror or str(exc)
+        super().__init__(exc.errno, f"cannot write {path}: {self.reason}; {kept}")
+
+    def __str__(self) -> str:  # OSError would print "[Errno N] ..." otherwise
+        return self.args[1]
+
+
+def _append_whole(path: Path, data: bytes, n_rows: int) -> None:
+    """Append ``data`` (one row) and fsync it; if that fails, cut the file back so it ends on a whole row."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise ResultsWriteError(path, exc, f"the table keeps its {n_rows} rows") from None
+    try:
+        start = os.lseek(fd, 0, os.SEEK_END)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
+            os.fsync(fd)
+        except OSError as exc:
+            try:
+                os.ftruncate(fd, start)  # needs no space; if even this fails, reopening cuts the torn row
+            except OSError:
+                pass
+            raise ResultsWriteError(
+                path, exc, f"the table keeps its {n_rows} whole rows: make room and rerun the same command to resume"
+            ) from None
+    finally:
+        os.close(fd)
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise ResultsWriteError(path, exc, "its previous version, if any, is kept") from None
 
 
 def atomic_write_json(path: str | Path, obj) -> None:
