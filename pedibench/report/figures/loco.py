@@ -118,7 +118,16 @@ def draw_loco_map(run: Run) -> Figure | None:
             marker = terrain_style(terrain, i)["marker"]
             face = "none" if share is None else color(c)
             ax.errorbar(
-                x, y, xerr=xerr, yerr=yerr, color=color(c), marker=marker, mfc=face, ms=7, capsize=2, lw=1,
+                x,
+                y,
+                xerr=xerr,
+                yerr=yerr,
+                color=color(c),
+                marker=marker,
+                mfc=face,
+                ms=7,
+                capsize=2,
+                lw=1,
                 gid=gid(c, terrain=terrain, panel="map"),
             )
             drawn += 1
