@@ -79,6 +79,7 @@ from pedibench.control.stand import static_stance_torques
 from pedibench.core.errors import PedibenchError, QPFailure, UnknownNameError
 from pedibench.core.frames import ControlFrame, Frame, yaw_rotation
 from pedibench.core.state import JointCommand, RobotState
+from pedibench.fidelity.estimator import is_estimate
 from pedibench.robots.model import RobotModel
 from pedibench.robots.spec import DEFAULT_ROBOT
 
@@ -457,7 +458,7 @@ class WbcQPController:
             self._begin(state)
         q, v = self._pin_q(state), self._pin_v(state)
         if self.cfg.observer:
-            self.observer.update(v, state.time_s, state.joint_torque_nm)
+            self.observer.update(v, state.time_s, state.joint_torque_nm, noisy=is_estimate(state))
         refs, contacts, phase = self.references(state, target_world)
         touching = bool(state.foot_contact[self.robot.spec.swing_index])
         if phase == "swing" and self.cfg.observer and not self.lifted_off:

@@ -255,15 +255,13 @@ def test_walking_accelerations_do_not_tilt_the_attitude():
     assert _tilt_while_accelerating() < 0.01
 
 
-def _touchdown_drag(settle_s, monkeypatch):
+def _touchdown_drag(settle_s):
     """Largest base-position error (m) when foot 0 touches down at 1 s still sliding along +x (2 cm at
     0.5 m/s over 40 ms, an impact's skid), the other three standing; the slip gate off, to isolate the
     touchdown rule."""
-    import pedibench.fidelity.estimator as est
-
-    monkeypatch.setattr(est, "_TOUCHDOWN_SETTLE_S", settle_s)
     robot = load_robot("anymal_c")
-    kf = KinematicKF(robot, EstimatorConfig(kind="kinematic_kf", slip_gate_chi2=0.0), 0.0025)
+    cfg = EstimatorConfig(kind="kinematic_kf", slip_gate_chi2=0.0, touchdown_trust_delay_s=settle_s)
+    kf = KinematicKF(robot, cfg, 0.0025)
     legs = _SlidingLegs(kf.legs, (0,), 0.5, 1.0, 1.04)
     clock = {"t": 0.0}
     kf.legs.feet = lambda q, qd: legs.feet_at(clock["t"])
@@ -279,10 +277,95 @@ def _touchdown_drag(settle_s, monkeypatch):
     return worst
 
 
-def test_a_foot_is_trusted_only_once_it_has_settled(monkeypatch):
-    trusted_at_once = _touchdown_drag(0.0, monkeypatch)
-    settled = _touchdown_drag(0.06, monkeypatch)
+def test_a_foot_is_trusted_only_once_it_has_settled():
+    trusted_at_once = _touchdown_drag(0.0)
+    settled = _touchdown_drag(0.06)
     # Trusted from its first contact sample, the skidding foot drags the base estimate along
     # (measured 0.0042 m); taken as in swing for its first 60 ms, it does not (measured 0.0003 m).
     assert trusted_at_once > 0.003
     assert settled < 0.3 * trusted_at_once and settled < 0.001
+
+
+# A foot's height in contact against the time since its touchdown (s, m): the dip and rebound of a trotting
+# mpc_wbc's stance feet under `realistic` (flat far-range episodes, mean over 1500 contact samples; true base
+# pose + leg kinematics): 3.3 mm down by 30 ms, then 5.2 mm up again, settled by about 120 ms.
+_CONTACT_DIP_S = np.array([0.0, 0.01, 0.03, 0.05, 0.07, 0.09, 0.11, 0.13, 1.0])
+_CONTACT_DIP_M = np.array([0.0, 0.0, -3.3, -2.5, -0.5, 0.8, 1.6, 1.9, 2.0]) * 1e-3
+
+
+class _TrottingLegs:
+    """Leg kinematics of a base trotting straight ahead at ``speed_m_s`` on flat ground: diagonal pairs
+    alternate every ``half_period_s``, a stance foot stays put but for the contact's dip and rebound, a
+    swing foot moves ahead by a stride on a 6 cm arc. Returns (r, dr) in the base frame (level, no yaw)."""
+
+    def __init__(self, legs, speed_m_s=0.5, half_period_s=0.35, base_z_m=0.55):
+        self.r0, _ = legs.feet(legs.robot.nominal_joint_pos_rad, np.zeros(legs.robot.n_joints))
+        self.v, self.T, self.z = speed_m_s, half_period_s, base_z_m
+        self.pair = np.array([0, 1, 1, 0])  # LF, RF, LH, RH: LF+RH, then RF+LH
+
+    def contact(self, t_s):
+        return self.pair == int(t_s // self.T) % 2
+
+    def _foot_world(self, t_s):
+        phase = int(t_s // self.T)
+        tau = t_s - phase * self.T  # time into this half period
+        pos, vel = np.zeros((4, 3)), np.zeros((4, 3))
+        for i in range(4):
+            home = self.r0[i] + [0.0, 0.0, self.z]
+            if self.pair[i] == phase % 2:  # stance since phase start: foothold where the last swing ended
+                x = home[0] + self.v * (phase * self.T + 0.5 * self.T)
+                z = np.interp(tau, _CONTACT_DIP_S, _CONTACT_DIP_M)
+                dz = (np.interp(tau + 1e-4, _CONTACT_DIP_S, _CONTACT_DIP_M) - z) / 1e-4
+                pos[i], vel[i] = [x, home[1], home[2] + z], [0.0, 0.0, dz]
+            else:  # swing: from the last foothold to the next, one stride = 2 T v
+                s = tau / self.T
+                x0 = home[0] + self.v * ((phase - 1) * self.T + 0.5 * self.T)
+                pos[i] = [x0 + 2 * self.T * self.v * s, home[1], home[2] + 0.06 * np.sin(np.pi * s)]
+                vel[i] = [2 * self.v, 0.0, 0.06 * np.pi / self.T * np.cos(np.pi * s)]
+        return pos, vel
+
+    def feet_at(self, t_s):
+        pos, vel = self._foot_world(t_s)
+        base = np.array([self.v * t_s, 0.0, self.z])
+        return pos - base, vel - [self.v, 0.0, 0.0]
+
+
+def _trot_height_error(cfg, duration_s=8.0, seed=0):
+    """Largest |base height estimate - truth| (m) over a simulated trot (noisy IMU and joints)."""
+    robot = load_robot("anymal_c")
+    kf = KinematicKF(robot, cfg, 0.0025)
+    legs = _TrottingLegs(kf.legs)
+    clock = {"t": 0.0}
+    kf.legs.feet = lambda q, qd: legs.feet_at(clock["t"])
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for k, s in enumerate(_static_samples(robot, round(duration_s / 0.0025), np.zeros(3), np.zeros(3), seed)):
+        t = s.time_s
+        clock["t"] = t
+        s = replace(
+            s,
+            foot_contact=legs.contact(t),
+            truth_base_pos_world=np.array([legs.v * t, 0.0, legs.z]),
+            truth_base_linvel_world=np.array([legs.v, 0.0, 0.0]),
+            accel_m_s2=np.array([0.0, 0.0, 9.81]) + rng.normal(0, 0.012, 3),
+        )
+        if k == 0:
+            kf.reset(s)
+            continue
+        kf.update(s)
+        worst = max(worst, abs(float(kf.x[2] - legs.z)))
+    return worst
+
+
+def test_the_height_estimate_stays_within_bounds_over_a_trot():
+    legacy = replace(load_profile("realistic").estimator, touchdown_trust_delay_s=0.06, vertical_leg_velocity=True)
+    shipped = load_profile("realistic").estimator
+    drift_legacy = _trot_height_error(legacy)
+    drift = _trot_height_error(shipped)
+    # The stance legs' vertical velocity reads the contact's dip and rebound as base motion, and a foot
+    # trusted at 60 ms still rebounds 2.4 mm: the height walks away (measured 0.099 m over 8 s, as in the
+    # closed-loop trot it was taken from). Trusted at 120 ms and without the legs' vertical velocity it
+    # stays (measured 0.0060 m; either change alone: 0.010 m with the 120 ms wait only, 0.056 m without
+    # the vertical velocity only).
+    assert drift < 0.01
+    assert drift_legacy > 3 * drift

@@ -35,8 +35,8 @@ likelier outlier and every leg is kept. The gate uses measured quantities only (
 
 **Touchdown wait**: a foot that has just touched down still skids and bounces while its contact flag
 is set (leg-velocity errors of 0.5-1.2 m/s RMS in the first 10 ms of a trotting ``mpc_wbc``'s stances,
-docs/realism.md); it counts as a stance foot only after ``_TOUCHDOWN_SETTLE_S`` of unbroken contact, and
-is tracked as a swing foot until then. Contacts in the first ``_LANDING_S`` after reset are the robot
+docs/realism.md); it counts as a stance foot only after ``touchdown_trust_delay_s`` of unbroken contact, and
+is tracked as a swing foot until then. Contacts in the first ``landing_trust_s`` after reset are the robot
 settling onto the feet it starts on and count at once.
 
 Nothing measures absolute position, so the base position is odometry: it drifts when stance feet
@@ -47,6 +47,7 @@ world frame at the start of an episode, as a robot's is where it boots).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -57,8 +58,6 @@ from pedibench.fidelity.sensing import SensorSample
 from pedibench.robots.model import RobotModel
 
 _ACC_LOWPASS_S = 0.05  # time constant of the base-acceleration estimate that aids the attitude filter
-_TOUCHDOWN_SETTLE_S = 0.06  # a foot is trusted as a stance foot this long after its touchdown
-_LANDING_S = 0.2  # after reset, contacts are the robot settling onto its feet: trusted at once
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -115,22 +114,86 @@ class LegKinematics:
         return pos, vel
 
 
+@dataclass(frozen=True)
+class EstimatedState(RobotState):
+    """A ``RobotState`` an estimator built from measurements (not the simulator's truth): a controller
+    that differentiates it may want to know (``is_estimate``)."""
+
+
+def is_estimate(state: RobotState) -> bool:
+    """Whether ``state`` is an estimate from measurements (a non-ideal profile) rather than exact."""
+    return isinstance(state, EstimatedState)
+
+
+def predict_state(
+    state: RobotState, horizon_s: float, acc_world_m_s2: np.ndarray, foot_vel_world_m_s: np.ndarray, time_s: float
+) -> RobotState:
+    """``state`` carried ``horizon_s`` forward (latency compensation), stamped ``time_s``.
+
+    Constant acceleration for the base position and velocity, constant angular velocity for the
+    attitude, constant joint velocities for the joints, the feet moved by their velocity (the base's
+    plus the legs'). Angular and joint velocities, torques and contacts are kept: nothing measured
+    says how they change.
+    """
+    h = float(horizon_s)
+    R0 = state.rotation_base_to_world
+    quat = _quat_mul(state.base_quat_wxyz, _quat_exp(state.base_angvel_base * h))
+    quat /= np.linalg.norm(quat)
+    return EstimatedState(
+        time_s=time_s,
+        base_pos_world=state.base_pos_world + h * state.base_linvel_world + (0.5 * h * h) * acc_world_m_s2,
+        base_quat_wxyz=quat,
+        base_linvel_world=state.base_linvel_world + h * acc_world_m_s2,
+        base_angvel_base=state.base_angvel_base,
+        joint_pos_rad=state.joint_pos_rad + h * state.joint_vel_rad_s,
+        joint_vel_rad_s=state.joint_vel_rad_s,
+        joint_torque_nm=state.joint_torque_nm,
+        foot_pos_world=state.foot_pos_world + h * foot_vel_world_m_s,
+        foot_contact=state.foot_contact,
+        base_rotation=quat_to_rotation(quat) if h != 0.0 else R0,
+    )
+
+
+def _foot_velocity_world(
+    R: np.ndarray, v_world: np.ndarray, omega_base: np.ndarray, r_base: np.ndarray, dr_base: np.ndarray
+) -> np.ndarray:
+    """(n_feet, 3) m/s, world frame: the base's velocity plus the legs' (``w x r + dr``) rotated."""
+    return v_world + (r_base @ _skew(omega_base).T + dr_base) @ R.T
+
+
 class GroundTruthEstimator:
     """The simulator's base state (as it was at the sample's time), with the measured joints."""
 
-    def __init__(self, robot: RobotModel):
+    def __init__(self, robot: RobotModel, dt_s: float = 0.0):
         self.last: SensorSample | None = None
+        self.prev: SensorSample | None = None
+        self.robot = robot
+        self.dt = float(dt_s)
+        self._legs: LegKinematics | None = None  # built on the first prediction only
 
     def reset(self, sample: SensorSample) -> None:
-        self.last = sample
+        self.last, self.prev = sample, None
 
     def update(self, sample: SensorSample) -> None:
-        self.last = sample
+        self.prev, self.last = self.last, sample
+
+    def rates(self) -> tuple[np.ndarray, np.ndarray]:
+        """(base acceleration (3,) m/s^2, foot velocities (n_feet, 3) m/s), world frame, at the last sample."""
+        s, p = self.last, self.prev
+        assert s is not None, "reset() first"
+        acc = np.zeros(3)
+        if p is not None and s.time_s > p.time_s:
+            acc = (np.asarray(s.truth_base_linvel_world) - p.truth_base_linvel_world) / (s.time_s - p.time_s)
+        if self._legs is None:
+            self._legs = LegKinematics(self.robot)
+        r, dr = self._legs.feet(s.joint_pos_rad, s.joint_vel_rad_s)
+        R = quat_to_rotation(s.truth_base_quat_wxyz)
+        return acc, _foot_velocity_world(R, s.truth_base_linvel_world, s.truth_base_angvel_base, r, dr)
 
     def state(self, time_s: float) -> RobotState:
         s = self.last
         assert s is not None and s.truth_foot_pos_world is not None, "reset() with a sample of the true feet first"
-        return RobotState(
+        return EstimatedState(
             time_s=time_s,
             base_pos_world=s.truth_base_pos_world,
             base_quat_wxyz=s.truth_base_quat_wxyz,
@@ -162,9 +225,15 @@ class KinematicKF:
             H[3 * i : 3 * i + 3, 0:3] = -np.eye(3)
             H[3 * i : 3 * i + 3, 6 + 3 * i : 9 + 3 * i] = np.eye(3)
             H[3 * nf + 3 * i : 3 * nf + 3 * i + 3, 3:6] = np.eye(3)
+        if cfg.ground_height_noise_m > 0:
+            # Foothold heights (one row per foot): a stance foot lies on the ground level of the start.
+            Hg = np.zeros((nf, self.nx))
+            Hg[np.arange(nf), 6 + 3 * np.arange(nf) + 2] = 1.0
+            H = np.vstack([H, Hg])
         self.H = H
+        self.ground_z = 0.0  # m, odometry frame: the ground level the feet started on
         self._diag = np.diag_indices(6 + 3 * nf)
-        self._diag_m = np.diag_indices(6 * nf)
+        self._diag_m = np.diag_indices(H.shape[0])
         F = np.eye(self.nx)
         F[0:3, 3:6] = self.dt * np.eye(3)
         self.F = F
@@ -175,6 +244,8 @@ class KinematicKF:
         self.gyro_bias = np.zeros(3)
         self.omega = np.zeros(3)
         self.r_base = np.zeros((nf, 3))
+        self.dr_base = np.zeros((nf, 3))  # the feet's velocity relative to the base, base frame (last sample)
+        self.acc_world = np.zeros(3)  # the last sample's IMU acceleration in the world frame, m/s^2
         self.slipping = np.zeros(nf, bool)  # the slip gate's verdict on the last sample, per foot
         self.slip_count = np.zeros(nf, int)  # samples each foot was gated out since reset
         self.acc_lin_world = np.zeros(3)  # low-passed derivative of the velocity estimate, m/s^2 (attitude aid)
@@ -191,10 +262,13 @@ class KinematicKF:
         self.gyro_bias = np.zeros(3)
         self.omega = sample.gyro_rad_s.copy()
         R = quat_to_rotation(self.quat)
-        r, _ = self.legs.feet(sample.joint_pos_rad, sample.joint_vel_rad_s)
-        self.r_base = r
+        r, dr = self.legs.feet(sample.joint_pos_rad, sample.joint_vel_rad_s)
+        self.r_base, self.dr_base = r, dr
+        self.acc_world = np.zeros(3)
         p = np.array(sample.truth_base_pos_world, float)
-        self.x = np.concatenate([p, np.asarray(sample.truth_base_linvel_world, float), (p + r @ R.T).reshape(-1)])
+        feet = p + r @ R.T
+        self.ground_z = float(feet[:, 2].mean())
+        self.x = np.concatenate([p, np.asarray(sample.truth_base_linvel_world, float), feet.reshape(-1)])
         self.P = np.diag([1e-6] * 3 + [1e-4] * 3 + [1e-4] * (3 * nf))
         self.slipping = np.zeros(nf, bool)
         self.slip_count = np.zeros(nf, int)
@@ -225,18 +299,19 @@ class KinematicKF:
         R = quat_to_rotation(self.quat)
         # --- prediction
         acc_world = R @ a + self.g
+        self.acc_world = acc_world
         x = self.x
         x[0:3] += x[3:6] * dt + 0.5 * dt * dt * acc_world
         x[3:6] += acc_world * dt
         touching = np.asarray(s.foot_contact, bool)
         # A foot that has just touched down still moves (impact, skid, bounce): it is taken as a stance
-        # foot only after _TOUCHDOWN_SETTLE_S of unbroken contact; until then it is tracked as in swing
-        # (a bounce starts the wait again). In the first _LANDING_S after reset, contacts are the robot
-        # settling onto the feet it started on, trusted at once.
+        # foot only after touchdown_trust_delay_s of unbroken contact; until then it is tracked as in swing
+        # (a bounce starts the wait again). In the first landing_trust_s after reset, contacts are the
+        # robot settling onto the feet it started on, trusted at once.
         self._since_reset_s += dt
-        landing = self._since_reset_s < _LANDING_S
+        landing = self._since_reset_s < c.landing_trust_s
         self.contact_age_s = np.where(touching, np.inf if landing else self.contact_age_s + dt, 0.0)
-        contact = touching & (self.contact_age_s > _TOUCHDOWN_SETTLE_S)
+        contact = touching & (self.contact_age_s > c.touchdown_trust_delay_s)
         q_acc = (c.accel_process_noise_m_s2 * dt) ** 2
         foot_sd = np.where(contact, c.stance_foot_noise_m_s, c.swing_foot_noise_m_s)
         Q = np.concatenate([np.full(3, 0.25 * q_acc * dt * dt), np.full(3, q_acc), np.repeat(foot_sd**2 * dt, 3)])
@@ -245,7 +320,7 @@ class KinematicKF:
         self.P = P
         # --- correction from the legs
         r, dr = self.legs.feet(s.joint_pos_rad, s.joint_vel_rad_s)
-        self.r_base = r
+        self.r_base, self.dr_base = r, dr
         rel_world = r @ R.T
         v_from_leg = -(r @ _skew(self.omega).T + dr) @ R.T
         z = np.concatenate([rel_world.reshape(-1), v_from_leg.reshape(-1)])
@@ -258,7 +333,14 @@ class KinematicKF:
             for i in np.flatnonzero(self.slipping):
                 idx = np.arange(6 + 3 * i, 9 + 3 * i)
                 self.P[idx, idx] += extra
-        Rm = np.concatenate([np.full(3 * nf, c.kinematics_noise_m**2), np.repeat(vel_var, 3)])
+        vel_var = np.repeat(vel_var, 3)
+        if not c.vertical_leg_velocity:
+            vel_var[2::3] = 1e4  # the contact's compression and rebound, not base motion (module doc)
+        Rm = np.concatenate([np.full(3 * nf, c.kinematics_noise_m**2), vel_var])
+        if c.ground_height_noise_m > 0:
+            z = np.concatenate([z, np.full(nf, self.ground_z)])
+            trusted = contact & ~self.slipping if c.slip_gate_chi2 > 0 else contact
+            Rm = np.concatenate([Rm, np.where(trusted, c.ground_height_noise_m**2, 1e4)])
         H, P = self.H, self.P
         PHt = P @ H.T
         S = H @ PHt
@@ -271,6 +353,13 @@ class KinematicKF:
         self.acc_lin_world += (dt / (dt + _ACC_LOWPASS_S)) * ((v - self._v_post) / dt - self.acc_lin_world)
         self._v_post = v.copy()
         self.last = s
+
+    def rates(self) -> tuple[np.ndarray, np.ndarray]:
+        """(base acceleration (3,) m/s^2, foot velocities (n_feet, 3) m/s), world frame, at the last sample:
+        the low-passed acceleration of the velocity estimate (the IMU's own is too spiky at impacts to
+        extrapolate with), and the feet from the estimate and the legs."""
+        R = quat_to_rotation(self.quat)
+        return self.acc_lin_world.copy(), _foot_velocity_world(R, self.x[3:6], self.omega, self.r_base, self.dr_base)
 
     def _gate(self, contact: np.ndarray, v_from_leg: np.ndarray) -> np.ndarray:
         """(n_feet,) bool: contact feet whose leg velocity is an outlier against the predicted base
@@ -292,7 +381,7 @@ class KinematicKF:
         assert s is not None, "reset() first"
         R = quat_to_rotation(self.quat)
         p = self.x[0:3].copy()
-        return RobotState(
+        return EstimatedState(
             time_s=time_s,
             base_pos_world=p,
             base_quat_wxyz=self.quat.copy(),
@@ -310,4 +399,4 @@ class KinematicKF:
 def make_estimator(robot: RobotModel, cfg: EstimatorConfig, dt_s: float, gravity_m_s2=(0.0, 0.0, -9.81)):
     if cfg.kind == "kinematic_kf":
         return KinematicKF(robot, cfg, dt_s, gravity_m_s2)
-    return GroundTruthEstimator(robot)
+    return GroundTruthEstimator(robot, dt_s)

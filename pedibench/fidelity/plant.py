@@ -15,7 +15,7 @@ import numpy as np
 
 from pedibench.core.state import JointCommand, RobotState, quat_to_rotation
 from pedibench.fidelity.actuation import CommandDelay, Drive, set_joint_properties
-from pedibench.fidelity.estimator import make_estimator
+from pedibench.fidelity.estimator import make_estimator, predict_state
 from pedibench.fidelity.profile import Profile
 from pedibench.fidelity.sensing import Latency, Sensors, SensorSample
 from pedibench.sim.world import Simulator, steps_per_period
@@ -77,14 +77,14 @@ class Plant:
         self.estimator.reset(sample)
         self.latency.push(self._step, sample)
         self.latency.due(self._step)  # the first sample is the estimator's start, whatever the latency
-        return self.estimator.state(truth.time_s)
+        return self._belief(truth.time_s)
 
     def observe(self, truth: RobotState) -> RobotState:
         """The controller's view of the robot now (``truth`` is the simulator's state at this instant)."""
         if not self.per_step:
             return truth
         self._sample()
-        return self.estimator.state(truth.time_s)
+        return self._belief(truth.time_s)
 
     def apply(self, cmd: JointCommand) -> None:
         assert self.delay is not None, "reset() first"
@@ -129,6 +129,16 @@ class Plant:
             self._step += 1
 
     # -------------------------------------------------------------- internals
+    def _belief(self, time_s: float) -> RobotState:
+        """The estimate; with latency compensation carried from its newest sample's time to ``time_s``."""
+        est = self.estimator
+        state = est.state(time_s)
+        horizon_s = time_s - est.last.time_s
+        if not self.profile.estimator.latency_compensation or horizon_s <= 0:
+            return state
+        acc, foot_vel = est.rates()
+        return predict_state(state, horizon_s, acc, foot_vel, time_s)
+
     def _encoders(self) -> tuple[np.ndarray, np.ndarray]:
         if self._fresh is not None and self._sampled_step == self._step:
             return self._fresh.joint_pos_rad, self._fresh.joint_vel_rad_s

@@ -77,6 +77,24 @@ class EstimatorConfig:
     Gaussian as modelled, it would be chi-square with 3 degrees of freedom (99 % point 11.34); 25 was
     chosen by measurement on the close-range episodes (docs/realism.md): lower gates drop legs on
     modelling error, not slip, and drift more.
+
+    Timing of the contact trust: a foot counts as a stance foot only ``touchdown_trust_delay_s`` after
+    its touchdown (it still skids and bounces at impact), except in the first ``landing_trust_s`` after
+    reset (the robot settling onto the feet it starts on), where a contact counts at once.
+
+    ``vertical_leg_velocity`` = false leaves the vertical component of the stance legs' base velocity
+    out of the update (horizontal kept): in contact the foot dips and rebounds with the contact's
+    compression (docs/realism.md), and that motion, read as base motion, drifts the height; the
+    vertical velocity then comes from the IMU and the legs' relative positions.
+
+    ``ground_height_noise_m`` > 0 adds, for every stance foot, the measurement "this foothold lies on
+    the ground level the robot started on" with that standard deviation (the foot-height measurement
+    of the MIT Cheetah 3 filter): it bounds the height drift of leg odometry while walking; on uneven
+    ground the standard deviation should cover the terrain's height spread. 0 turns it off.
+
+    ``latency_compensation``: the state given to the controller is predicted forward from the newest
+    sample the estimator has seen to the controller's time (the observation latency), with the
+    estimated velocities (``pedibench.fidelity.estimator.predict_state``).
     """
 
     kind: str = "ground_truth"
@@ -88,6 +106,11 @@ class EstimatorConfig:
     attitude_gain_1_s: float = 0.5
     gyro_bias_gain_1_s2: float = 0.02
     slip_gate_chi2: float = 25.0
+    touchdown_trust_delay_s: float = 0.06
+    landing_trust_s: float = 0.2
+    vertical_leg_velocity: bool = True
+    ground_height_noise_m: float = 0.0
+    latency_compensation: bool = False
 
     @property
     def is_ideal(self) -> bool:
@@ -145,6 +168,11 @@ class Profile:
             # The gate acts inside the filter only; leaving it out keeps the digest of ground-truth
             # profiles (every committed ideal table) what it was before the gate existed.
             for key in _FILTER_ONLY_FIELDS:
+                flat.pop(key, None)
+        for key, legacy in _LEGACY_VALUES.items():
+            # A field at the value its behaviour had before the field existed changes nothing: leaving
+            # it out keeps the digest of every profile (and results folder) made before it.
+            if key in flat and flat[key] == legacy:
                 del flat[key]
         return hashlib.sha256(repr(sorted(flat.items())).encode()).hexdigest()[:16]
 
@@ -154,6 +182,14 @@ class Profile:
 
 IDEAL = Profile()
 _FILTER_ONLY_FIELDS = ("estimator.slip_gate_chi2",)  # added after ideal tables were committed (see digest)
+# Fields added later still, with the value that reproduces the behaviour from before each existed (see digest).
+_LEGACY_VALUES = {
+    "estimator.touchdown_trust_delay_s": 0.06,
+    "estimator.landing_trust_s": 0.2,
+    "estimator.vertical_leg_velocity": True,
+    "estimator.ground_height_noise_m": 0.0,
+    "estimator.latency_compensation": False,
+}
 
 
 def _flat(d: dict, prefix: str = "") -> dict:
@@ -218,7 +254,11 @@ def _section(raw: dict, path: str, name: str, cls):
         where = f"{name}.{key}"
         if key not in known:
             raise ProfileFileError(path, where, f"unknown field; valid: {', '.join(known)}")
-        if known[key].type == "str" or isinstance(known[key].default, str):
+        if isinstance(known[key].default, bool):
+            if not isinstance(v, bool):
+                raise ProfileFileError(path, where, f"expected true or false, got {type(v).__name__} {v!r}")
+            values[key] = v
+        elif known[key].type == "str" or isinstance(known[key].default, str):
             if not isinstance(v, str):
                 raise ProfileFileError(path, where, f"expected a string, got {type(v).__name__} {v!r}")
             values[key] = v
