@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from pedibench.harness import experiment
 from pedibench.harness.experiment import KINDS, SAMPLERS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,11 +46,12 @@ def test_index_links_every_page():
 
 def test_every_shipped_experiment_and_kind_is_documented():
     text = _text("experiments.md")
-    table = {m for m in re.findall(r"^\| `([a-z0-9_.-]+)` \|", text, flags=re.MULTILINE)}
+    shipped = text[text.index("## The shipped experiments") : text.index("## Kinds")]
+    table = set(re.findall(r"^\| `([a-z0-9_.-]+)` \|", shipped, flags=re.MULTILINE))
     names = {tomllib.loads(p.read_text(encoding="utf-8"))["name"] for p in (ROOT / "experiments").glob("*.toml")}
     assert names, "no experiment files found"
     assert names - table == set(), f"docs/experiments.md does not list {sorted(names - table)}"
-    unknown = table - names - set(KINDS)
+    unknown = table - names
     assert not unknown, f"docs/experiments.md lists experiments that do not exist: {sorted(unknown)}"
     for kind in KINDS:
         assert f"| `{kind}` |" in text, f"kind {kind!r} has no row in docs/experiments.md"
@@ -74,3 +76,22 @@ def test_every_module_is_in_the_architecture_page():
             if f"`{f.name}`" not in text and f"{f.stem}.py" not in text and f"`{f.stem}`" not in text:
                 missing.append(str(f.relative_to(ROOT)))
     assert not missing, f"docs/architecture.md does not list {missing}"
+
+
+def test_the_bounds_table_states_the_code_bounds():
+    text = _text("experiments.md")
+    bounds = text[text.index("## Bounds") : text.index("## Frames")]
+    lo_dt, hi_dt = experiment.PHYSICS_DT_RANGE_S
+    expected = {
+        "duration_s": f"(0, {experiment.MAX_DURATION_S:g}] s",
+        "physics_dt_s": f"[{lo_dt:g}, {hi_dt:g}] s",
+        "target coordinates": f"within ±{experiment.MAX_TARGET_M:g} m",
+        "targets per seed": f"1 to {experiment.MAX_TARGETS}",
+        "friction": f"(0, {experiment.MAX_FRICTION:g}]",
+        "payload": f"[0, {experiment.MAX_PAYLOAD_KG:g}] kg",
+        "forces": f"at most {experiment.MAX_FORCE_N:g} N",
+        "scenarios": f"at most {experiment.MAX_SCENARIOS}",
+        "episodes per run": f"more than {experiment.MAX_EPISODES_PER_RUN} episodes",
+    }
+    wrong = {k: v for k, v in expected.items() if v not in bounds}
+    assert not wrong, f"docs/experiments.md's bounds differ from pedibench.harness.experiment: {wrong}"
