@@ -1,6 +1,6 @@
 """Task scenes (experiment kind ``scene``): the paper's demos as scored tasks.
 
-A scene experiment's ``[scene]`` table names the kind (``pedibench.sim.scene_objects.SCENE_KINDS``), the
+A scene experiment's ``[scene]`` table names the kind (``pedibench.sim.scene_config.SCENE_KINDS``), the
 object's nominal pose and its per-episode randomisation, and may override the kind's parameters.
 Per episode this module
 
@@ -29,7 +29,7 @@ import numpy as np
 
 from pedibench.core.errors import ExperimentFileError
 from pedibench.harness.loco_metrics import contact_time_s, first_lift_s
-from pedibench.sim.scene_objects import SCENE_KINDS, SCENE_PARAMS, SceneConfig
+from pedibench.sim.scene_config import SCENE_KINDS, SCENE_PARAMS, SceneConfig
 
 SCRIPT_DT_S = 0.05  # ramps between waypoints are sampled this finely
 BAG_OVER_AFTER_S = 8.0  # backpack_transport: the target moves from in front of the box to over it this late
