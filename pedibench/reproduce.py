@@ -368,14 +368,23 @@ def scenes_block(out: Path, not_applicable: dict[str, list[str]]) -> str:
             return "–"
         rate = _fmt_ci(f.get("success_rate"), f.get("success_rate_ci95"), digits=2)
         t = _fmt(f.get("time_to_success_s"), " s", 1)
-        return f"{rate}; {t}; {_fmt(f.get('peak_force_n'), ' N', 0)}; falls {_fmt(f.get('fall_rate'), digits=2)}"
+        cell = f"{rate}; {t}; {_fmt(f.get('peak_force_n'), ' N', 0)}; falls {_fmt(f.get('fall_rate'), digits=2)}"
+        if f.get("carried_without_touch_rate") is not None:  # backpack_transport: carried with the foot up
+            carried = _fmt_ci(f["carried_without_touch_rate"], f.get("carried_without_touch_rate_ci95"), digits=2)
+            cell += f"; carried foot-up {carried}"
+        if f.get("door_open_max_deg_median") is not None:  # door_walk_through: door opened, base past the door
+            cell += f"; door {_fmt(f['door_open_max_deg_median'], '°', 0)}"
+            cell += f", base {_fmt(f.get('base_past_door_m_median'), ' m', 2)} past it"
+        return cell
 
     lines = [
         "",
         "## Task scenes",
         "",
         "The paper's real-robot demos as scored tasks (docs/scenes.md). Each cell: success rate [95 % Wilson]; "
-        "median time to success; median peak robot-object contact force; fall rate.",
+        "median time to success; median peak robot-object contact force; fall rate; backpack_transport: the rate "
+        "of episodes that carried the bag without the swing foot touching anything between lift and drop; "
+        "door_walk_through: median largest door angle and base distance past the door plane at the end.",
         "",
         "| scene | " + " | ".join(ctrls) + " |",
         "|" + "---|" * (len(ctrls) + 1),
@@ -535,6 +544,27 @@ def summary_markdown(
         "1.00 (three legs)",
     )
     row("far-range stance kept rate", "far_range_tracking", rate("stance_kept_rate"), "–")
+
+    def air_share(f):  # loco experiments: pooled share of walking time with the swing foot up (docs/metrics.md)
+        n, k = f.get("n_walked_episodes"), f.get("n_four_legged_episodes")
+        v = _fmt_ci(f.get("swing_air_share"), f.get("swing_air_share_ci95"), digits=2)
+        return v + (f" ({k} of {n} on four legs)" if n else "")
+
+    for exp, label in (("teleop_tracking", "teleop"), ("carry", "carry 2 kg")):
+        row(f"{label}: tracking error while the target moves [m]", exp, err("moving_error_mean_m_mean"), "–")
+        row(f"{label}: RMS error while moving [m] / lag [s]", exp, lambda f: (
+            f"{_fmt_ci(f.get('moving_error_rms_m_mean'), f.get('moving_error_rms_m_mean_ci95'), digits=3)} / "
+            f"{_fmt_ci(f.get('lag_s_mean'), f.get('lag_s_mean_ci95'), digits=2)}"
+        ), "–")
+        row(f"{label}: final error after the last hold [m]", exp, err("mean_error_m"), "–")
+        row(f"{label}: swing foot in the air while walking (three legs: 1.00)", exp, air_share, "1.00 (three legs)")
+        row(f"{label}: swing-foot ground contact [s] / distance walked [m] / steps", exp, lambda f: (
+            f"{_fmt(f.get('swing_ground_contact_s_mean'), digits=2)} / "
+            f"{_fmt(f.get('distance_walked_m_mean'), digits=2)} / {_fmt(f.get('n_steps_mean'), digits=1)}"
+        ), "–")
+        ok = f"{label}: success (foot never down after the lift, final ≤ 0.05 m, no fall)"
+        row(ok, exp, rate("success_rate"), "–")
+        row(f"{label}: fall rate", exp, rate("fall_rate"), "–")
 
     def reached(f):
         n, k, ci = f.get("n_samples"), f.get("n_reached"), f.get("reached_fraction_ci95")
