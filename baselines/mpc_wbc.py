@@ -79,6 +79,13 @@ def _walk_wbc() -> WbcConfig:
     return WbcConfig(solver="daqp", f_min_n=5.0, w_com=5.0, com_kp=0.0, com_kd=10.0, w_posture=0.2, w_ori=1.0)
 
 
+def _walk3_wbc() -> WbcConfig:
+    # On three legs each swing leaves a line of support and the trunk tips toward the lifted corner:
+    # the orientation task weighs 20 (trot: 1). Largest tilt in a 4.5 s walk3 test walk: 14.9 deg at
+    # w_ori 1, 9.5 at 10, 8.2 at 20 (hop3: 15.7, 9.5, 8.6).
+    return replace(_walk_wbc(), w_ori=20.0)
+
+
 @dataclass(frozen=True)
 class MpcWbcConfig:
     """Planner limits (m, m/s, rad), timing (s) and the configs of the three parts."""
@@ -100,6 +107,7 @@ class MpcWbcConfig:
     target_still_m_s: float = 0.05  # a walk on three legs stops at its goal only once the target is this slow
     lift_wait_s: float = 0.3  # "always": the foot is this long into wbc_qp's swing before the walk starts
     wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
+    wbc_walk3: WbcConfig = field(default_factory=_walk3_wbc)  # the whole-body QP on three legs
     wbc_reach: WbcConfig = field(default_factory=WbcConfig)
     mpc_period_s: float = 0.02  # MPC re-solved this often (the WBC runs every physics step)
     v_max_m_s: float = 0.6  # forward
@@ -239,6 +247,17 @@ LENGTH_SETTINGS = (
 )
 
 
+def scale_gait(cfg: GaitConfig, length_scale: float) -> GaitConfig:
+    """A gait for a robot ``length_scale`` times ANYmal C's size: heights and steps scaled with it, the
+    period with its square root (a pendulum's time: dynamically similar walking at the same duty)."""
+    return replace(
+        cfg,
+        period_s=cfg.period_s * math.sqrt(length_scale),
+        swing_height_m=cfg.swing_height_m * length_scale,
+        max_step_m=cfg.max_step_m * length_scale,
+    )
+
+
 def for_robot(cfg: MpcWbcConfig, robot: RobotModel) -> MpcWbcConfig:
     """``cfg`` with its ``LENGTH_SETTINGS`` and both whole-body configs scaled to ``robot`` (unchanged for ANYmal C)."""
     scale = robot.spec.length_scale
@@ -247,6 +266,8 @@ def for_robot(cfg: MpcWbcConfig, robot: RobotModel) -> MpcWbcConfig:
     return replace(
         cfg,
         wbc_walk=wbc_for_robot(cfg.wbc_walk, robot),
+        wbc_walk3=wbc_for_robot(cfg.wbc_walk3, robot),
+        gait3=scale_gait(cfg.gait3, scale),
         wbc_reach=wbc_for_robot(cfg.wbc_reach, robot),
         **{k: getattr(cfg, k) * scale for k in LENGTH_SETTINGS},
     )
@@ -320,6 +341,7 @@ class MpcWbcController:
         self.frame = ControlFrame.lock(state)
         self.mpc = ConvexMpc(r.total_mass_kg, self.inertia_body, cfg.mpc)
         self.wbc = LocomotionQP(r, cfg.wbc_walk, cfg.w_swing, cfg.swing_kp, cfg.swing_kd, cfg.w_force_track)
+        self.wbc3 = LocomotionQP(r, cfg.wbc_walk3, cfg.w_swing, cfg.swing_kp, cfg.swing_kd, cfg.w_force_track)
         self.gait4 = Gait(cfg.gait, self.nominal_feet_xy)
         self.gait3 = Gait(cfg.gait3, self.three_leg_feet_xy, lifted_leg=r.spec.swing_index)
         self.gait4.reset(state.time_s)
@@ -329,7 +351,7 @@ class MpcWbcController:
         self.walk3_pending = False  # three_legs="always": walk on three legs once wbc_qp's swing has begun
         self.n_walks3 = 0
         self.target_prev: np.ndarray | None = None
-        self.target_vel_xy = np.zeros(2)
+        self.target_vel = np.zeros(3)
         self.reach = WbcQPController(r, self._wbc_reach_given)
         self.mode = "init"
         self.best_dist: float = np.inf  # walking progress, for the stall check
@@ -555,7 +577,7 @@ class MpcWbcController:
         speed = min(cfg.pos_gain_1_s * dist, math.sqrt(2.0 * cfg.dec_m_s2 * max(dist - 0.5 * cfg.goal_tol_m, 0.0)))
         v_h = e_h * (speed / dist) if dist > 1e-9 else np.zeros(2)
         if self.mode == "walk3":  # the goal moves with a moving target
-            v_h = v_h + Rh.T @ self.target_vel_xy
+            v_h = v_h + Rh.T @ self.target_vel[:2]
         # blind roughness estimate: the spread of the heights where the feet last stood; rough
         # ground halves the forward speed limit at most
         v_top = cfg.v3_max_m_s if self.mode in THREE_LEG_MODES else cfg.v_max_m_s
@@ -593,7 +615,7 @@ class MpcWbcController:
             walk = self.needs_walk(state, target_world)
             if not walk and self.cfg.three_legs != "off" and self.foot_up(state):
                 ahead = target_world.copy()  # where a moving target will be: start walking in time
-                ahead[:2] += cfg.target_lead_s * self.target_vel_xy
+                ahead[:2] += cfg.target_lead_s * self.target_vel[:2]
                 walk = self.needs_walk(state, ahead)
             three = walk and self._three_legs(state)
             if three and self.mode == "init":  # a standing start ("always"): lift the foot first (wbc_qp)
@@ -668,7 +690,7 @@ class MpcWbcController:
             dist, e_yaw = self._update_command(state, dt)
             if dist < self.best_dist - cfg.stall_progress_m:
                 self.best_dist, self.best_t = dist, t
-            still = float(np.linalg.norm(self.target_vel_xy)) < cfg.target_still_m_s
+            still = float(np.linalg.norm(self.target_vel[:2])) < cfg.target_still_m_s
             arrived = still and dist < cfg.goal_tol_m and abs(e_yaw) < cfg.goal_yaw_tol_rad
             stalled = still and dist < 2 * cfg.near_m and t - self.best_t > cfg.stall_s
             if arrived or stalled:
@@ -688,15 +710,15 @@ class MpcWbcController:
         return self._locomotion_step(state)
 
     def _track_target_velocity(self, target_world: np.ndarray, dt: float) -> None:
-        """Low-passed horizontal target velocity (m/s, world); a jump counts as target_speed_max_m_s."""
+        """Low-passed target velocity (m/s, world); a jump counts as target_speed_max_m_s."""
         cfg = self.cfg
         if self.target_prev is not None and dt > 0:
-            v = (target_world[:2] - self.target_prev[:2]) / dt
+            v = (target_world - self.target_prev) / dt
             n = float(np.linalg.norm(v))
             if n > cfg.target_speed_max_m_s:
                 v *= cfg.target_speed_max_m_s / n
             a = min(1.0, dt / cfg.target_vel_tau_s) if cfg.target_vel_tau_s > 0 else 1.0
-            self.target_vel_xy = (1.0 - a) * self.target_vel_xy + a * v
+            self.target_vel = (1.0 - a) * self.target_vel + a * v
         self.target_prev = target_world.copy()
 
     def _foot_up_for(self, state: RobotState) -> float:
@@ -733,6 +755,7 @@ class MpcWbcController:
             self.foot_ref.reset(state.foot_pos_world[r.spec.swing_index])
         self.gait4.stop()
         self.gait = self.gait3
+        self.wbc = self.wbc3
         stance = list(r.spec.stance_indices)
         self.ground_z[stance] = state.foot_pos_world[stance, 2]
         self.walk3_pending = False
@@ -745,7 +768,9 @@ class MpcWbcController:
     def _lifted_foot_ref(self, state: RobotState) -> SwingRef:
         """The lifted foot's reference: the target clamped to the reach from here (wbc_qp's clamp), filtered."""
         goal = self._stance_reach(state).clamp_target(self.target_world)
-        return self.foot_ref.update(goal, self.dt_last)
+        # a target moving at a steady speed is followed without the filter's lag (2 v / omega)
+        vel = self.target_vel if np.linalg.norm(goal - self.target_world) < 1e-9 else None
+        return self.foot_ref.update(goal, self.dt_last, vel)
 
     def _lift_first(self, state: RobotState, target_world: np.ndarray) -> np.ndarray:
         """The goal given to ``wbc_qp``: after a walk with a load (``lift_pending``), the point above where
@@ -1008,7 +1033,7 @@ class MpcWbcController:
         return safe_hold(self, state, q, contacts, dict(info, qp_failed=True, qp_status=exc.status))
 
 
-_NESTED = ("gait", "gait3", "foot3", "wbc_walk", "wbc_reach")
+_NESTED = ("gait", "gait3", "foot3", "wbc_walk", "wbc_walk3", "wbc_reach")
 
 
 def _three_leg_timing(kind: str) -> dict:

@@ -62,11 +62,13 @@ class FootReference:
         self.pos = np.array(pos_world, float)
         self.vel = np.zeros(3) if vel_world is None else np.array(vel_world, float)
 
-    def update(self, goal_world: np.ndarray, dt_s: float) -> SwingRef:
-        """Advance by ``dt_s`` toward ``goal_world`` (3,); returns position, velocity, acceleration."""
+    def update(self, goal_world: np.ndarray, dt_s: float, goal_vel_world: np.ndarray | None = None) -> SwingRef:
+        """Advance by ``dt_s`` toward ``goal_world`` (3,) moving at ``goal_vel_world`` (3,) m/s (None: still);
+        returns position, velocity, acceleration."""
         c = self.cfg
         w = c.omega_rad_s
-        acc = w * w * (np.asarray(goal_world, float) - self.pos) - 2.0 * w * self.vel
+        dv = -self.vel if goal_vel_world is None else np.asarray(goal_vel_world, float) - self.vel
+        acc = w * w * (np.asarray(goal_world, float) - self.pos) + 2.0 * w * dv
         n = float(np.linalg.norm(acc))
         if n > c.a_max_m_s2:
             acc *= c.a_max_m_s2 / n

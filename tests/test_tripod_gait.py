@@ -1,0 +1,162 @@
+"""Tests of walking on three legs: the schedules, the lifted foot's reference, the mode rule, and a walk."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pedibench.baselines.gait import Gait, GaitConfig, schedule_table
+from pedibench.baselines.mpc_wbc import THREE_LEG_MODES, make_mpc_wbc
+from pedibench.baselines.tripod import FootFilterConfig, FootReference, three_leg_footprint, walk_on_three_legs
+
+from pedibench.core.frames import yaw_rotation
+from pedibench.robots.model import load_robot
+from pedibench.sim.world import Simulator, WorldConfig
+
+ROBOT = load_robot("anymal_c")
+
+
+def _nominal_xy(robot):
+    q0 = robot.nominal_pin_q()
+    return robot.foot_positions(q0)[:, :2] - q0[:2]
+
+
+@pytest.mark.parametrize("robot_name", ["anymal_c", "go2"])
+@pytest.mark.parametrize("kind", ["walk3", "hop3"])
+def test_three_leg_schedules_never_put_the_lifted_foot_in_stance(robot_name, kind):
+    robot = ROBOT if robot_name == "anymal_c" else load_robot(robot_name)
+    spec = robot.spec
+    lifted = spec.swing_index  # the spec's pedipulating leg, not a hard-coded index
+    cfg = make_mpc_wbc(robot, f"gait={kind}").cfg.gait3
+    xy = _nominal_xy(robot)
+    table = schedule_table(cfg, xy, lifted)
+    assert table[lifted, 1] == 0.0 and np.all(table[list(spec.stance_indices), 1] == cfg.duty)
+    gait = Gait(cfg, xy, lifted_leg=lifted)
+    gait.start(0.0, first_leg=lifted)  # asking the lifted leg to go first starts the schedule's first leg
+    feet = np.c_[xy, np.zeros(spec.n_legs)]
+    touching = np.ones(spec.n_legs, bool)  # even a lifted foot reported in contact stays out of the stance
+    n_up_max, lifts = 0, set()
+    for t in np.arange(0.0, 3 * cfg.period_s, 0.0025):
+        assert not gait.scheduled_stance(t)[lifted]
+        stance = gait.update(t, feet, touching & ~gait.swinging)
+        assert not stance[lifted] and not gait.swinging[lifted]
+        table_k = gait.contact_table(t, 0.04, 11)
+        assert not table_k[:, lifted].any()
+        n_up_max = max(n_up_max, int(gait.swinging.sum()))
+        lifts |= set(np.flatnonzero(gait.swinging).tolist())
+    assert lifts == set(spec.stance_indices)  # every stance leg steps
+    if kind == "walk3":
+        assert n_up_max == 1  # one leg at a time: a line of support during each swing
+    else:
+        assert n_up_max == 3  # the three in phase: a flight
+
+
+def test_walk3_orders_the_legs_around_the_body_a_third_of_a_period_apart():
+    xy = _nominal_xy(ROBOT)
+    cfg = GaitConfig(kind="walk3", period_s=0.9, duty=1 - 0.2 / 0.9)
+    off = schedule_table(cfg, xy, ROBOT.spec.swing_index)[:, 0]
+    stance = list(ROBOT.spec.stance_indices)
+    assert sorted(np.round(off[stance] * 3).astype(int).tolist()) == [0, 1, 2]
+    with pytest.raises(ValueError, match="lifted leg"):
+        schedule_table(cfg, xy, None)
+
+
+def test_three_leg_footprint_puts_the_triangle_incentre_under_the_com():
+    import pinocchio as pin
+    from pedibench.baselines.wbc_qp import _incenter
+
+    ctrl = make_mpc_wbc(ROBOT)
+    feet = three_leg_footprint(ctrl.nominal_feet_xy, ctrl.reach_shift_xy)
+    q0 = ROBOT.nominal_pin_q()
+    com_xy = pin.centerOfMass(ROBOT.pin_model, ROBOT.pin_model.createData(), q0)[:2] - q0[:2]
+    stance = list(ROBOT.spec.stance_indices)
+    np.testing.assert_allclose(_incenter(feet[stance]), com_xy, atol=1e-9)
+    # on four legs the nominal triangle's incentre is 0.1 m or more from the CoM (wbc_qp shifts that far)
+    assert np.linalg.norm(_incenter(ctrl.nominal_feet_xy[stance]) - com_xy) > 0.1
+
+
+def test_foot_reference_is_limited_and_settles_on_its_goal():
+    cfg = FootFilterConfig(omega_rad_s=6.0, v_max_m_s=0.5, a_max_m_s2=4.0)
+    ref = FootReference(cfg)
+    ref.reset(np.zeros(3))
+    goal = np.array([2.0, 0.0, 0.0])  # a jump of 2 m
+    dt, v_prev = 0.0025, np.zeros(3)
+    for _ in range(int(8.0 / dt)):
+        r = ref.update(goal, dt)
+        assert np.linalg.norm(r.vel) <= cfg.v_max_m_s + 1e-9
+        assert np.linalg.norm(r.vel - v_prev) / dt <= cfg.a_max_m_s2 + 1e-6
+        v_prev = r.vel
+    np.testing.assert_allclose(r.pos, goal, atol=1e-3)
+    with pytest.raises(ValueError):
+        FootFilterConfig(v_max_m_s=0.0)
+
+
+def test_the_mode_rule():
+    # a walk is needed: three legs when the foot is up or loaded ("auto"); a standing start only with "always"
+    assert walk_on_three_legs("auto", foot_up=True, carrying=False, standing_start=False)
+    assert walk_on_three_legs("auto", foot_up=False, carrying=True, standing_start=False)
+    assert not walk_on_three_legs("auto", foot_up=False, carrying=False, standing_start=True)
+    assert walk_on_three_legs("always", foot_up=False, carrying=False, standing_start=True)
+    assert not walk_on_three_legs("off", foot_up=True, carrying=True, standing_start=False)
+    with pytest.raises(ValueError):
+        walk_on_three_legs("sometimes", True, False, False)
+
+
+def _run(ctrl, target, duration_s, robot=ROBOT):
+    sim = Simulator(WorldConfig(robot=robot.spec.name))
+    state = sim.reset()
+    ctrl.reset(robot, state)
+    states, modes = [], []
+    for _ in range(int(round(duration_s / sim.cfg.physics_dt_s))):
+        state = sim.state()
+        cmd = ctrl.compute(state, target(state.time_s) if callable(target) else target)
+        states.append(state)
+        modes.append(cmd.info["mode"])
+        sim.apply(cmd)
+        sim.step(1)
+        assert not sim.fallen(), f"fell at t = {state.time_s:.2f} s"
+    return states, modes
+
+
+def test_a_moving_target_with_the_foot_up_walks_on_three_legs():
+    # the target starts within reach (wbc_qp lifts RF to it), then runs ahead at 0.3 m/s: the default
+    # rule walks on three legs, RF never touching down, instead of putting the foot down to trot
+    close = np.array([0.6, -0.25, -0.25])
+
+    def target(t):
+        return close + np.array([0.3 * max(0.0, t - 2.0), 0.0, 0.0])
+
+    ctrl = make_mpc_wbc(ROBOT)
+    states, modes = _run(ctrl, target, 3.6)
+    assert "walk" not in modes and modes[-1] == "walk3" and ctrl.n_walks3 == 1
+    swing = ROBOT.spec.swing_index
+    i_walk = modes.index("walk3")
+    assert not any(s.foot_contact[swing] for s in states[i_walk:])
+    # the same target with gait=trot puts the foot down and trots (today's behaviour)
+    trot = make_mpc_wbc(ROBOT, "gait=trot")
+    _, modes_trot = _run(trot, target, 3.6)
+    assert "walk" in modes_trot and not set(modes_trot) & set(THREE_LEG_MODES)
+
+
+@pytest.mark.parametrize("robot_name", ["anymal_c", "go2"])
+def test_a_three_legged_walk_keeps_the_foot_up_and_the_base_upright(robot_name):
+    # gait=walk3 from a standing start with a far target: wbc_qp lifts RF, then the robot walks on
+    # LF, LH, RH with RF held toward the target, never touching the ground, the base upright
+    robot = ROBOT if robot_name == "anymal_c" else load_robot(robot_name)
+    L = robot.spec.length_scale
+    ctrl = make_mpc_wbc(robot, "gait=walk3")
+    states, modes = _run(ctrl, np.array([1.6, -0.35, -0.2]) * L, 4.5, robot=robot)
+    i_walk = modes.index("walk3")
+    walk = states[i_walk:]
+    assert len(walk) * 0.0025 > 2.0 and ctrl.n_walks == ctrl.n_walks3 == 1
+    swing = robot.spec.swing_index
+    ground = walk[0].foot_pos_world[list(robot.spec.stance_indices), 2].mean()
+    assert not any(s.foot_contact[swing] for s in walk)
+    assert min(s.foot_pos_world[swing, 2] for s in walk) - ground > 0.03 * L
+    tilt = [np.degrees(np.arccos(np.clip(s.rotation_base_to_world[2, 2], -1, 1))) for s in walk]
+    assert max(tilt) < 12.0  # 8-9 deg measured (ANYmal C, walk3 and hop3)
+    heading = yaw_rotation(ctrl.goal_yaw)[:2, 0]
+    assert (walk[-1].base_pos_world[:2] - walk[0].base_pos_world[:2]) @ heading > 0.4 * L
+    # the stance legs stepped: each left the ground at least once
+    for i in robot.spec.stance_indices:
+        assert not all(s.foot_contact[i] for s in walk)
+    assert ctrl.n_mpc_failures == 0
