@@ -14,7 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-from pedibench.core.errors import PedibenchError
+# One BLAS thread, set before numpy loads (a value already exported wins): every matrix here is small (QPs of
+# ~100 variables), and OpenBLAS threads only contend with each other and with the sweep's worker processes;
+# on a busy 2-core machine they made an MPC solve 36 ms instead of 0.7 ms (docs/performance.md).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from pedibench.core.errors import PedibenchError  # noqa: E402
 
 DEFAULT_OUT = "results"
 
