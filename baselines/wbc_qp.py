@@ -18,7 +18,8 @@ forces of the ``n_c`` stance feet.
 
 - Equalities: the 6 unactuated rows of the dynamics ``M_b qdd + h_b = J_cb^T f``
   and zero stance-foot acceleration ``J_c qdd + Jdot_c v = 0``.
-- Inequalities: inner friction pyramids (``|f_t| <= mu/sqrt(2) f_z`` per axis),
+- Inequalities: inner friction pyramids (``|f_t| <= mu/sqrt(2) f_z`` per axis; ``mu`` the friction
+  estimate, ``baselines/friction_estimate.py``, which is ``cfg.mu`` until a stance foot slides),
   ``f_min <= f_z <= f_max``, torque limits on ``tau = M_j qdd + h_j - J_cj^T f``,
   joint limits as acceleration bounds over a short horizon (knees never
   straighten), and in the swing phase the CoM, extrapolated over 0.25 s, kept
@@ -41,7 +42,8 @@ multiplied by its ``RobotSpec.length_scale`` (``for_robot``), exactly 1.0 for AN
 
 The base-wrench observer estimates what the model misses on the base (a sustained push, mostly)
 from the last step's measured motion and applied torques; the estimate enters the base dynamics
-and the CoM target leans against it. From the swing leg's joints it also fits a mass hanging at the
+and the CoM target leans against it (a held foot pushed off its goal also holds against the push at
+the foot: ``foot_hold``). From the swing leg's joints it also fits a mass hanging at the
 foot (a payload, a bag: downward only, up to ``foot_load_max_n``), whose weight and inertia at the
 commanded foot acceleration the joints then hold as a known external force at the foot.
 
