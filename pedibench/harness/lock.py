@@ -91,12 +91,14 @@ class ResultsLock:
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             except OSError as exc:
+                self._remove_created()
                 raise PedibenchError(f"cannot write to {self.folder}: {exc.strerror or exc}") from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:
                 holder = _read_holder(fd)
                 os.close(fd)
+                self._remove_created()
                 if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                     raise ResultsLockedError(str(self.folder), holder) from None
                 raise PedibenchError(f"cannot lock {self.path}: {exc.strerror}") from None
@@ -143,6 +145,9 @@ class ResultsLock:
         finally:
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
+        self._remove_created()
+
+    def _remove_created(self) -> None:
         for d in self._created:  # deepest first; stops at the first that holds something
             try:
                 d.rmdir()
