@@ -204,6 +204,15 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _update_doc_tables(out: Path) -> None:
+    """Regenerate the marked tables (``pedibench.report.doc_tables``) of the README.md and docs/*.md that sit
+    beside the results folder ``out``; a folder elsewhere has none, and nothing is written."""
+    from pedibench.report.doc_tables import update_docs
+
+    for p in update_docs(out.resolve().parent, out):
+        print(f"wrote the tables in {p}")
+
+
 def _cmd_reproduce(args) -> int:
     if args.videos:  # the GL backend must be chosen before anything imports mujoco
         from pedibench.media.video import select_gl_backend
@@ -230,6 +239,7 @@ def _cmd_reproduce(args) -> int:
         if given:
             raise PedibenchError(f"--summary-only rebuilds from the tables in --out; it takes no {', '.join(given)}")
         print(f"wrote {rebuild_summary(Path(args.out))}")
+        _update_doc_tables(Path(args.out))
         return 0
     reproduce(
         out=Path(args.out),
@@ -246,6 +256,7 @@ def _cmd_reproduce(args) -> int:
         robot=args.robot,
         timing=args.timing,
     )
+    _update_doc_tables(Path(args.out))
     return 0
 
 
