@@ -72,9 +72,10 @@ def reproduce(
 
     ``executor``/``address``: where the episodes run (``pedibench.harness.executors``), one session for all experiments.
 
-    ``profile`` (default ``ideal``) applies to every experiment but ``sim_to_real``, which is run twice, into
-    two tables (a table never mixes profiles): under ``ideal`` into ``OUT/sim_to_real`` and under ``profile``
-    (``realistic`` when that is ideal) into ``OUT/sim_to_real.PROFILE``.
+    ``profile`` (default ``ideal``) applies to every experiment but ``sim_to_real`` and the headline experiments
+    (``BOTH_PROFILES``), which are run twice, into two tables each (a table never mixes profiles): under ``ideal``
+    into ``OUT/EXPERIMENT`` and under ``profile`` (``realistic`` when that is ideal) into
+    ``OUT/EXPERIMENT.PROFILE``.
 
     ``timing``: measure where the time goes, per experiment, controller and phase (``pedibench.harness.timing``;
     local executor only), into ``OUT/timing.json`` and ``OUT/timing.md``, and print it.
@@ -119,7 +120,8 @@ def reproduce(
                 continue
             t0 = time.time()
             again = tuple(c for c in rerun if c in run_ctrls)
-            runs = [(IDEAL, None), (other, f"{exp.name}.{other.name}")] if exp.name == SIM_TO_REAL else [(prof, None)]
+            both = exp.name in BOTH_PROFILES
+            runs = [(IDEAL, None), (other, f"{exp.name}.{other.name}")] if both else [(prof, None)]
             for run_profile, run_name in runs:
                 run_dir = run_experiment(
                     exp,
@@ -199,7 +201,9 @@ def _write_summary_md(
     other: str,
     not_applicable: dict[str, list[str]],
 ) -> Path:
-    md = summary_markdown(out, quick=quick, wall_s=wall_s, timings=timings, skipped=skipped, robot=robot_name)
+    md = summary_markdown(
+        out, quick=quick, wall_s=wall_s, timings=timings, skipped=skipped, robot=robot_name, other=other
+    )
     if not prof.is_ideal:
         md += f"\nEvery table above ran under the fidelity profile `{prof.name}` ({prof.path}, docs/realism.md).\n"
     md += sim_to_real_block(out, other)
@@ -210,13 +214,20 @@ def _write_summary_md(
 
 
 def table_dirs(out: Path) -> list[Path]:
-    """The experiment tables in a reproduce folder: one per experiment, plus ``sim_to_real.PROFILE``."""
+    """The experiment tables in a reproduce folder: one per experiment, plus ``EXPERIMENT.PROFILE`` of those
+    run under both profiles (``BOTH_PROFILES``)."""
     names = set(list_experiments())
     return sorted(
         d
         for d in out.iterdir()
-        if d.is_dir() and (d / "results.jsonl").exists() and (d.name in names or d.name.startswith(f"{SIM_TO_REAL}."))
+        if d.is_dir() and (d / "results.jsonl").exists() and (d.name in names or _second_profile(d.name))
     )
+
+
+def _second_profile(dir_name: str) -> str | None:
+    """``PROFILE`` of a table folder ``EXPERIMENT.PROFILE`` of an experiment run under both profiles, else None."""
+    exp, dot, other = dir_name.partition(".")
+    return other if dot and exp in BOTH_PROFILES and other else None
 
 
 def rebuild_summary(out: Path) -> Path:
@@ -241,9 +252,9 @@ def rebuild_summary(out: Path) -> Path:
             raise ResultsFileError(str(d / "provenance.json"), "no 'config' object (not written by pedibench run?)")
         modes.add(bool(cfg.get("quick")))
         robots.add((cfg.get("experiment") or {}).get("robot") or DEFAULT_ROBOT)
-        if d.name.startswith(f"{SIM_TO_REAL}."):
-            others.add(d.name.split(".", 1)[1])
-        elif d.name != SIM_TO_REAL:
+        if _second_profile(d.name):
+            others.add(_second_profile(d.name))
+        elif d.name not in BOTH_PROFILES:
             prof_cfg = cfg.get("profile") or IDEAL.provenance()
             # the same profile by content: `run` records the default's file path, `reproduce` no path
             key = prof_cfg.get("digest") or prof_cfg.get("path") or prof_cfg.get("name", "ideal")
@@ -255,7 +266,7 @@ def rebuild_summary(out: Path) -> Path:
         ("quick and full", modes),
         ("robots", robots),
         ("profiles", names),
-        ("sim_to_real runs", others),
+        ("second-profile runs", others),
     )
     for what, seen in mixes:
         if len(seen) > 1:
@@ -293,6 +304,17 @@ def _needs_walking(name: str, robot_name: str) -> bool:
 
 
 SIM_TO_REAL = "sim_to_real"
+# Run under ideal and under the second profile (realistic), into EXPERIMENT/ and EXPERIMENT.PROFILE/: SUMMARY.md
+# shows the headline figures of these side by side (docs/realism.md).
+HEADLINE_BOTH_PROFILES = (
+    "close_range_tracking",
+    "far_range_tracking",
+    "step_response",
+    "base_disturbance",
+    "payload",
+    "teleop_tracking",
+)
+BOTH_PROFILES = (SIM_TO_REAL, *HEADLINE_BOTH_PROFILES)
 
 
 def diverged_lines(summaries: dict[str, dict]) -> list[str]:
@@ -482,23 +504,39 @@ def _robot_sentence(robot: str) -> str:
 
 
 def summary_markdown(
-    out: Path, quick: bool, wall_s: float | None, timings: dict, skipped: dict | None = None, robot: str = DEFAULT_ROBOT
+    out: Path,
+    quick: bool,
+    wall_s: float | None,
+    timings: dict,
+    skipped: dict | None = None,
+    robot: str = DEFAULT_ROBOT,
+    other: str | None = None,
 ) -> str:
+    """``other``: the second profile; each row of an experiment with an ``EXPERIMENT.OTHER`` table gets a
+    twin row under it with that table's figure (ideal | other, side by side)."""
     s = {name: _load(out, name) for name in list_experiments()}
+    s_other = {
+        name: _load(out, f"{name}.{other}")
+        for name in HEADLINE_BOTH_PROFILES
+        if other and (out / f"{name}.{other}" / "summary.json").exists()
+    }
     ctrls = sorted({c for v in s.values() for c in v["controllers"]} - {"stand"})
     rows = []
     header = ["metric", *ctrls, "paper"]
 
-    def fig(exp: str, c: str, terrain: str | None) -> dict:
+    def fig(exp: str, c: str, terrain: str | None, table: dict | None = None) -> dict:
         """One controller's figures: the headline (top level) or one terrain's block."""
-        top = s[exp]["controllers"].get(c, {})
+        top = (table or s[exp])["controllers"].get(c, {})
         return top if terrain is None else (top.get("by_terrain") or {}).get(terrain, {})
 
     def row(label, exp, cell, paper):  # noqa: E306
-        """One row per terrain of ``exp``: flat (the headline) first, a rough row under it."""
+        """One row per terrain of ``exp``: flat (the headline) first, a rough row under it; with a table under
+        the second profile, each row's twin under it."""
         for t in _terrains(s[exp]):
             name = label if len(_terrains(s[exp])) == 1 else f"{label}, {t or s[exp].get('headline_terrain', 'flat')}"
             rows.append([name, *[cell(fig(exp, c, t)) for c in ctrls], paper if t is None else "–"])
+            if exp in s_other:
+                rows.append([f"{name} · {other}", *[cell(fig(exp, c, t, s_other[exp])) for c in ctrls], "–"])
 
     def err(k):
         return lambda f: _fmt_ci(f.get(k), f.get(f"{k}_ci95"))
@@ -655,6 +693,16 @@ def summary_markdown(
         "|" + "---|" * len(header),
         *["| " + " | ".join(r) + " |" for r in rows],
         "",
+        *(
+            [
+                f"Rows marked `· {other}`: the row above under the `{other}` profile (estimated state, sensor noise, "
+                f"latency, drive limits; docs/realism.md), same episodes, tables `EXPERIMENT.{other}/`; paired "
+                f"verdicts: `pedibench compare {out}/EXPERIMENT {out}/EXPERIMENT.{other} -c CONTROLLER`.",
+                "",
+            ]
+            if s_other
+            else []
+        ),
         "Brackets: 95 % intervals (errors: seeded BCa bootstrap over episodes; rates and counts: Wilson). "
         "They describe one sample of targets; for A-against-B verdicts on the same episodes run "
         "`pedibench compare` (docs/statistics.md).",

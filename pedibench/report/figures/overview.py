@@ -9,6 +9,10 @@ kinematic set for reference), (d) largest constant base push survived per direct
 0-3 kg at the foot, (f) fall rates of every experiment, (g) the loco-pedipulation map of ``teleop_tracking``
 (share of walking time with the swing foot in the air against the error while the target moves). A missing experiment leaves its panel empty with a
 note; extra controllers and rough-ground results join automatically.
+
+Experiments also run under a second fidelity profile (``EXPERIMENT.PROFILE/`` beside ``EXPERIMENT/``, as
+``pedibench reproduce`` runs the headline ones) show it side by side: in (a), (b) and (e) a faded dot under
+each ideal one, in (d) and (f) a column ``... PROFILE`` after each ideal column.
 """
 
 from __future__ import annotations
@@ -60,6 +64,14 @@ FALL_EXPERIMENTS = [
 ]
 LOCO_MAP_EXPERIMENT = "teleop_tracking"
 _DIR_ORDER = ["+x", "-x", "+y", "-y", "+z", "-z"]
+SECOND_PROFILE_ALPHA = 0.45  # the second profile's dots: faded, just under the ideal ones
+SECOND_PROFILE_OFFSET = 0.24
+
+
+def second_profile(runs: dict) -> str | None:
+    """The profile of the ``EXPERIMENT.PROFILE`` tables among ``runs`` (keyed by folder), if any."""
+    names = sorted(k.partition(".")[2] for k in runs if "." in k and k.partition(".")[0] in runs)
+    return names[0] if names else None
 
 
 def _not_run(ax) -> None:
@@ -80,10 +92,19 @@ def _rows(ax, run: Run, ctrls: list[str]) -> dict[tuple[str, str], float]:
 
 
 def _dot(
-    ax, y: float, v: float | None, c: str, t: str, ci: tuple[float, float] | None, marker: str | None = None, ms=6
+    ax,
+    y: float,
+    v: float | None,
+    c: str,
+    t: str,
+    ci: tuple[float, float] | None,
+    marker: str | None = None,
+    ms=6,
+    profile: str | None = None,
 ):
     if v is None or not np.isfinite(v):
         return
+    extra = {} if profile is None else {"alpha": SECOND_PROFILE_ALPHA}
     xerr = None if ci is None else [[max(v - ci[0], 0.0)], [max(ci[1] - v, 0.0)]]
     ax.errorbar(
         [v],
@@ -96,12 +117,16 @@ def _dot(
         ms=ms,
         capsize=3,
         lw=1.2,
-        gid=gid(c, terrain=t),
+        gid=gid(c, terrain=t) if profile is None else gid(c, terrain=t, profile=profile),
+        **extra,
     )
 
 
-def _value_panel(ax, run: Run | None, ctrls: list[str], key: str, paper: bool = True) -> set[str]:
-    """Per controller and ground type the summary's ``key`` as a dot; returns the paper markers drawn."""
+def _value_panel(
+    ax, run: Run | None, ctrls: list[str], key: str, paper: bool = True, second: tuple[str, Run] | None = None
+) -> set[str]:
+    """Per controller and ground type the summary's ``key`` as a dot; returns the paper markers drawn.
+    ``second``: (profile, run) of the same experiment under another profile, drawn faded under each dot."""
     if run is None:
         _not_run(ax)
         return set()
@@ -109,6 +134,9 @@ def _value_panel(ax, run: Run | None, ctrls: list[str], key: str, paper: bool = 
     for (c, t), y in pos.items():
         v = run.stats(c, t).get(key)
         _dot(ax, y, v, c, t, ci95(run.stats(c, t), key, v))
+        if second is not None and c in second[1].controllers:
+            v2 = second[1].stats(c, t).get(key)
+            _dot(ax, y + SECOND_PROFILE_OFFSET, v2, c, t, ci95(second[1].stats(c, t), key, v2), profile=second[0])
     drawn = set()
     if paper:
         for who, where, v in paper_error_points(run.summary.get("paper", {})):
@@ -133,8 +161,9 @@ def _table(ax, rows: list[tuple[str, str]], cols: list[str], grid: np.ndarray, t
     ax.grid(False)
 
 
-def _push_panel(ax, run: Run | None, ctrls: list[str]) -> None:
-    """Largest constant base push survived, per controller (rows) and direction (columns), in newtons."""
+def _push_panel(ax, run: Run | None, ctrls: list[str], second: tuple[str, Run] | None = None) -> None:
+    """Largest constant base push survived, per controller (rows) and direction (columns), in newtons;
+    ``second``: (profile, run) under another profile, a column ``DIRECTION PROFILE`` after each direction."""
     if run is None:
         _not_run(ax)
         return
@@ -144,10 +173,13 @@ def _push_panel(ax, run: Run | None, ctrls: list[str]) -> None:
         key=lambda d: (_DIR_ORDER.index(d) if d in _DIR_ORDER else 9, d),
     )
     top = max((float(f) for f in run.experiment.get("sweep", {}).get("magnitudes_n", [])), default=None)
-    grid = np.full((len(rows), len(dirs)), np.nan)
+    cols = [(run, d, d) for d in dirs]
+    if second is not None:
+        cols = [col for d in dirs for col in ((run, d, d), (second[1], d, f"{d} {second[0]}"))]
+    grid = np.full((len(rows), len(cols)), np.nan)
     for i, (c, t) in enumerate(rows):
-        surv = run.stats(c, t).get("max_force_survived_n") or {}
-        for j, d in enumerate(dirs):
+        for j, (r, d, _) in enumerate(cols):
+            surv = (r.stats(c, t).get("max_force_survived_n") or {}) if c in r.controllers else {}
             if surv.get(d) is not None:
                 grid[i, j] = float(surv[d])
 
@@ -158,12 +190,18 @@ def _push_panel(ax, run: Run | None, ctrls: list[str]) -> None:
         return f"≥{v:.0f}" if top is not None and v >= top else f"{v:.0f}"
 
     ref = float((run.summary.get("paper") or {}).get("max_push_n") or 132)
-    _table(ax, rows, dirs, grid, text, "Greens", 2.2 * ref)
+    _table(ax, rows, [label for _, _, label in cols], grid, text, "Greens", 2.2 * ref)
 
 
-def _fall_panel(ax, runs: dict[str, Run], ctrls: list[str]) -> None:
-    """Fall rates as a table of shaded cells: one row per controller (and ground type), one column per experiment."""
-    present = [(e, lab) for e, lab in FALL_EXPERIMENTS if e in runs]
+def _fall_panel(ax, runs: dict[str, Run], ctrls: list[str], profile: str | None = None) -> None:
+    """Fall rates as a table of shaded cells: one row per controller (and ground type), one column per experiment
+    (and, for an experiment also run under ``profile``, a column ``LABEL PROFILE`` after it)."""
+    present = [
+        col
+        for e, lab in FALL_EXPERIMENTS
+        if e in runs
+        for col in ((e, lab), *(((f"{e}.{profile}", f"{lab} {profile}"),) if f"{e}.{profile}" in runs else ()))
+    ]
     terrains = sorted({t for e, _ in present for t in runs[e].terrains}, key=lambda t: (t != "flat", t))
     rows = [(c, t) for c in ctrls for t in terrains]
     grid = np.full((len(rows), len(present)), np.nan)
@@ -190,7 +228,7 @@ def _fall_panel(ax, runs: dict[str, Run], ctrls: list[str]) -> None:
 def _loco_map_panel(ax, run: Run | None, ctrls: list[str]) -> None:
     """(g): per controller and ground type, the share of walking time with the swing foot in the air (x) against
     the tracking error while the target moves (y); hollow at x = 0: never walked."""
-    ax.set_title("(g) teleop tracking: loco-pedipulation map")
+    ax.set_title("(g) teleop: loco-pedipulation map")
     if run is None:
         ax.text(0.5, 0.5, f"{LOCO_MAP_EXPERIMENT} not run", transform=ax.transAxes, ha="center", va="center")
         ax.set_yticks([])
@@ -219,7 +257,7 @@ def _loco_map_panel(ax, run: Run | None, ctrls: list[str]) -> None:
             )
     ax.set_xlim(-0.05, 1.05)
     ax.set_ylim(bottom=0)
-    ax.set_xlabel("swing foot in the air, share of walking")
+    ax.set_xlabel("swing foot in the air [share of walking]")
     ax.set_ylabel("error while moving [m]")
 
 
@@ -229,9 +267,15 @@ def draw_overview(runs: dict[str, Run]) -> Figure:
     ctrls = controller_order({c for r in runs.values() for c in r.controllers} - {"stand"})
     fig, axes = plt.subplot_mosaic("abwg;pmff", figsize=(15.5, 6.4), layout="constrained")
     a, b, w, g, p, m, f = (axes[k] for k in "abwgpmf")
-    drawn = _value_panel(a, runs.get("close_range_tracking"), ctrls, "mean_error_m")
+    prof = second_profile(runs)
+
+    def second(exp: str) -> tuple[str, Run] | None:
+        return (prof, runs[f"{exp}.{prof}"]) if prof and f"{exp}.{prof}" in runs else None
+
+    close, far = "close_range_tracking", "far_range_tracking"
+    drawn = _value_panel(a, runs.get(close), ctrls, "mean_error_m", second=second(close))
     a.set_title("(a) close-range tracking: mean error")
-    drawn |= _value_panel(b, runs.get("far_range_tracking"), ctrls, "mean_error_m")
+    drawn |= _value_panel(b, runs.get(far), ctrls, "mean_error_m", second=second(far))
     b.set_title("(b) far-range tracking: mean error")
     for ax in (a, b, m):
         ax.set_xlabel("mean final error [m]")
@@ -248,18 +292,18 @@ def draw_overview(runs: dict[str, Run]) -> Figure:
     w.set_xlabel("workspace volume reached [m³]")
     w.set_title("(c) close-range workspace reached")
     push = runs.get("base_disturbance")
-    _push_panel(p, push, ctrls)
+    _push_panel(p, push, ctrls, second=second("base_disturbance"))
     ref = (push.summary.get("paper") or {}).get("max_push_n") if push is not None else None
     p.set_title(
         "(d) largest constant base push survived [N]\nper direction"
         + (f" (paper: {ref:g} N, real robot)" if ref else "")
     )
-    _value_panel(m, runs.get("payload"), ctrls, "mean_error_m", paper=False)
+    _value_panel(m, runs.get("payload"), ctrls, "mean_error_m", paper=False, second=second("payload"))
     m.set_title("(e) 0-3 kg payload at the foot: mean error")
     for ax in (a, b, w, m):  # from zero, with room for a dot at zero
         ax.set_xlim(0, max(ax.get_xlim()[1], 1e-6))
         ax.set_xlim(-0.04 * ax.get_xlim()[1], ax.get_xlim()[1])
-    _fall_panel(f, runs, ctrls)
+    _fall_panel(f, runs, ctrls, prof)
     _loco_map_panel(g, runs.get(LOCO_MAP_EXPERIMENT), ctrls)
     styles: list = []
     if "sim" in drawn:
@@ -267,6 +311,9 @@ def draw_overview(runs: dict[str, Run]) -> Figure:
     if "real" in drawn:
         styles.append(Line2D([], [], **{**PAPER_REAL_STYLE, "label": "paper, real robot"}))
     styles += ref_handles
+    if prof and any(second(e) for e in ("close_range_tracking", "far_range_tracking", "payload")):
+        label = f"{prof} profile (faded, below)"
+        styles.append(Line2D([], [], color="k", ls="none", marker="o", alpha=SECOND_PROFILE_ALPHA, label=label))
     marks: list = []
     terrains = sorted({t for r in runs.values() for t in r.terrains}, key=lambda t: (t != "flat", t))
     if len(terrains) > 1:
