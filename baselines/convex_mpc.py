@@ -21,14 +21,15 @@ schedule marks as not in contact at a step has no force variables there, which
 is exactly its zero-force bound. Constraints: friction pyramids
 ``|f_x|, |f_y| <= mu f_z`` and ``f_min <= f_z <= f_max`` per contact. The cost is the weighted state error plus
 ``force_weight |f - f_nom|^2``, ``f_nom`` the weight shared evenly by the step's
-contacts. The QP is
-solved through qpsolvers (daqp by default); a failed solve raises
-``MpcFailure`` with the problem attached.
+contacts. The condensation is in closed form (``ConvexMpc._condense``: the products of the
+step matrices reduce to running sums), and the QP goes to DAQP directly (the default; other solvers
+through qpsolvers); a failed solve raises ``MpcFailure`` with the problem attached.
 """
 
 from __future__ import annotations
 
 import time
+from ctypes import c_int
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,9 +37,15 @@ import qpsolvers
 
 from pedibench.core.errors import QPFailure, UnknownNameError
 
+try:  # DAQP is called directly when installed (qpsolvers lists it then too)
+    import daqp
+except ImportError:  # pragma: no cover - qpsolvers then lists the solvers there are
+    daqp = None
+
 N_STATE = 13
 GRAVITY_M_S2 = 9.81
 _SOLVER_SETTINGS: dict[str, dict] = {"proxqp": {"eps_abs": 1e-6}}
+_DAQP_INF = 1e30  # DAQP's "no bound"
 
 
 class MpcFailure(QPFailure):
@@ -121,6 +128,8 @@ class ConvexMpc:
         self.cfg = cfg or MpcConfig()
         self.mass_kg = float(mass_kg)
         self.inertia_body = np.asarray(inertia_body_kg_m2, float).reshape(3, 3)
+        self._inertia_inv = np.linalg.inv(self.inertia_body)
+        self._constraint_cache: dict[int, tuple] = {}  # per contact count: G, h, bounds, DAQP's arrays
         self.n_solves = 0
         self.last_problem: dict | None = None
 
@@ -167,63 +176,113 @@ class ConvexMpc:
                 f"MPC inputs: x_ref {x_ref.shape}, feet {feet_rel_m.shape}, contact {contact.shape}; horizon {N}"
             )
         # variable layout: the forces of the feet in contact, step by step
-        cols: list[tuple[int, int]] = [(k, i) for k in range(N) for i in range(n_legs) if contact[k, i]]
-        nu = 3 * len(cols)
-        col_of = {ki: 3 * j for j, ki in enumerate(cols)}
-        Sx = np.zeros((N * N_STATE, N_STATE))
-        Su = np.zeros((N * N_STATE, nu))
-        prev_x = np.eye(N_STATE)
-        prev_u = np.zeros((N_STATE, nu))
-        for k in range(N):
-            Ad, Bd = self.discrete_dynamics(float(x_ref[k, 2]), feet_rel_m[k])
-            rows = slice(k * N_STATE, (k + 1) * N_STATE)
-            prev_x = Ad @ prev_x
-            prev_u = Ad @ prev_u
-            for i in range(n_legs):
-                if contact[k, i]:
-                    c = col_of[(k, i)]
-                    prev_u[:, c : c + 3] += Bd[:, 3 * i : 3 * i + 3]
-            Sx[rows] = prev_x
-            Su[rows] = prev_u
+        ks, legs = np.nonzero(contact)  # row-major: step by step, legs in order within a step
+        cols: list[tuple[int, int]] = list(zip(ks.tolist(), legs.tolist(), strict=True))
+        nc = len(cols)
+        nu = 3 * nc
+        free, Su = self._condense(x0, x_ref, feet_rel_m, ks, legs)
         w = np.tile(cfg.state_weights, N)
-        err0 = Sx @ x0 - x_ref.ravel()
+        err0 = free.ravel() - x_ref.ravel()
         WSu = Su * w[:, None]
         # forces regularised toward the weight shared evenly by the step's contacts (not toward zero,
         # which would unload the last steps of the horizon, where a force barely moves the state)
         f_nom = np.zeros(nu)
-        for j, (k, _) in enumerate(cols):
-            f_nom[3 * j + 2] = self.mass_kg * x0[12] / contact[k].sum()
-        P = Su.T @ WSu + cfg.force_weight * np.eye(nu)
+        f_nom[2::3] = self.mass_kg * x0[12] / contact.sum(axis=1)[ks]
+        P = Su.T @ WSu
+        P.flat[:: nu + 1] += cfg.force_weight
         q = WSu.T @ err0 - cfg.force_weight * f_nom
-        # friction pyramid rows per contact: +-f_x - mu f_z <= 0, +-f_y - mu f_z <= 0
-        nc = len(cols)
-        G = np.zeros((4 * nc, nu))
-        for j in range(nc):
-            c, r = 3 * j, 4 * j
-            G[r, c], G[r + 1, c] = 1.0, -1.0
-            G[r + 2, c + 1], G[r + 3, c + 1] = 1.0, -1.0
-            G[r : r + 4, c + 2] = -cfg.mu
-        h = np.zeros(4 * nc)
-        lb = np.tile([-np.inf, -np.inf, cfg.f_min_n], nc)
-        ub = np.tile([np.inf, np.inf, cfg.f_max_n], nc)
-        # finite bounds for solvers that dislike infinities: friction already bounds f_x, f_y
-        lb[0::3] = lb[1::3] = -cfg.mu * cfg.f_max_n
-        ub[0::3] = ub[1::3] = cfg.mu * cfg.f_max_n
+        G, h, lb, ub = self._constraints(nc)
         problem = {"P": P, "q": q, "G": G, "h": h, "lb": lb, "ub": ub, "cols": cols}
         self.last_problem = problem
         U = self._solve_qp(problem)
         if U is None or not np.all(np.isfinite(U)):
             raise MpcFailure(cfg.solver, "no finite solution", problem=problem, solution=U)
         forces = np.zeros((N, n_legs, 3))
-        for j, (k, i) in enumerate(cols):
-            forces[k, i] = U[3 * j : 3 * j + 3]
-        X = (Sx @ x0 + Su @ U).reshape(N, N_STATE)
+        forces[ks, legs] = U.reshape(nc, 3)
+        X = free + (Su @ U).reshape(N, N_STATE)
         self.n_solves += 1
         return MpcSolution(forces, X, time.perf_counter() - t0, "solved")
+
+    def _condense(
+        self, x0: np.ndarray, x_ref: np.ndarray, feet_rel_m: np.ndarray, ks: np.ndarray, legs: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The condensed horizon, in closed form: ``free`` (N, 13), the states without forces, and ``S_u``
+        (13 N, 3 n_c), the states' response to the contact forces ``(ks[c], legs[c])``.
+
+        ``A_d = I + dt A + dt^2/2 A^2`` only adds ``dt Rz^T w`` to the angles, ``dt v`` to the position and
+        gravity to ``p_z``, ``v_z``, so a product ``A_d(k) ... A_d(j+1)`` is the identity plus
+        ``dt sum_{m=j+1..k} Rz_m^T`` (angles from w) and ``(k - j) dt`` (position from v): a force at step j
+        reaches step k >= j through these sums, with no matrix products along the horizon
+        (``discrete_dynamics`` is the step-by-step form; tests/test_convex_mpc.py checks they agree).
+        """
+        N, dt = self.cfg.horizon_steps, self.cfg.dt_s
+        c, s = np.cos(x_ref[:, 2]), np.sin(x_ref[:, 2])
+        RzT = np.zeros((N, 3, 3))  # Rz(yaw_k)^T
+        RzT[:, 0, 0], RzT[:, 0, 1], RzT[:, 1, 0], RzT[:, 1, 1], RzT[:, 2, 2] = c, s, -s, c, 1.0
+        cum = np.cumsum(RzT, axis=0)  # (N, 3, 3): sum_{m <= k} Rz_m^T
+        # the free response x_{k+1} = A_d(k) x_k: w and v stay, except v_z, which gravity lowers by dt g a step
+        x0 = np.asarray(x0, float)
+        g, n1 = x0[12], np.arange(1.0, N + 1.0)  # n1: steps taken, k + 1
+        free = np.tile(x0, (N, 1))
+        free[:, 0:3] += dt * (cum @ x0[6:9])
+        free[:, 3:6] += dt * n1[:, None] * x0[9:12]
+        free[:, 5] -= 0.5 * dt * dt * g * n1 * n1
+        free[:, 11] -= dt * g * n1
+        # per contact c (step j = ks[c]): the angular acceleration per newton, I_w^-1 [r]_x (3, 3)
+        nc = len(ks)
+        r = feet_rel_m[ks, legs]  # (nc, 3)
+        skew = np.zeros((nc, 3, 3))
+        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
+        skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
+        RzT_j = RzT[ks]
+        Iw_inv = RzT_j.transpose(0, 2, 1) @ self._inertia_inv @ RzT_j  # Rz I_b^-1 Rz^T
+        Bw = Iw_inv @ skew  # (nc, 3, 3)
+        steps = np.arange(N)
+        after = (steps[:, None] >= ks[None, :]).astype(float)  # (N, nc): step k feels the force of step j <= k
+        n_after = after * (steps[:, None] - ks[None, :])
+        # angles: dt^2/2 Rz_j^T Bw (the step itself) + dt^2 (sum_{m=j+1..k} Rz_m^T) Bw (the steps after)
+        Bw_rows = Bw.transpose(1, 0, 2)  # (3, nc, 3): state row, contact, force component
+        cum_Bw = (cum.reshape(3 * N, 3) @ Bw_rows.reshape(3, 3 * nc)).reshape(N, 3, nc, 3)  # cum_k Bw_c, one GEMM
+        own = ((0.5 * dt * dt) * (RzT_j @ Bw) - (dt * dt) * (cum[ks] @ Bw)).transpose(1, 0, 2)  # (3, nc, 3)
+        mask = after[:, None, :, None]
+        su = np.zeros((N, N_STATE, nc, 3))  # step, state row, contact, force component: S_u's layout
+        su[:, 0:3] = ((dt * dt) * cum_Bw + own[None]) * mask
+        inv_m = 1.0 / self.mass_kg
+        diag = np.arange(3)
+        su[:, 3 + diag, :, diag] = (0.5 * dt * dt + dt * dt * n_after) * after * inv_m  # (N, nc) on each axis
+        su[:, 6:9] = (dt * Bw_rows)[None] * mask
+        su[:, 9 + diag, :, diag] = dt * inv_m * after
+        return free, su.reshape(N * N_STATE, 3 * len(ks))
+
+    def _constraints(self, nc: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Friction rows ``G f <= h`` and the force bounds of ``nc`` contacts (built once per count)."""
+        cached = self._constraint_cache.get(nc)
+        if cached is None:
+            cfg = self.cfg
+            # friction pyramid rows per contact: +-f_x - mu f_z <= 0, +-f_y - mu f_z <= 0
+            block = np.array([[1.0, 0.0, -cfg.mu], [-1.0, 0.0, -cfg.mu], [0.0, 1.0, -cfg.mu], [0.0, -1.0, -cfg.mu]])
+            G = np.kron(np.eye(nc), block)
+            h = np.zeros(4 * nc)
+            # finite bounds for solvers that dislike infinities: friction already bounds f_x, f_y
+            lb = np.tile([-cfg.mu * cfg.f_max_n, -cfg.mu * cfg.f_max_n, cfg.f_min_n], nc)
+            ub = np.tile([cfg.mu * cfg.f_max_n, cfg.mu * cfg.f_max_n, cfg.f_max_n], nc)
+            # DAQP's form: the first 3 nc bounds are on the variables, the rest on G's rows
+            daqp_upper = np.concatenate([ub, h])
+            daqp_lower = np.concatenate([lb, np.full(4 * nc, -_DAQP_INF)])
+            sense = np.zeros(7 * nc, dtype=c_int)
+            cached = self._constraint_cache[nc] = (G, h, lb, ub, daqp_upper, daqp_lower, sense)
+        return cached[:4]
 
     def _solve_qp(self, problem: dict) -> np.ndarray | None:
         if problem["P"].shape[0] == 0:
             return np.zeros(0)
+        if self.cfg.solver == "daqp" and daqp is not None:
+            # DAQP directly, as qpsolvers would call it, without its per-call checks and copies
+            _, _, _, _, upper, lower, sense = self._constraint_cache[len(problem["cols"])]
+            x, _, exitflag, _ = daqp.solve(problem["P"], problem["q"], problem["G"], upper, lower, sense)
+            if exitflag <= 0:
+                raise MpcFailure("daqp", f"failed (exitflag {exitflag})", problem=problem)
+            return x
         try:
             return qpsolvers.solve_qp(
                 problem["P"],

@@ -141,3 +141,36 @@ def test_rpy_round_trip():
 
     rpy = np.array([0.1, -0.2, 2.5])
     np.testing.assert_allclose(rpy_from_rotation(pin.rpy.rpyToMatrix(*rpy)), rpy, atol=1e-12)
+
+
+def test_closed_form_condensation_equals_the_step_by_step_products():
+    """``solve`` condenses the horizon in closed form; the same P and q come from multiplying
+    ``discrete_dynamics`` out step by step (the textbook condensation), on random schedules and yaws."""
+    cfg = MpcConfig()
+    mpc = ConvexMpc(MASS, INERTIA, cfg)
+    rng = np.random.default_rng(3)
+    N = cfg.horizon_steps
+    for _ in range(5):
+        x0, x_ref, feet, contact = _problem(rng, N)
+        x_ref[:, 2] = rng.uniform(-np.pi, np.pi, N)  # the yaw sets each step's Rz
+        mpc.solve(x0, x_ref, feet, contact)
+        cols = [(k, i) for k in range(N) for i in range(4) if contact[k, i]]
+        nu = 3 * len(cols)
+        Sx, Su = np.zeros((N * N_STATE, N_STATE)), np.zeros((N * N_STATE, nu))
+        prev_x, prev_u = np.eye(N_STATE), np.zeros((N_STATE, nu))
+        for k in range(N):
+            A, B = mpc.discrete_dynamics(float(x_ref[k, 2]), feet[k])
+            prev_x, prev_u = A @ prev_x, A @ prev_u
+            for j, (kk, i) in enumerate(cols):
+                if kk == k:
+                    prev_u[:, 3 * j : 3 * j + 3] += B[:, 3 * i : 3 * i + 3]
+            Sx[k * N_STATE : (k + 1) * N_STATE], Su[k * N_STATE : (k + 1) * N_STATE] = prev_x, prev_u
+        w = np.tile(cfg.state_weights, N)
+        f_nom = np.zeros(nu)
+        f_nom[2::3] = [MASS * x0[12] / contact[k].sum() for k, _ in cols]
+        P = Su.T @ (Su * w[:, None]) + cfg.force_weight * np.eye(nu)
+        q = (Su * w[:, None]).T @ (Sx @ x0 - x_ref.ravel()) - cfg.force_weight * f_nom
+        prob = mpc.last_problem
+        assert prob["cols"] == cols
+        np.testing.assert_allclose(prob["P"], P, rtol=1e-12, atol=1e-12 * np.abs(P).max())
+        np.testing.assert_allclose(prob["q"], q, rtol=1e-12, atol=1e-12 * np.abs(q).max())
