@@ -17,9 +17,10 @@ from pedibench.baselines.fixed_base_ik import (
 
 from pedibench.control.protocol import make_controller
 from pedibench.core.errors import InvalidTargetError, PedibenchError
-from pedibench.core.frames import ControlFrame, Frame, express
+from pedibench.core.frames import Frame
+from pedibench.harness.episode import EpisodeSpec, run_episode
 from pedibench.robots.model import load_robot
-from pedibench.sim.world import Simulator, WorldConfig, steps_per_period
+from pedibench.sim.world import Simulator, WorldConfig
 
 SWING = [3, 4, 5]
 
@@ -188,10 +189,23 @@ def test_kinematic_workspace(robot, ctrl):
         kinematic_workspace(robot, np.zeros(3))
 
 
-def test_bench_returns_documented_keys():
+def test_bench_reports_microseconds_per_call(monkeypatch):
+    """Under a clock that moves 1 us per reading every timed call takes 1 us: each figure must read 1.0."""
+    from itertools import count
+    from types import SimpleNamespace
+
+    from pedibench.baselines import fixed_base_bench
+
+    ticks = count()
+    monkeypatch.setattr(fixed_base_bench, "time", SimpleNamespace(perf_counter=lambda: next(ticks) * 1e-6))
     out = bench(quick=True)
-    assert set(out) >= {"fixed_base_ik_solve_us_median", "fixed_base_ik_solve_us_p99"}
-    assert all(np.isfinite(v) and v > 0 for v in out.values())
+    assert set(out) == {
+        "fixed_base_ik_solve_us_median",
+        "fixed_base_ik_solve_us_p99",
+        "fixed_base_ik_compute_us_median",
+    }
+    for k, v in out.items():
+        assert v == pytest.approx(1.0, rel=1e-6), k
 
 
 def test_registered():
@@ -202,22 +216,15 @@ def test_registered():
 
 def test_mujoco_closed_loop_close_range_target(robot):
     sim = Simulator(WorldConfig())
-    s = sim.reset()
     c = make_controller("fixed_base_ik", robot)
-    c.reset(robot, s)
-    cf = ControlFrame.lock(s)
-    target_world = cf.to_world(np.array([0.6, -0.25, -0.25]))
-    n = steps_per_period(sim.cfg.physics_dt_s, c.control_dt_s)
-    for _ in range(int(round(4.5 / (n * sim.cfg.physics_dt_s)))):
-        s = sim.state()
-        cmd = c.compute(s, express(target_world, c.target_frame, s, cf))
-        sim.apply(cmd)
-        sim.step(n)
-        assert not sim.fallen()
-    s = sim.state()
-    assert np.linalg.norm(s.foot_pos_world[1] - target_world) < 0.05
-    assert np.all(s.foot_contact[[0, 2, 3]])
-    assert cmd.info["unreachable"] is False
+    rec = run_episode(sim, c, EpisodeSpec(duration_s=4.5, targets=((0.0, (0.6, -0.25, -0.25)),)))
+    assert not rec.fallen and rec.t_s[-1] == pytest.approx(4.5)
+    assert np.linalg.norm(rec.swing_foot_world[-1] - rec.target_world[-1]) < 0.05
+    assert np.all(rec.foot_contact[-1][[0, 2, 3]])
+    assert rec.info_counts.get("unreachable", 0) == 0  # never flagged, not only at the end
+    # landing, then the whole stance transition, then IK: the transition is played once, in full
+    t_transition = rec.info_counts["in_transition"] * c.control_dt_s
+    assert c.transition.duration_s <= t_transition <= c.transition.duration_s + 0.5
 
 
 def test_no_cycle_on_unreachable_target_near_singularity(ctrl):

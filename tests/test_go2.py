@@ -116,17 +116,12 @@ def test_scales_match_the_models(robot):
 def test_stand_holds_the_nominal_pose(sim, robot):
     """kp 60 / kd 1.5 plus the static feed-forward hold the SRDF pose: base within 1 cm, joints within 0.02 rad."""
     ctrl = make_controller("stand", robot)
-    state = sim.reset()
-    ctrl.reset(robot, state)
-    heights = []
-    for _ in range(150):  # 3 s at 50 Hz
-        sim.apply(ctrl.compute(state, np.zeros(3)))
-        sim.step(8)
-        state = sim.state()
-        heights.append(state.base_pos_world[2])
-        assert not sim.fallen()
+    rec = run_episode(sim, ctrl, EpisodeSpec(world=WorldConfig(robot="go2"), duration_s=3.0))
+    state = sim.state()  # the episode's last instant
+    heights = rec.base_pos_world[:, 2]
+    assert not rec.fallen and rec.t_s[-1] == pytest.approx(3.0)
     assert abs(heights[-1] - robot.nominal_base_height_m) < 0.01
-    assert np.ptp(heights[50:]) < 0.002  # at rest after the drop
+    assert np.ptp(heights[rec.t_s >= 1.0]) < 0.002  # at rest after the drop
     assert np.abs(state.joint_pos_rad - robot.nominal_joint_pos_rad).max() < 0.02
     assert state.foot_contact.all() and sim.contacts()[2] == 0  # on its feet, no other link on the ground
     assert np.all(np.abs(state.joint_torque_nm) < 0.5 * robot.effort_limit_nm)

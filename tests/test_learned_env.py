@@ -103,7 +103,7 @@ def test_curriculum_boxes_grow_and_stop_at_the_final_box():
     assert b0.lo[1] <= -0.45 - 0.056 and b0.hi[1] >= -0.05 - 0.056
 
 
-def test_bench_returns_documented_keys():
+def test_bench_returns_documented_keys(monkeypatch):
     from pedibench.learned import bench as B
 
     # Inference timing needs the shipped policy; measure only the env part here.
@@ -117,9 +117,19 @@ def test_bench_returns_documented_keys():
 
     if not P.DEFAULT_POLICY_PATH.exists():
         pytest.skip("no shipped policy yet")
+    # A clock that moves 1 ms per reading: every timed stretch (10 env steps of 128 worlds, 10 bare
+    # rollouts, one controller call) lasts 1 ms, so the figures follow from the sizes alone.
+    from itertools import count
+    from types import SimpleNamespace
+
+    ticks = count()
+    monkeypatch.setattr(B, "time", SimpleNamespace(perf_counter=lambda: next(ticks) * 1e-3))
     res = B.bench(quick=True)
     assert set(res) == out_keys
-    assert all(np.isfinite(v) and v > 0 for v in res.values())
+    assert res["train_env_steps_per_s"] == pytest.approx(128 * 10 / 1e-3, rel=1e-9)
+    assert res["raw_rollout_steps_per_s"] == pytest.approx(128 * 10 / 1e-3, rel=1e-9)
+    assert res["train_env_vs_raw_ratio"] == pytest.approx(1.0, rel=1e-9)
+    assert res["learned_inference_us_median"] == pytest.approx(1e3, rel=1e-9)
 
 
 def test_commands_come_from_the_current_box_with_start_box_replay():

@@ -11,8 +11,9 @@ from pedibench.baselines.placo_wbik import PlacoWbikConfig, make_placo_wbik, sta
 from pedibench.control.protocol import make_controller
 from pedibench.control.stance import support_margin
 from pedibench.core.errors import PedibenchError
+from pedibench.harness.episode import EpisodeSpec, run_episode
 from pedibench.robots.model import load_robot
-from pedibench.sim.world import Simulator, WorldConfig, steps_per_period
+from pedibench.sim.world import Simulator, WorldConfig
 
 ROBOT = load_robot("anymal_c")
 INSIDE = np.array([[0.6, -0.25, -0.25], [0.5, -0.15, -0.3], [0.55, -0.35, -0.2]])  # control frame, m
@@ -67,24 +68,17 @@ def test_workspace_rejects_bad_input():
 
 def test_short_simulation_reaches_target():
     sim = Simulator(WorldConfig())
-    s = sim.reset()
     ctrl = make_controller("placo_wbik", sim.robot)
-    ctrl.reset(sim.robot, s)
-    target_world = ctrl.frame.to_world(INSIDE[0])
-    n = steps_per_period(sim.cfg.physics_dt_s, ctrl.control_dt_s)
-    errs = {}
-    for _ in range(int(round(4.0 / ctrl.control_dt_s))):
-        s = sim.state()
-        cmd = ctrl.compute(s, ctrl.frame.from_world(target_world))
-        assert cmd.joint_pos_target_rad.shape == (12,) and np.all(np.isfinite(cmd.torque_ff_nm))
-        sim.apply(cmd)
-        sim.step(n)
-        errs[round(sim.data.time, 3)] = float(np.linalg.norm(sim.state().foot_pos_world[1] - target_world))
-    assert errs[1.0] > 0.25
-    assert errs[1.0] > errs[1.4] > errs[1.8]
-    assert errs[4.0] < 0.03  # m; the PD follows the IK posture, with a small sag
-    assert not sim.fallen()
-    assert not cmd.info["unreachable"]
+    rec = run_episode(sim, ctrl, EpisodeSpec(duration_s=4.0, targets=((0.0, tuple(INSIDE[0])),)))
+    err = rec.error_m
+
+    def at(t_s: float) -> float:
+        return float(err[np.argmin(np.abs(rec.t_s - t_s))])
+
+    assert at(1.0) > 0.25
+    assert at(1.0) > at(1.4) > at(1.8)
+    assert at(4.0) < 0.03  # m; the PD follows the IK posture, with a small sag
+    assert not rec.fallen and rec.info_counts.get("unreachable", 0) == 0
 
 
 def test_factory():
@@ -93,7 +87,15 @@ def test_factory():
         make_placo_wbik(ROBOT, "unexpected")
 
 
-def test_bench_keys():
+def test_bench_reports_milliseconds_per_step_and_per_target(monkeypatch):
+    """Under a clock that moves 1 ms per reading, each timed IK step takes 1 ms and the workspace call (100
+    targets in quick mode) 1 ms: the figures must read 1.0 ms and 0.01 ms, whatever the machine."""
+    from itertools import count
+    from types import SimpleNamespace
+
+    ticks = count()
+    monkeypatch.setattr(placo_wbik, "time", SimpleNamespace(perf_counter=lambda: next(ticks) * 1e-3))
     out = placo_wbik.bench(quick=True)
-    assert out["placo_wbik_solve_ms_median"] > 0
-    assert out["placo_wbik_workspace_ms_per_target"] > 0
+    assert set(out) == {"placo_wbik_solve_ms_median", "placo_wbik_workspace_ms_per_target"}
+    assert out["placo_wbik_solve_ms_median"] == pytest.approx(1.0, rel=1e-9)
+    assert out["placo_wbik_workspace_ms_per_target"] == pytest.approx(0.01, rel=1e-9)

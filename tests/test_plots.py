@@ -8,7 +8,6 @@ compared across terrains, and summaries made by ``pedibench.report.summary.summa
 from __future__ import annotations
 
 import copy
-import json
 import tomllib
 import zlib
 from pathlib import Path
@@ -402,7 +401,7 @@ def test_captions_name_the_papers_figures(synthetic_root):
     assert caps["base_disturbance"].startswith("Paper Fig. 7")
     assert "rough" in caps["close_range_tracking"]
     assert paper_reference("no reference here") is None
-    assert json.dumps(caps)  # plain strings
+    assert all(isinstance(c, str) and c.strip() for c in caps.values())  # one plain, non-empty string each
 
 
 def test_a_new_experiment_kind_gets_the_common_figure(synthetic_root):

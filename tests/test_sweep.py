@@ -71,14 +71,16 @@ def test_sigkill_and_resume_gives_the_uninterrupted_table(tmp_path):
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     results = out / "kill_test" / "results.jsonl"
     deadline = time.time() + 60
-    while time.time() < deadline:
+    while time.time() < deadline and proc.poll() is None:
         if results.exists() and results.read_text().count("\n") >= 5:
             break
         time.sleep(0.02)
+    # The kill must hit a running sweep: a run that already ended (or never got going) tests no resume.
+    assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before the kill"
     os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    assert proc.wait() == -signal.SIGKILL, "the run was not killed by the SIGKILL"
     n_before = results.read_text().count("\n")
-    assert 5 <= n_before < 24, "the kill should land mid-sweep"
+    assert 5 <= n_before < 24, f"the kill should land mid-sweep ({n_before} of 24 rows)"
 
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     resumed = _table(results)
