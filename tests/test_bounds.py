@@ -154,3 +154,22 @@ def test_a_controller_without_settings_refuses_any(tmp_path, capsys):
     code, err = _cli(capsys, "run", "stand_still", "--quick", "-c", "stand:foo=1", "--out", out)
     assert code == 2 and err == "pedibench: error: controller stand takes no settings, got 'foo=1'\n"
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "field"),
+    [
+        ("speed_m_s = [0.2, 0.4]", "speed_m_s = [0.2, 1e6]", "targets.speed_m_s"),
+        ("length_m = [1.5, 2.5]", "length_m = [1.5, 1e9]", "targets.length_m"),
+    ],
+)
+def test_moving_targets_are_bounded(tmp_path, old, new, field):
+    from pedibench.harness.experiment import EXPERIMENTS_DIR
+
+    text = (EXPERIMENTS_DIR / "teleop_tracking.toml").read_text()
+    assert old in text
+    p = tmp_path / "t.toml"
+    p.write_text(text.replace(old, new))
+    with pytest.raises(ExperimentFileError) as exc:
+        load_experiment(str(p))
+    assert exc.value.field == field and "must lie in [" in exc.value.reason

@@ -53,6 +53,8 @@ MAX_TARGET_M = 10.0  # |coordinate| of a target (control frame: from the base at
 MAX_TARGETS = 100_000  # targets per seed, whatever the sampler
 MAX_SCENARIOS = 10_000  # scenarios after the sweep's expansion
 MAX_EPISODES_PER_RUN = 50_000  # episodes x seeds x controllers of one run; --max-episodes N raises it
+MAX_TARGET_SPEED_M_S = 5.0  # a moving target: faster than a quadruped's foot can follow by walking
+MAX_PATH_M = 100.0  # a moving target's waypoints and lengths: the divergence envelope's horizontal reach
 
 
 @dataclass(frozen=True)
@@ -428,10 +430,13 @@ def _path_targets(r: _Reader, tgt: TargetSet, duration_s: float, settle_s: float
             raise r._err("waypoints", "must list at least one waypoint")
         sub = _Reader({f"waypoints[{i}]": p for i, p in enumerate(pts)}, r.path, r.prefix)
         waypoints = tuple(sub.vec3(f"waypoints[{i}]") for i in range(len(pts)))
+        for i, w in enumerate(waypoints):
+            _check_vec(r.path, f"{r.prefix}waypoints[{i}]", w, MAX_PATH_M, "m")
         speeds = _numbers(r, "speeds_m_s", len(pts) - 1, [])
         for i, v in enumerate(speeds):
             if v <= 0:
                 raise r._err(f"speeds_m_s[{i}]", f"must be > 0, got {v}")
+            _check_range(r.path, f"{r.prefix}speeds_m_s[{i}]", v, 0.0, MAX_TARGET_SPEED_M_S, "m/s", open_lo=True)
         holds = _numbers(r, "holds_s", len(pts), [0.0] * len(pts))
         for i, h in enumerate(holds):
             _hold(r, f"holds_s[{i}]", h, moving_s)
@@ -440,6 +445,8 @@ def _path_targets(r: _Reader, tgt: TargetSet, duration_s: float, settle_s: float
             raise r._err("waypoints", f"the path ends at {tp.end_s:.2f} s, after episode.duration_s {duration_s:g} s")
         return replace(tgt, path=tp.scaled(L))
     low, high = r.vec3("start_low"), r.vec3("start_high")
+    _check_vec(r.path, f"{r.prefix}start_low", low, MAX_PATH_M, "m")
+    _check_vec(r.path, f"{r.prefix}start_high", high, MAX_PATH_M, "m")
     if not all(lo <= hi for lo, hi in zip(low, high, strict=True)):
         raise r._err("start_low", f"start_low {low} must not exceed start_high {high} on any axis")
     n = r.get("n", int)
@@ -449,8 +456,8 @@ def _path_targets(r: _Reader, tgt: TargetSet, duration_s: float, settle_s: float
         start_low=low,
         start_high=high,
         heading_deg=_span(r, "heading_deg", -180.0, 180.0),
-        length_m=_span(r, "length_m", positive=True),
-        speed_m_s=_span(r, "speed_m_s", positive=True),
+        length_m=_span(r, "length_m", hi=MAX_PATH_M, positive=True),
+        speed_m_s=_span(r, "speed_m_s", hi=MAX_TARGET_SPEED_M_S, positive=True),
         height_m=_span(r, "height_m"),
         hold_s=_hold(r, "hold_s", r.get("hold_s", float), moving_s),
         start_hold_s=_hold(r, "start_hold_s", r.get("start_hold_s", float, 0.0), moving_s),
