@@ -56,7 +56,7 @@ class BaseWrenchObserver:
     take the unfiltered path, unchanged.
     """
 
-    def __init__(self, robot: RobotModel, cfg: WbcConfig, acc_filter_tau_s: float = 0.02):
+    def __init__(self, robot: RobotModel, cfg: WbcConfig, acc_filter_tau_s: float = 0.05):
         self.robot, self.cfg = robot, cfg
         # (n_legs, 3) Pinocchio v columns of each leg's joints
         self.leg_cols = np.array(

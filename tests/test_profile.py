@@ -42,6 +42,23 @@ def test_the_slip_gate_enters_the_digest_of_filter_profiles_only():
     assert "slip_gate_chi2" in real.values()["estimator"]  # provenance records it either way
 
 
+def test_the_estimator_timing_fields_are_profile_values_in_provenance(tmp_path):
+    real = load_profile("realistic")
+    est = real.values()["estimator"]
+    for key in ("touchdown_trust_delay_s", "landing_trust_s", "slip_gate_chi2", "vertical_leg_velocity"):
+        assert key in est and key in real.provenance()["values"]["estimator"]
+    assert est["touchdown_trust_delay_s"] == 0.12 and est["latency_compensation"] is True
+    # A field at the value the filter had before it was a field leaves the digest as it was: profiles (and
+    # results folders) made before keep theirs; another value is another profile.
+    src = (ROOT / "pedibench" / "profiles" / "realistic.toml").read_text()
+    old = tmp_path / "old.toml"
+    old.write_text(src.replace("touchdown_trust_delay_s = 0.12", "").replace("landing_trust_s = 0.2", ""))
+    at_legacy = tmp_path / "legacy.toml"
+    at_legacy.write_text(src.replace("touchdown_trust_delay_s = 0.12", "touchdown_trust_delay_s = 0.06"))
+    assert load_profile(str(old)).digest() == load_profile(str(at_legacy)).digest() != real.digest()
+    assert IDEAL.values()["estimator"]["latency_compensation"] is False
+
+
 def test_profiles_are_package_data():
     cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert "profiles/*.toml" in cfg["tool"]["setuptools"]["package-data"]["pedibench"]
@@ -73,6 +90,13 @@ def test_a_copy_loads_from_a_path_with_the_same_digest(tmp_path):
         ('name = "x"\n[sensors]\n', "sensors", "unknown field"),
         ("[sensing]\n", "name", "required"),
         ('name = "x"\n[sensing]\naccel_bias_m_s2 = nan\n', "sensing.accel_bias_m_s2", "finite"),
+        ('name = "x"\n[estimator]\ntouchdown_trust_delay_s = -0.01\n', "estimator.touchdown_trust_delay_s", ">= 0"),
+        ('name = "x"\n[estimator]\nlanding_trust_s = -1\n', "estimator.landing_trust_s", ">= 0"),
+        ('name = "x"\n[estimator]\nground_height_noise_m = nan\n', "estimator.ground_height_noise_m", "finite"),
+        ('name = "x"\n[estimator]\nslip_gate_chi2 = inf\n', "estimator.slip_gate_chi2", "finite"),
+        ('name = "x"\n[estimator]\nlatency_compensation = 1\n', "estimator.latency_compensation", "true or false"),
+        ('name = "x"\n[estimator]\nvertical_leg_velocity = "no"\n', "estimator.vertical_leg_velocity", "true or false"),
+        ('name = "x"\n[estimator]\nslip_gate_chi2 = true\n', "estimator.slip_gate_chi2", "expected a number"),
     ],
 )
 def test_profile_file_errors_name_the_field(tmp_path, text, field, reason):

@@ -187,3 +187,53 @@ def test_fit_waits_the_holdoff_after_a_contact_before_refitting():
     assert step(0.0, touching=True) == 0.0
     assert step(ONE_STEP.foot_load_holdoff_s / 2, touching=False) == 0.0  # within the hold-off: held
     assert step(ONE_STEP.foot_load_holdoff_s + 0.01, touching=False) == pytest.approx(mass_kg, rel=1e-9)
+
+
+def _noisy_hold(mass_kg: float, noisy: bool, duration_s: float = 12.0, seed: int = 0):
+    """(fitted mass (n,) kg, base-wrench estimate (n, 6)) of a robot holding still with ``mass_kg`` hanging at the
+    lifted swing foot and a constant unexplained base wrench, from velocities and torques with the noise of
+    the `realistic` profile as the controller sees it: joint velocity 0.02 rad/s and torque 0.2 N m white
+    (the sensors), base angular velocity 0.0035 rad/s (the gyro), base velocity 0.0005 rad/s (the filter's
+    estimate moves by 0.0006-0.0008 m/s from one sample to the next while trotting, measured)."""
+    rng = np.random.default_rng(seed)
+    v, M, nle, Jc, Js, drift = _kinematics(np.random.default_rng(11))
+    f_stance = np.tile([5.0, -3.0, 150.0], len(STANCE))
+    gen = nle - Jc.T @ f_stance - Js.T @ np.array([0.0, 0.0, -mass_kg * G])  # qdd = 0
+    gen[:BASE_NV] -= np.array([20.0, -10.0, 5.0, 1.0, -2.0, 0.5])  # what the feet do not explain
+    tau = ROBOT.joints_from_pin_v(gen)
+    sd = np.r_[np.full(3, 0.0005), np.full(3, 0.0035), np.full(ROBOT.pin_model.nv - BASE_NV, 0.02)]
+    obs = BaseWrenchObserver(ROBOT, WbcConfig())
+    dt = 0.0025
+    mass, wrench = [], []
+    for k in range(round(duration_s / dt)):
+        obs.remember(v + rng.normal(0, 1, len(v)) * sd, k * dt, M, nle, Jc, STANCE, Js, drift, False)
+        obs.update(v + rng.normal(0, 1, len(v)) * sd, (k + 1) * dt, tau + rng.normal(0, 0.2, len(tau)), noisy=noisy)
+        mass.append(obs.foot_mass_kg)
+        wrench.append(obs.estimate.copy())
+    exact = BaseWrenchObserver(ROBOT, WbcConfig())
+    exact.remember(v, 0.0, M, nle, Jc, STANCE, Js, drift, False)
+    for k in range(400):  # the noiseless estimate, converged
+        exact.update(v, (k + 1) * dt, tau)
+        exact.remember(v, (k + 1) * dt, M, nle, Jc, STANCE, Js, drift, False)
+    return np.array(mass), np.array(wrench) - exact.estimate, exact.foot_mass_kg
+
+
+@pytest.mark.parametrize("mass_kg", [0.0, 2.0])
+def test_the_observer_does_not_wind_up_on_noise(mass_kg):
+    mass, wrench_err, exact_kg = _noisy_hold(mass_kg, noisy=True)
+    assert exact_kg == pytest.approx(mass_kg, abs=0.01)
+    late = slice(len(mass) // 3, None)  # after the first 4 s: nothing may creep
+    # measured (12 s, seed 0): 2 kg fitted within 1.72-2.24 kg, no load within 0-0.16 kg; the wrench within
+    # 5.1 N and 2.7 N m of the noiseless estimate
+    assert np.all(np.abs(mass[late] - mass_kg) < 0.4)
+    assert np.abs(wrench_err[late, :3]).max() < 8.0 and np.abs(wrench_err[late, 3:]).max() < 4.0
+    last, mid = np.abs(wrench_err[-len(mass) // 3 :]).max(0), np.abs(wrench_err[late][: len(mass) // 3]).max(0)
+    assert np.all(last < 2.0 * mid + 1.0)  # bounded, not growing
+
+
+def test_unfiltered_the_noise_loses_the_load_or_invents_one():
+    """What the filter is for: on the same noise the finite-difference path (exact inputs) fits a
+    spurious 0.42 kg with no load and loses a 2 kg load altogether (measured)."""
+    invented, *_ = _noisy_hold(0.0, noisy=False)
+    lost, *_ = _noisy_hold(2.0, noisy=False)
+    assert invented[-1] > 0.2 and lost[-1] < 1.0
