@@ -176,6 +176,7 @@ class WholeBodyQP:
         # The friction coefficient of the cones: the settings' until the controller sets its estimate
         # (``pedibench.baselines.friction_estimate``).
         self.mu = cfg.mu
+        self.friction_sides = 4  # edges of the polygon inscribed in each cone (4: the axis-aligned pyramid)
         self.model = robot.pin_model
         self.data = self.model.createData()
         self.nv = self.model.nv
@@ -312,7 +313,7 @@ class WholeBodyQP:
         """(inequality blocks, equality blocks) of this state, in row order."""
         cfg = self.cfg
         ineq = [
-            friction_block(lay, contacts, self.mu, cfg.f_min_n, cfg.f_max_n, refs.fz_max_n),
+            friction_block(lay, contacts, self.mu, cfg.f_min_n, cfg.f_max_n, refs.fz_max_n, self.friction_sides),
             torque_limits(lay, M, nle, Jc, self.tau_max),
             joint_limits(lay, q[BASE_NQ:], v[BASE_NV:], self.q_hi_lo, cfg.joint_limit_horizon_s, cfg.qdd_max_rad_s2),
         ]

@@ -470,6 +470,8 @@ class WbcQPController:
                 self.lifted_off = True
         if self.friction is not None:
             self.qp.mu = self.friction.mu
+            # where the estimate is below nominal the cone binds: the octagon uses 0.92 of it along the axes
+            self.qp.friction_sides = 8 if self.friction.mu < self.cfg.mu else 4
         t_start = time.perf_counter()
         try:
             sol = self.qp.solve(q, v, refs, contacts)

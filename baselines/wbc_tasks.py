@@ -274,10 +274,30 @@ def _friction_rows(nv: int, nc: int, mu_inner: float) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _normal_force_bounds(nc: int, f_min_n: float, f_max_n: float) -> np.ndarray:
-    d = np.zeros(6 * nc)
-    d[4::6] = -f_min_n
-    d[5::6] = f_max_n
+def _polygon_friction_rows(nv: int, nc: int, mu: float, sides: int) -> np.ndarray:
+    """``sides`` edges per contact, ``n_k . f_t <= mu cos(pi / sides) f_z`` (the polygon inscribed in the cone,
+    edge normals at ``2 pi k / sides``), then ``-f_z <= ...`` and ``f_z <= ...``: ``sides + 2`` rows per contact."""
+    nx, m = nv + 3 * nc, sides + 2
+    C = np.zeros((m * nc, nx))
+    ang = 2.0 * np.pi * np.arange(sides) / sides
+    inner = mu * math.cos(math.pi / sides)
+    for k in range(nc):
+        c, r = nv + 3 * k, m * k
+        C[r : r + sides, c] = np.cos(ang)
+        C[r : r + sides, c + 1] = np.sin(ang)
+        C[r : r + sides, c + 2] = -inner
+        C[r + sides, c + 2] = -1.0
+        C[r + sides + 1, c + 2] = 1.0
+    C.setflags(write=False)
+    return C
+
+
+@functools.lru_cache(maxsize=64)
+def _normal_force_bounds(nc: int, f_min_n: float, f_max_n: float, rows_per_contact: int = 6) -> np.ndarray:
+    m = rows_per_contact
+    d = np.zeros(m * nc)
+    d[m - 2 :: m] = -f_min_n
+    d[m - 1 :: m] = f_max_n
     d.setflags(write=False)
     return d
 
@@ -289,17 +309,23 @@ def friction_block(
     f_min_n: float,
     f_max_n: float,
     fz_max_n: dict[int, float] | None = None,
+    sides: int = 4,
 ) -> Block:
     """Inner friction pyramid ``|f_x|, |f_y| <= mu/sqrt(2) f_z`` and ``f_min <= f_z <= f_max``, 6 rows per contact.
 
     ``fz_max_n`` {leg: N} lowers a foot's ``f_max`` (a foot being unloaded; ``f_min`` follows it down).
+    ``sides`` > 4: the polygon of that many edges inscribed in the cone instead (``sides + 2`` rows per
+    contact): 8 edges allow ``0.92 mu f_z`` along any axis where the pyramid allows ``0.71 mu f_z``.
     """
-    d = _normal_force_bounds(len(contacts), f_min_n, f_max_n).copy()
+    m = 6 if sides == 4 else sides + 2
+    d = _normal_force_bounds(len(contacts), f_min_n, f_max_n, m).copy()
     for k, leg in enumerate(contacts):
         if fz_max_n and leg in fz_max_n:
             fmax = fz_max_n[leg]
-            d[6 * k + 4] = -min(f_min_n, fmax)
-            d[6 * k + 5] = fmax
+            d[m * k + m - 2] = -min(f_min_n, fmax)
+            d[m * k + m - 1] = fmax
+    if sides != 4:
+        return Block("friction", _polygon_friction_rows(lay.nv, lay.n_contacts, mu, sides), d)
     # inner pyramid: conservative
     return Block("friction", _friction_rows(lay.nv, lay.n_contacts, mu / math.sqrt(2.0)), d)
 

@@ -149,8 +149,11 @@ def test_qp_stance_forces_stay_inside_the_estimated_cone(slippery_run):
     _, _, solved = slippery_run
     n_low = 0
     for mu, _contacts, f in solved:
-        lim = mu / math.sqrt(2.0) * f[:, 2]  # the inner pyramid, per axis
-        assert np.all(np.abs(f[:, 0]) <= lim + 1e-6) and np.all(np.abs(f[:, 1]) <= lim + 1e-6)
+        # inside the estimated cone |f_t| <= mu f_z, and inside its inscribed polygon: the pyramid
+        # |f_x|, |f_y| <= mu / sqrt(2) f_z at the nominal value, the octagon (0.924 mu along any axis) below it
+        assert np.all(np.hypot(f[:, 0], f[:, 1]) <= mu * f[:, 2] + 1e-6)
+        axis = 1.0 / math.sqrt(2.0) if mu == 0.6 else math.cos(math.pi / 8)
+        assert np.all(np.abs(f[:, :2]) <= axis * mu * f[:, 2:3] + 1e-6)
         n_low += mu < 0.6
     assert n_low > 0.5 * len(solved)
 
@@ -159,3 +162,23 @@ def test_estimate_stays_nominal_on_a_high_friction_floor_under_the_same_force():
     ctrl, rec, _ = _episode(1.0)
     assert not rec.fallen
     assert ctrl.friction.mu == 0.6 and ctrl.friction.slip_events == 0
+
+
+def test_octagon_rows_are_the_polygon_inscribed_in_the_cone():
+    from pedibench.baselines.wbc_tasks import VariableLayout, friction_block
+
+    lay = VariableLayout(18, 2)
+    b = friction_block(lay, (0, 2), 0.1, 10.0, 600.0, {2: 5.0}, sides=8)
+    assert b.C.shape == (20, lay.nx) and b.d.shape == (20,)
+    x = np.zeros(lay.nx)
+    fz = 100.0
+    for k in range(16):  # on the cone's circle: vertices (22.5 deg + k 45 deg) lie on it, mid-edges inside
+        a = math.pi / 8 + k * math.pi / 8
+        r = 0.1 * fz * (1.0 if k % 2 == 0 else math.cos(math.pi / 8))
+        x[lay.force(0)] = [r * math.cos(a), r * math.sin(a), fz]
+        x[lay.force(1)] = [0.0, 0.0, 5.0]
+        assert np.max(b.C @ x - b.d) <= 1e-9
+        x[lay.force(0)] = [1.01 * r * math.cos(a), 1.01 * r * math.sin(a), fz]
+        assert np.max((b.C @ x - b.d)[:10]) > 0
+    # the unloaded foot's bounds: f_min follows f_max down
+    np.testing.assert_allclose(b.d[18:20], [-5.0, 5.0])
