@@ -67,7 +67,7 @@ EXCEPTIONS = {
     ): "is_estimate(state): the friction estimate trusts only measured states; the EstimatedState marker "
     "belongs in core.state (both files are being edited for the friction estimate)",
     (
-        "pedibench.learned.distill",
+        "pedibench.learned.distill_rollout",
         "pedibench.baselines.mpc_wbc",
     ): "the DAgger teacher needs wbc_reach.foot_fade_m = 0.3, a nested setting mpc_wbc's registry argument "
     "does not accept yet (mpc_wbc.parse_arg; the file is being reworked for the tripod gait)",
