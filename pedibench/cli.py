@@ -199,7 +199,7 @@ def _cmd_export_model(args) -> int:
 def _cmd_bench(args) -> int:
     from pedibench.harness.bench import format_table, run_bench
 
-    figures = run_bench(quick=not args.full, only=args.only, robot=args.robot)
+    figures = run_bench(quick=not args.full, only=args.only, robot=args.robot, timing_files=args.timing_file)
     print(json.dumps(figures, indent=2, sort_keys=True) if args.json else format_table(figures))
     return 0
 
@@ -415,8 +415,14 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("bench", help="measure speed figures (simulator, harness, controllers) in one run")
     s.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     s.add_argument("--full", action="store_true", help="longer measurements")
-    s.add_argument("--only", action="append", help="only these groups (core, or a bench entry-point name)")
+    s.add_argument("--only", action="append", help="only these groups (core, calls, or a bench entry-point name)")
     s.add_argument("--robot", default=None, help="robot for the figures (default: anymal_c)")
+    s.add_argument(
+        "--timing-file",
+        action="append",
+        metavar="TIMING_JSON",
+        help="also list the wall time of a `reproduce --timing` run (its OUT/timing.json) beside its goal",
+    )
     s.set_defaults(fn=_cmd_bench)
 
     s = sub.add_parser(

@@ -110,7 +110,7 @@ def reproduce(
     timings = {}
     if timing:
         time_profile.enable()
-        time_profile.reset_profile(workers or os.cpu_count())
+        time_profile.reset_profile(workers or os.cpu_count(), quick)
     try:
         ex.start()
         for exp in defs:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib.metadata
 import inspect
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -22,6 +23,7 @@ from pedibench.control.protocol import Controller, make_controller
 from pedibench.core.state import RobotState
 from pedibench.harness.episode import EpisodeRecord, EpisodeSpec, run_episode
 from pedibench.harness.experiment import load_experiment
+from pedibench.robots.model import load_robot
 from pedibench.robots.spec import DEFAULT_ROBOT, get_robot_spec
 from pedibench.sim.world import Simulator, WorldConfig
 
@@ -89,12 +91,60 @@ def core_bench(quick: bool = True, robot: str = DEFAULT_ROBOT) -> dict[str, floa
     return {"mj_step_per_s_raw": r, "harness_steps_per_s_stand": h, "harness_overhead_ratio": r / h}
 
 
-def run_bench(quick: bool = True, only: list[str] | None = None, robot: str | None = None) -> dict[str, float | str]:
+# The controllers whose per-call time (the whole ``compute``, as the harness times it) has a goal, with the
+# control-frame target of their timed episode: a close-range reach for wbc_qp, a far target that makes
+# mpc_wbc walk, stop and reach.
+CALL_TARGETS = {"wbc_qp": (0.6, -0.25, -0.25), "mpc_wbc": (1.6, -0.4, -0.1)}
+
+
+def call_bench(quick: bool = True, robot: str = DEFAULT_ROBOT, duration_s: float | None = None) -> dict[str, float]:
+    """Median and p99 of the controller call (ms, ``compute`` as ``run_episode`` times it) of the default
+    ``wbc_qp`` and ``mpc_wbc`` over one episode each (``duration_s``: 4 s, or 10 s with ``--full``), at 400 Hz."""
+    rig = BenchRig(robot)
+    L = get_robot_spec(robot).length_scale
+    duration_s = duration_s or (4.0 if quick else 10.0)
+    out: dict[str, float] = {}
+    for name, target in CALL_TARGETS.items():
+        ctrl = make_controller(name, load_robot(robot))
+        rec, _ = rig.timed_episode(ctrl, duration_s, tuple(L * np.asarray(target)))
+        ms = 1e3 * rec.compute_s[1:]  # the first call builds what the controller caches
+        out[f"{name}_call_ms_median"] = float(np.median(ms))
+        out[f"{name}_call_ms_p99"] = float(np.percentile(ms, 99))
+    return out
+
+
+def timing_figures(path: str | Path) -> dict[str, float | str]:
+    """The wall time of a ``reproduce --timing`` run (its ``timing.json``): ``reproduce_quick_wall_s`` or
+    ``reproduce_full_wall_s``, and where it came from. Raises ``PedibenchError`` for a missing or bad file."""
+    from pedibench.core.errors import PedibenchError, read_json
+
+    p = Path(path)
+    if not p.is_file():
+        raise PedibenchError(f"--timing-file {p}: no such file (write one with `pedibench reproduce --timing`)")
+    d = read_json(p)
+    if not isinstance(d, dict) or "total_wall_s" not in d or d.get("quick") is None:
+        raise PedibenchError(f"--timing-file {p}: not a timing.json of `pedibench reproduce --timing`")
+    mode = "quick" if d["quick"] else "full"
+    return {f"reproduce_{mode}_wall_s": float(d["total_wall_s"]), f"reproduce_{mode}_from": str(p)}
+
+
+def run_bench(
+    quick: bool = True, only: list[str] | None = None, robot: str | None = None, timing_files: list | None = None
+) -> dict[str, float | str]:
+    """Every group's figures; ``timing_files``: ``reproduce --timing`` outputs whose wall times are listed too
+    (read before anything is measured, so a bad path fails at once)."""
     robot = robot or DEFAULT_ROBOT
     get_robot_spec(robot)  # an unknown name is a one-line error, before anything is measured
     figures: dict[str, float | str] = {} if robot == DEFAULT_ROBOT else {"robot": robot}
+    for path in timing_files or ():
+        figures.update(timing_figures(path))
     if not only or "core" in only:
         figures.update(core_bench(quick, robot))
+    if not only or "calls" in only:
+        try:
+            figures.update(call_bench(quick, robot))
+        except Exception as exc:  # noqa: BLE001 - e.g. a robot a controller cannot be built for
+            figures["calls_error"] = f"{type(exc).__name__}: {exc}"
     for ep in importlib.metadata.entry_points(group="pedibench.bench"):
         if only and ep.name not in only:
             continue
@@ -113,26 +163,33 @@ def run_bench(quick: bool = True, only: list[str] | None = None, robot: str | No
     return figures
 
 
+# Each goal: (direction, value). Per call and per solve: the default controllers on ANYmal C, this machine.
 GOALS = {
-    "harness_overhead_ratio": ("<=", 1.25),
+    "harness_overhead_ratio": ("<=", 1.1),  # mj_step stays the floor
     "fixed_base_ik_solve_us_median": ("<=", 50.0),
-    "wbc_qp_solve_ms_median": ("<=", 0.15),  # issue 16: QP build + solve, fastest solver, ANYmal C
+    "wbc_qp_solve_ms_median": ("<=", 0.15),  # QP build + solve, fastest solver
+    "wbc_qp_call_ms_median": ("<=", 0.2),  # the whole call, default solver (stretch 0.1)
+    "mpc_wbc_call_ms_median": ("<=", 0.3),  # the 400 Hz call, walking and reaching
+    "mpc_wbc_mpc_solve_ms_median": ("<=", 0.3),  # convex MPC build + solve
     "train_env_vs_raw_ratio": (">=", 0.6),
-    "sweep_scaling_efficiency_2_workers": (">=", 0.9),
-    "mpc_wbc_realtime_factor": (">=", 1.0),  # issue 11: fast enough to run on a robot
-    "video_wall_per_sim_s": ("<=", 3.0),  # issue 15
+    "sweep_scaling_efficiency_2_workers": (">=", 0.95),
+    "mpc_wbc_realtime_factor": (">=", 1.0),  # fast enough to run on a robot
+    "video_wall_per_sim_s": ("<=", 3.0),
+    "reproduce_quick_wall_s": ("<=", 180.0),  # from a timing.json (--timing-file)
+    "reproduce_full_wall_s": ("<=", 1800.0),
 }
 
 
 def format_table(figures: dict) -> str:
-    lines = [f"{'figure':44s} {'value':>14s}   goal"]
+    """One line per figure: its value, and where it has a goal the goal, value / goal and whether it is met."""
+    lines = [f"{'figure':44s} {'value':>14s}   {'goal':10s} {'ratio':>7s}"]
     for k in sorted(figures):
         v = figures[k]
         goal = GOALS.get(k)
         g = ""
         if goal and isinstance(v, float):
             ok = v <= goal[1] if goal[0] == "<=" else v >= goal[1]
-            g = f"{goal[0]} {goal[1]:g}  {'met' if ok else 'NOT met'}"
+            g = f"{goal[0] + ' ' + format(goal[1], 'g'):10s} {v / goal[1]:7.2f}  {'met' if ok else 'NOT met'}"
         val = f"{v:14.4g}" if isinstance(v, float) else f"{str(v)[:60]}"
         lines.append(f"{k:44s} {val}   {g}")
     return "\n".join(lines)

@@ -157,6 +157,7 @@ class TimeProfile:
     episodes: dict[tuple[str, str], int] = field(default_factory=lambda: defaultdict(int))
     wall_s: dict[str, float] = field(default_factory=dict)
     workers: int | None = None
+    quick: bool | None = None  # reproduce's mode (None: not from reproduce)
 
     def add_episode(self, experiment: str, controller: str, seconds: dict[str, float]) -> None:
         for phase, s in seconds.items():
@@ -171,7 +172,7 @@ class TimeProfile:
 
     def as_dict(self) -> dict:
         """JSON-ready: per experiment, its wall time and per controller the episodes and seconds per phase."""
-        out: dict = {"phases": list(PHASES), "workers": self.workers, "experiments": {}}
+        out: dict = {"phases": list(PHASES), "workers": self.workers, "quick": self.quick, "experiments": {}}
         for exp in self.experiments():
             ctrls: dict[str, dict] = {}
             for (e, c, phase), s in self.seconds.items():
@@ -218,7 +219,7 @@ class TimeProfile:
 PROFILE = TimeProfile()  # the driver's: run_experiment adds the episodes' phases, reproduce the rest
 
 
-def reset_profile(workers: int | None = None) -> TimeProfile:
+def reset_profile(workers: int | None = None, quick: bool | None = None) -> TimeProfile:
     global PROFILE
-    PROFILE = TimeProfile(workers=workers)
+    PROFILE = TimeProfile(workers=workers, quick=quick)
     return PROFILE
