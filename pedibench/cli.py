@@ -7,6 +7,7 @@ nothing is written before the inputs have been validated.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib.metadata
 import json
 import os
@@ -22,6 +23,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from pedibench.core.errors import PedibenchError  # noqa: E402
 
 DEFAULT_OUT = "results"
+# OSErrors a user causes and fixes: a full disk or quota, a read-only or foreign folder
+_USER_OS_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
 
 
 def _cmd_list(args) -> int:
@@ -54,6 +57,11 @@ PROFILE_HELP = (
 ROBOT_HELP = (
     "robot name from `pedibench list` (default: the experiment's, anymal_c); lengths and masses of the "
     "experiment are scaled to it (experiments/README.md)"
+)
+MAX_EPISODES = 50_000  # pedibench.harness.experiment.MAX_EPISODES_PER_RUN (a test keeps them equal)
+MAX_EPISODES_HELP = (
+    f"the most episodes (targets x scenarios x seeds x controllers) one run may have (default {MAX_EPISODES}); a "
+    "larger one is refused before anything is written (docs/errors.md)"
 )
 RERUN_HELP = "drop this controller's existing rows first and run it again (repeatable), e.g. after retraining"
 
@@ -107,6 +115,7 @@ def _cmd_run(args) -> int:
             rerun=tuple(args.rerun or ()),
             executor=executor,
             profile=profile,
+            max_episodes=args.max_episodes,
         )
     finally:
         executor.close()
@@ -232,6 +241,7 @@ def _cmd_reproduce(args) -> int:
             "--profile": args.profile,
             "--seed": args.seed,
             "--workers": args.workers,
+            "--max-episodes": args.max_episodes,
             "--executor": args.executor != "local",
             "--timing": args.timing,
         }
@@ -249,6 +259,7 @@ def _cmd_reproduce(args) -> int:
         seed=0 if args.seed is None else args.seed,
         experiments=args.experiment,
         rerun=tuple(args.rerun or ()),
+        max_episodes=MAX_EPISODES if args.max_episodes is None else args.max_episodes,
         videos=args.videos,
         executor=args.executor,
         address=args.address,
@@ -359,6 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rerun", action="append", metavar="CONTROLLER", help=RERUN_HELP)
     s.add_argument("--profile", default="ideal", metavar="NAME|FILE", help=PROFILE_HELP)
     s.add_argument("--robot", default=None, help=ROBOT_HELP)
+    s.add_argument("--max-episodes", type=int, default=MAX_EPISODES, metavar="N", help=MAX_EPISODES_HELP)
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_executor_args(s)
     s.set_defaults(fn=_cmd_run)
@@ -439,6 +451,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--experiment", "-e", action="append", help="restrict to these experiments (default: all)")
     s.add_argument("--rerun", action="append", metavar="CONTROLLER", help=RERUN_HELP)
     s.add_argument("--workers", type=int, default=None)
+    s.add_argument("--max-episodes", type=int, default=None, metavar="N", help=MAX_EPISODES_HELP + ", per table")
     s.add_argument("--seed", type=int, default=None, help="seed for target sampling and disturbances (default 0)")
     s.add_argument(
         "--robot",
@@ -541,6 +554,12 @@ def main(argv: list[str] | None = None) -> int:
         return args.fn(args)
     except PedibenchError as exc:
         print(f"pedibench: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the file system refused a write (a figure, a video): the user's to fix, one line
+        if exc.errno not in _USER_OS_ERRORS:
+            raise
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"pedibench: error: cannot write{where}: {exc.strerror}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("pedibench: interrupted; finished rows are kept, rerun to resume", file=sys.stderr)

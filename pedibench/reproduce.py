@@ -17,7 +17,8 @@ from pedibench.core.errors import PedibenchError, ResultsFileError, read_json
 from pedibench.fidelity.profile import IDEAL, Profile, load_profile
 from pedibench.harness import timing as time_profile
 from pedibench.harness.executors import make_executor
-from pedibench.harness.experiment import list_experiments, load_experiment
+from pedibench.harness.experiment import MAX_EPISODES_PER_RUN, check_episode_budget, list_experiments, load_experiment
+from pedibench.harness.lock import ResultsLock
 from pedibench.harness.results import ResultsTable, atomic_write_text
 from pedibench.harness.sweep import check_run_settings, run_experiment
 from pedibench.report.figures.overview import plot_overview
@@ -51,7 +52,16 @@ PAPER = {
 }
 
 
-def reproduce(
+def reproduce(out: Path, **options) -> Path:
+    """Every experiment for every controller into ``out`` (``_reproduce``, whose keyword ``options`` these are),
+    holding ``out``'s write lock (``pedibench.harness.lock``) throughout, so that a second ``reproduce`` into
+    the same folder is refused before it writes anything; each table is locked by its own run as well."""
+    check_run_settings(out, options.get("seed", 0), options.get("workers"))  # e.g. --out names a file
+    with ResultsLock(Path(out)):
+        return _reproduce(Path(out), **options)
+
+
+def _reproduce(
     out: Path,
     quick: bool = True,
     controllers: list[str] | None = None,
@@ -59,6 +69,7 @@ def reproduce(
     seed: int = 0,
     experiments: list[str] | None = None,
     rerun: tuple[str, ...] = (),
+    max_episodes: int = MAX_EPISODES_PER_RUN,
     videos: bool = False,
     executor: str = "local",
     address: str | None = None,
@@ -97,6 +108,8 @@ def reproduce(
         ctrls = ["stand", *ctrls]
     exps = experiments or list_experiments()
     defs = [load_experiment(e, quick=quick, robot=robot) for e in exps]  # validate everything before running anything
+    for exp in defs:  # and their sizes (--max-episodes): a run too large is refused before any other runs
+        check_episode_budget(exp, 1, max(1, len(controllers_for(exp.name, ctrls))), max_episodes)
     if videos:  # fail now, not after the run, if nothing can render
         from pedibench.media.video import select_gl_backend
 
@@ -134,6 +147,7 @@ def reproduce(
                     executor=ex,
                     profile=run_profile,
                     run_name=run_name,
+                    max_episodes=max_episodes,
                 )
                 t_fig = time.perf_counter()
                 write_summary(run_dir)

@@ -4,7 +4,9 @@ An executor maps a job function over jobs and yields the results as they
 finish, in any order. It never writes anything: the sweep's driver appends
 each result to its ``ResultsTable`` as it arrives, so the table stays the one
 resumable, append-only file whichever executor ran the episodes, and a killed
-driver resumes like a local run (the finished rows are already on disk).
+driver resumes like a local run (the finished rows are already on disk). The
+driver holds the results folder's lock meanwhile (``pedibench.harness.lock``):
+one writer per table, on a cluster too.
 
 - ``LocalExecutor(workers)``: the fork-based ``multiprocessing`` pool (serial
   for one worker or one job).

@@ -323,15 +323,18 @@ def _check_range(path: str, field: str, value: float, lo: float, hi: float, unit
     """Refuse ``value`` outside [lo, hi] (``open_lo``: (lo, hi]) with the field and the allowed range."""
     if not (lo < value <= hi if open_lo else lo <= value <= hi):
         u = f" {unit}" if unit else ""
-        raise ExperimentFileError(path, field, f"{value:g}{u} is out of range: allowed {'(' if open_lo else '['}"
-                                  f"{lo:g}, {hi:g}]{u}")
+        raise ExperimentFileError(
+            path, field, f"{value:g}{u} is out of range: allowed {'(' if open_lo else '['}{lo:g}, {hi:g}]{u}"
+        )
 
 
 def _check_vec(path: str, field: str, v: tuple[float, float, float], limit: float, unit: str) -> None:
     """Every component of ``v`` within [-limit, limit]; a force or target beyond it is not representable."""
     for axis, x in zip("xyz", v, strict=True):
         if abs(x) > limit:
-            raise ExperimentFileError(path, field, f"{axis} = {x:g} {unit} is out of range: allowed [-{limit:g}, {limit:g}] {unit}")
+            raise ExperimentFileError(
+                path, field, f"{axis} = {x:g} {unit} is out of range: allowed [-{limit:g}, {limit:g}] {unit}"
+            )
 
 
 def _grid_count(low, high, spacing_m: float) -> int:
@@ -357,8 +360,10 @@ def episodes_per_seed(exp: Experiment) -> tuple[int, str]:
         n, field = 1, "scenario"
     if exp.scene is not None:
         return n * len(exp.scenarios), field
-    total = sum(n if sc.target_stride is None else len(range(sc.target_stride[1], n, sc.target_stride[0]))
-                for sc in exp.scenarios)
+    total = sum(
+        n if sc.target_stride is None else len(range(sc.target_stride[1], n, sc.target_stride[0]))
+        for sc in exp.scenarios
+    )
     return total, field
 
 
@@ -581,8 +586,10 @@ def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: 
             n_grid = _grid_count(tgt.low, tgt.high, tgt.spacing_m)
             if n_grid > MAX_TARGETS:
                 raise ExperimentFileError(
-                    path, "targets.spacing_m", f"{tgt.spacing_m / L:g} m makes a grid of {n_grid} targets: out of "
-                    f"range, allowed [1, {MAX_TARGETS}] targets (a larger spacing)"
+                    path,
+                    "targets.spacing_m",
+                    f"{tgt.spacing_m / L:g} m makes a grid of {n_grid} targets: out of "
+                    f"range, allowed [1, {MAX_TARGETS}] targets (a larger spacing)",
                 )
     if sampler == "list":
         pts = tr.get("points", list)

@@ -26,7 +26,8 @@ from pedibench.fidelity.profile import IDEAL, Profile, load_profile
 from pedibench.harness import timing
 from pedibench.harness.episode import RECORD_DT_S, EpisodeSpec, episode_metrics, episode_trace, run_episode
 from pedibench.harness.executors import Executor, LocalExecutor
-from pedibench.harness.experiment import Experiment, Scenario
+from pedibench.harness.experiment import MAX_EPISODES_PER_RUN, Experiment, Scenario, check_episode_budget
+from pedibench.harness.lock import ResultsLock
 from pedibench.harness.results import ResultsTable, RowKey, atomic_write_json, dumps, provenance
 from pedibench.harness.scenes import row_series as scene_row_series
 from pedibench.harness.scenes import score as scene_score
@@ -194,6 +195,37 @@ def table_seeds(config: dict) -> tuple[int, ...]:
 
 
 def run_experiment(
+    exp: Experiment,
+    controllers: list[str],
+    out_dir: str | Path,
+    seed: int | Sequence[int] = 0,
+    workers: int | None = None,
+    progress: bool = True,
+    quick: bool = False,
+    rerun: tuple[str, ...] = (),
+    executor: Executor | None = None,
+    profile: Profile | None = None,
+    run_name: str | None = None,
+    max_episodes: int = MAX_EPISODES_PER_RUN,
+) -> Path:
+    """Run (or resume) ``exp`` for ``controllers``; returns the experiment's run directory.
+
+    The run directory is written by one process at a time: this one holds its lock
+    (``pedibench.harness.lock``) from before the table is opened until the last row is appended; a
+    second writer is refused (``ResultsLockedError``). ``max_episodes``: the most episodes (targets x
+    scenarios x seeds x controllers) this run may have (``--max-episodes``), checked before anything is
+    built. The other arguments are ``_run_experiment``'s.
+    """
+    seeds = seed_list(seed)
+    check_run_settings(out_dir, seeds, workers)
+    check_episode_budget(exp, len(seeds), len(controllers), max_episodes)
+    with ResultsLock(Path(out_dir) / (run_name or exp.name)):
+        return _run_experiment(
+            exp, controllers, out_dir, seed, workers, progress, quick, rerun, executor, profile, run_name
+        )
+
+
+def _run_experiment(
     exp: Experiment,
     controllers: list[str],
     out_dir: str | Path,
