@@ -182,3 +182,15 @@ def test_octagon_rows_are_the_polygon_inscribed_in_the_cone():
         assert np.max((b.C @ x - b.d)[:10]) > 0
     # the unloaded foot's bounds: f_min follows f_max down
     np.testing.assert_allclose(b.d[18:20], [-5.0, 5.0])
+
+
+def test_episode_metric_of_the_estimate():
+    from pedibench.harness.metrics import friction_estimate
+
+    t_mu = np.array([[0.3, 0.6], [0.46, 0.091], [0.47, 0.073], [1.7, 0.0731], [1.72, 0.0732], [1.85, 0.09]])
+    m = friction_estimate(t_mu, dt_s=0.1)
+    assert m["friction_mu_min"] == 0.073 and m["friction_mu_final"] == 0.09
+    assert m["friction_mu_first_drop_s"] == 0.46
+    # the lowest per 0.1 s bin, repeated values (to 3 decimals) dropped
+    assert m["friction_mu_series"] == [[0.3, 0.6], [0.47, 0.073], [1.85, 0.09]]
+    assert friction_estimate(np.array([[0.3, 0.6]]))["friction_mu_first_drop_s"] is None

@@ -79,6 +79,8 @@ class EpisodeRecord:
     # The control frame locked at the start (targets are given in it) and the swing leg's index, for traces.
     control: ControlFrame | None = None
     swing_index: int | None = None
+    # (n, 2) [time s, value]: the controller's friction estimate (``info["friction_mu"]``) where it changed
+    friction_mu: np.ndarray | None = None
     moving_target: bool = False  # the target followed a path (EpisodeSpec.path): the trace keeps it
     # Set when the episode ended because the simulation or the controller diverged (harness.divergence):
     # the record up to then is not data, the row says so (status "diverged").
@@ -124,6 +126,7 @@ def run_episode(
     rec = _Samples(-(-n_calls // n_rec) + 1, len(robot.spec.legs), swing, plant is not None)  # ceil(calls/n_rec) + 1
     compute_s = np.empty(n_calls)
     info_counts: dict[str, int] = {}
+    friction: list[tuple[float, float]] = []
     fallen, fall_time = False, None
     detector = DivergenceDetector(sim.data, state, robot.spec.length_scale)
     diverged: Divergence | None = None
@@ -165,6 +168,9 @@ def run_episode(
             for key, value in cmd.info.items():
                 if value is True:
                     info_counts[key] = info_counts.get(key, 0) + 1
+            mu = cmd.info.get("friction_mu")  # a controller's friction estimate: kept where it changes
+            if mu is not None and (not friction or friction[-1][1] != mu):
+                friction.append((state.time_s, float(mu)))
         if plant is None:
             sim.apply(cmd)
             sim.step(n_ctrl)
@@ -204,6 +210,7 @@ def run_episode(
         rec.est_foot[s] if rec.est_foot is not None else None,
         control=control,
         swing_index=swing,
+        friction_mu=np.array(friction).reshape(-1, 2) if friction else None,
         divergence=diverged,
         moving_target=spec.path is not None,
     )
@@ -328,6 +335,8 @@ def episode_metrics(record: EpisodeRecord, spec: EpisodeSpec, stance: tuple[int,
         "info_counts": dict(record.info_counts),
         "duration_s": float(t[-1]) if len(t) else 0.0,
     }
+    if record.friction_mu is not None:
+        row.update(metrics.friction_estimate(record.friction_mu))
     if record.estimated_base_pos_world is not None and len(t):
         # What the controller believed against the truth: the estimator's share of the error.
         base_err = np.linalg.norm(record.estimated_base_pos_world - record.base_pos_world, axis=1)

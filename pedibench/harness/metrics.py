@@ -63,3 +63,32 @@ def percentile_summary(values: np.ndarray) -> dict[str, float]:
     if len(v) == 0:
         return {"mean": float("nan"), "median": float("nan"), "p90": float("nan")}
     return {"mean": float(v.mean()), "median": float(np.median(v)), "p90": float(np.percentile(v, 90))}
+
+
+def friction_estimate(t_mu: np.ndarray, dt_s: float = 0.1) -> dict:
+    """A controller's friction estimate over an episode, from its change points ``t_mu`` (n, 2) [time s, value].
+
+    ``friction_mu_min`` and ``friction_mu_final`` (its last value), ``friction_mu_first_drop_s`` (the first time
+    it fell below its first value; None if it never did) and ``friction_mu_series`` [[t s, value], ...]: the
+    change points to 3 decimals, at most one per ``dt_s`` (the lowest in each) after the first.
+    """
+    tm = np.asarray(t_mu, float).reshape(-1, 2)
+    if not len(tm):
+        return {}
+    t, mu = tm[:, 0], tm[:, 1]
+    below = np.flatnonzero(mu < mu[0])
+    series: list[list[float]] = [[round(float(t[0]), 3), round(float(mu[0]), 3)]]
+    bins = np.floor((t - t[0]) / dt_s).astype(int)
+    for b in np.unique(bins[1:]) if len(t) > 1 else []:
+        idx = np.flatnonzero(bins == b)
+        idx = idx[idx > 0]
+        k = idx[np.argmin(mu[idx])]
+        v = round(float(mu[k]), 3)
+        if v != series[-1][1]:
+            series.append([round(float(t[k]), 3), v])
+    return {
+        "friction_mu_min": float(mu.min()),
+        "friction_mu_final": float(mu[-1]),
+        "friction_mu_first_drop_s": float(t[below[0]]) if len(below) else None,
+        "friction_mu_series": series,
+    }
