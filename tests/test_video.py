@@ -174,7 +174,9 @@ def test_backend_fallback_order_and_failure_message():
 
 
 def test_mujoco_imported_without_an_offscreen_backend_is_refused(monkeypatch):
-    monkeypatch.setattr(video, "_CHOSEN", [])
+    from pedibench.media import gl_backend
+
+    monkeypatch.setattr(gl_backend, "_CHOSEN", [])
     monkeypatch.delenv("DISPLAY", raising=False)
     fake = types.SimpleNamespace(_MUJOCO_GL="")
     monkeypatch.setitem(sys.modules, "mujoco.rendering.classic.gl_context", fake)
