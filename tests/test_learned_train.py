@@ -1,11 +1,10 @@
-"""Training smoke test (heavy: CI skips it). Run with ``pytest -m heavy tests/test_learned_train.py``."""
+"""Training smoke tests: each trains a few 2-iteration runs of ``train --quick`` (1-2 s each on 2 cores)."""
 
 import csv
 
 import pytest
 
 
-@pytest.mark.heavy
 def test_quick_training_writes_resumable_checkpoints(tmp_path):
     pytest.importorskip("torch")
     from pedibench.learned.export_policy import export_checkpoint

@@ -170,7 +170,6 @@ def test_mpc_forces_are_zero_on_swing_legs_while_walking():
     assert len(seen) > 10 and sum(seen) > 0
 
 
-@pytest.mark.heavy
 def test_walk_stop_and_reach_the_far_step_target():
     ctrl = make_mpc_wbc(ROBOT)
     _, states, _ = _run(ctrl, FAR, 8.0)

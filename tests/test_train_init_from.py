@@ -54,7 +54,6 @@ def test_loaded_actor_computes_the_policy_files_action(tmp_path):
         env.close()
 
 
-@pytest.mark.heavy
 def test_init_from_run_starts_at_the_policy_and_resumes_bit_for_bit(tmp_path):
     import torch
     from pedibench.learned.train import main
