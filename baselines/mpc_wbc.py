@@ -68,10 +68,20 @@ from pedibench.core.state import JointCommand, RobotState
 from pedibench.robots.model import RobotModel
 from pedibench.robots.spec import DEFAULT_ROBOT
 
+# The three-legged schedule walked when the user names none (docs/mpc_wbc.md: measured)
+DEFAULT_THREE_LEG_GAIT = "walk3"
+
+# Timing of the three-legged schedules (docs/mpc_wbc.md: how each was measured):
+# walk3: each stance leg swings 0.2 s, then 0.1 s on all three (the CoM shift), 0.9 s a cycle;
+# hop3: the three in phase, 0.25 s stance and a 0.1 s flight
+THREE_LEG_TIMING = {
+    "walk3": {"period_s": 0.9, "duty": 1.0 - 0.2 / 0.9, "swing_height_m": 0.08},
+    "hop3": {"period_s": 0.35, "duty": 0.25 / 0.35, "swing_height_m": 0.06},
+}
+
 
 def _three_leg_gait() -> GaitConfig:
-    # three-beat walk: each stance leg swings 0.2 s, then 0.1 s on all three (the CoM shift), 0.9 s a cycle
-    return GaitConfig(kind="walk3", period_s=0.9, duty=1.0 - 0.2 / 0.9, swing_height_m=0.08)
+    return GaitConfig(kind=DEFAULT_THREE_LEG_GAIT, **THREE_LEG_TIMING[DEFAULT_THREE_LEG_GAIT])
 
 
 def _walk_wbc() -> WbcConfig:
@@ -350,6 +360,7 @@ class MpcWbcController:
         self.foot_ref = FootReference(cfg.foot3)
         self.walk3_pending = False  # three_legs="always": walk on three legs once wbc_qp's swing has begun
         self.n_walks3 = 0
+        self.time_in_three_leg_modes_s = 0.0
         self.target_prev: np.ndarray | None = None
         self.target_vel = np.zeros(3)
         self.reach = WbcQPController(r, self._wbc_reach_given)
@@ -740,8 +751,15 @@ class MpcWbcController:
 
     def _three_legs(self, state: RobotState) -> bool:
         """The mode rule for a walk that is needed now (``tripod.walk_on_three_legs``)."""
+        if self.mode in THREE_LEG_MODES:
+            return self.cfg.three_legs != "off"  # already on three legs: a walk goes on on three
+        spread = float(np.ptp(state.foot_pos_world[list(self.robot.spec.stance_indices), 2]))
         return walk_on_three_legs(
-            self.cfg.three_legs, self.foot_up(state), self.carrying(), standing_start=self.mode == "init"
+            self.cfg.three_legs,
+            self.foot_up(state),
+            self.carrying(),
+            standing_start=self.mode == "init",
+            rough=spread > self.cfg.rough_spread_m,
         )
 
     def _enter_walk3(self, state: RobotState) -> None:
@@ -873,6 +891,8 @@ class MpcWbcController:
         t = state.time_s
         if self.mode == "reach":
             raise PedibenchError("mpc_wbc: locomotion step in reach mode")
+        if self.mode in THREE_LEG_MODES:
+            self.time_in_three_leg_modes_s += self.dt_last
         stance = self.gait.update(t, state.foot_pos_world, state.foot_contact)
         for i in np.flatnonzero(stance & state.foot_contact):
             self.ground_z[i] = state.foot_pos_world[i, 2]
@@ -1036,14 +1056,6 @@ class MpcWbcController:
 _NESTED = ("gait", "gait3", "foot3", "wbc_walk", "wbc_walk3", "wbc_reach")
 
 
-def _three_leg_timing(kind: str) -> dict:
-    """Period, duty and swing height of a three-legged schedule (docs/mpc_wbc.md: how each was measured)."""
-    if kind == "hop3":  # the three in phase: 0.25 s stance, 0.1 s flight
-        return {"period_s": 0.35, "duty": 0.25 / 0.35, "swing_height_m": 0.06}
-    base = _three_leg_gait()
-    return {"period_s": base.period_s, "duty": base.duty, "swing_height_m": base.swing_height_m}
-
-
 def parse_arg(arg: str | None) -> MpcWbcConfig:
     """Config from ``field=value`` overrides (planner fields; ``gait=crawl`` picks the gait kind)."""
     cfg = MpcWbcConfig()
@@ -1059,7 +1071,7 @@ def parse_arg(arg: str | None) -> MpcWbcConfig:
             # three-legged one (also from a standing start)
             try:
                 if val in THREE_LEG_KINDS:
-                    changes["gait3"] = replace(cfg.gait3, kind=val, **_three_leg_timing(val))
+                    changes["gait3"] = replace(cfg.gait3, kind=val, **THREE_LEG_TIMING[val])
                     changes["three_legs"] = "always"
                 else:
                     changes["gait"] = replace(cfg.gait, kind=val)
@@ -1106,9 +1118,15 @@ def bench(quick: bool = True, robot: str = DEFAULT_ROBOT, rig=None) -> dict[str,
     far = (1.6 * L, -0.4 * L, -0.1 * L)
     rec, wall = rig.timed_episode(ctrl, duration, far)
     ms = 1e3 * np.asarray(ctrl.mpc_solve_times_s[1:] or [np.nan])
+    # on three legs: the same far target with the three-legged schedule from the standing start (wbc_qp
+    # lifts RF, then the walk: from about 1.7 s on ANYmal C), physics included
+    tripod = make_mpc_wbc(model, f"gait={DEFAULT_THREE_LEG_GAIT}")
+    rec3, wall3 = rig.timed_episode(tripod, duration + 1.0, far)
     return {
         "mpc_wbc_mpc_solve_ms_median": float(np.median(ms)),
         "mpc_wbc_mpc_solve_ms_p99": float(np.percentile(ms, 99)),
         "mpc_wbc_step_ms_median": float(np.median(rec.compute_s) * 1e3),
         "mpc_wbc_realtime_factor": float(rec.t_s[-1] / wall),
+        "mpc_wbc_tripod_realtime_factor": float(rec3.t_s[-1] / wall3),
+        "mpc_wbc_tripod_walk_share": float(tripod.time_in_three_leg_modes_s / rec3.t_s[-1]),
     }

@@ -82,16 +82,18 @@ class FootReference:
         return SwingRef(self.pos.copy(), self.vel.copy(), acc)
 
 
-def walk_on_three_legs(policy: str, foot_up: bool, carrying: bool, standing_start: bool) -> bool:
+def walk_on_three_legs(policy: str, foot_up: bool, carrying: bool, standing_start: bool, rough: bool = False) -> bool:
     """The mode rule: walk on three legs (the foot kept up) or put the foot down and walk on four.
 
     A walk is needed (the target is beyond the reach from here). ``foot_up``: the pedipulating foot
     is off the ground (a reach under way, or already walking on three legs); ``carrying``: it holds a
-    load; ``standing_start``: no reach has begun yet (all four feet down).
+    load; ``standing_start``: no reach has begun yet (all four feet down); ``rough``: the stance feet
+    stand at heights that differ by more than the controller's roughness threshold. With "auto", rough
+    ground walks on four: blind three-legged walking fell on the paper's terrain (docs/mpc_wbc.md).
     """
     if policy not in THREE_LEG_POLICIES:
         raise ValueError(f"three_legs={policy!r}: expected one of {', '.join(THREE_LEG_POLICIES)}")
-    if policy == "off":
+    if policy == "off" or (policy == "auto" and rough):
         return False
     if foot_up or carrying:
         return True

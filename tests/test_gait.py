@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pedibench.baselines.gait import Gait, GaitConfig, phase_offsets, swing_trajectory
+from pedibench.baselines.gait import Gait, GaitConfig, phase_offsets, schedule_table, swing_trajectory
 
 NOMINAL_XY = np.array([[0.36, 0.25], [0.36, -0.25], [-0.36, 0.25], [-0.36, -0.25]])  # LF, RF, LH, RH
 FEET = np.c_[NOMINAL_XY, np.zeros(4)]
@@ -101,3 +101,19 @@ def test_raibert_footholds_step_ahead_with_the_commanded_velocity():
     for i in np.flatnonzero(gait.swinging):
         nominal = NOMINAL_XY[i] + v * cfg.swing_s
         assert np.linalg.norm(gait.foothold[i, :2] - nominal) == pytest.approx(cfg.max_step_m)
+
+
+def test_schedule_tables_and_the_lifted_leg():
+    # four-legged kinds: every leg stands for the duty; three-legged kinds: the lifted leg never stands
+    trot = schedule_table(GaitConfig(), NOMINAL_XY)
+    np.testing.assert_array_equal(trot[:, 1], 0.6)
+    np.testing.assert_array_equal(trot[:, 0], phase_offsets("trot", NOMINAL_XY))
+    hop = schedule_table(GaitConfig(kind="hop3", period_s=0.35, duty=0.7), NOMINAL_XY, lifted_leg=1)
+    assert hop[1, 1] == 0.0 and np.all(hop[[0, 2, 3], 1] == 0.7) and np.all(hop[[0, 2, 3], 0] == 0.0)
+    gait = Gait(GaitConfig(kind="hop3", period_s=0.35, duty=0.7), NOMINAL_XY, lifted_leg=1)
+    gait.start(0.0)
+    stance = gait.update(0.0, FEET, np.ones(4, bool))
+    assert not stance[1] and not gait.swinging[1]  # lifted: no contact for the QP, no gait swing
+    assert not stance[[0, 2, 3]].any()  # the three lift off together (the hop's flight)
+    with pytest.raises(ValueError, match="walk3"):
+        GaitConfig(kind="gallop")

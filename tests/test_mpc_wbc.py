@@ -365,7 +365,22 @@ def test_settings_are_parsed_and_unknown_ones_refused():
         make_mpc_wbc(ROBOT, "v_max_m_s=fast")
     with pytest.raises(PedibenchError):
         make_mpc_wbc(ROBOT, "gait=gallop")
-    for bad in ("replant_max=-1", "lift_first_tol_m=nan", "replant_inradius_frac=1.5", "mpc_period_s=0"):
+    # gait= names the one gait: a four-legged one puts the foot down (three legs off), a three-legged one
+    # walks on three legs from a standing start too
+    trot = make_mpc_wbc(ROBOT, "gait=trot").cfg
+    assert trot.three_legs == "off" and trot.gait.kind == "trot"
+    for kind in ("walk3", "hop3"):
+        cfg = make_mpc_wbc(ROBOT, f"gait={kind}").cfg
+        assert cfg.three_legs == "always" and cfg.gait3.kind == kind and cfg.gait.kind == "trot"
+    assert make_mpc_wbc(ROBOT).cfg.three_legs == "auto"
+    assert make_mpc_wbc(ROBOT, "gait=hop3").cfg.gait3.period_s == pytest.approx(0.35)
+    for bad in (
+        "replant_max=-1",
+        "lift_first_tol_m=nan",
+        "replant_inradius_frac=1.5",
+        "mpc_period_s=0",
+        "three_legs=sometimes",
+    ):
         with pytest.raises(PedibenchError, match=bad.split("=")[0]):
             make_mpc_wbc(ROBOT, bad)
 
@@ -396,6 +411,10 @@ def test_mpc_wbc_length_settings_scale_with_the_robot():
     assert scaled.reach_radius_m == 0.5 * cfg.reach_radius_m and scaled.v_max_m_s == cfg.v_max_m_s
     assert scaled.wbc_reach.reach_radius_m == 0.5 * cfg.wbc_reach.reach_radius_m
     assert scaled.wbc_walk.foot_err_max_m == 0.5 * cfg.wbc_walk.foot_err_max_m
+    assert scaled.wbc_walk3.foot_err_max_m == 0.5 * cfg.wbc_walk3.foot_err_max_m
+    # the three-legged gait: heights with the size, the period with its square root
+    assert scaled.gait3.swing_height_m == 0.5 * cfg.gait3.swing_height_m
+    assert scaled.gait3.period_s == pytest.approx(cfg.gait3.period_s * 0.5**0.5)
     assert all(f.endswith("_m") for f in mpc_wbc.LENGTH_SETTINGS)
 
 

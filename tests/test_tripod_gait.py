@@ -160,3 +160,9 @@ def test_a_three_legged_walk_keeps_the_foot_up_and_the_base_upright(robot_name):
     for i in robot.spec.stance_indices:
         assert not all(s.foot_contact[i] for s in walk)
     assert ctrl.n_mpc_failures == 0
+
+
+def test_rough_ground_walks_on_four_by_default():
+    # "auto" keeps the foot up only where the stance feet stand level (within rough_spread_m)
+    assert not walk_on_three_legs("auto", foot_up=True, carrying=True, standing_start=False, rough=True)
+    assert walk_on_three_legs("always", foot_up=True, carrying=False, standing_start=False, rough=True)
