@@ -48,10 +48,11 @@ class FrictionEstimateConfig:
 
     nominal_mu: float = 0.6  # the estimate while nothing slips (the controller's assumed friction)
     min_mu: float = 0.05  # the estimate never goes lower
-    # A stance foot held still by the QP creeps by < 5 mm/s in MuJoCo's soft contacts (ideal state); a slide
-    # on mu = 0.1 ground is 0.05-0.5 m/s.
-    slip_speed_m_s: float = 0.03
-    slip_steps: int = 3  # consecutive control steps above the speed before a foot counts as slipping
+    # A stance foot held still by the QP creeps by < 5 mm/s in MuJoCo's soft contacts (ideal state); from the
+    # realistic profile's state estimate it seems to move by 1.4 cm/s (median), 4 cm/s (p99), 12 cm/s (max) on
+    # mu = 1 ground, in spikes; a slide on mu = 0.1 ground is 0.05-0.5 m/s, sustained.
+    slip_speed_m_s: float = 0.05
+    slip_steps: int = 8  # consecutive control steps above the speed before a foot counts as slipping (20 ms)
     margin: float = 0.8  # the estimate goes to this fraction of the force ratio asked at slip
     drop_interval_s: float = 0.1  # while a foot keeps slipping, the next drop comes this long after the last
     recover_delay_s: float = 1.0  # no slip for this long before the estimate starts to rise

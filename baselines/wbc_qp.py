@@ -100,7 +100,8 @@ class WbcConfig:
     # Friction estimate (baselines/friction_estimate.py): stance feet that slide lower the cones.
     friction_estimate: bool = True
     friction_min_mu: float = 0.05
-    friction_slip_speed_m_s: float = 0.03
+    friction_slip_speed_m_s: float = 0.05
+    friction_slip_steps: int = 8
     f_min_n: float = 10.0  # minimum normal force of a stance foot
     f_max_n: float = 600.0
     torque_limit_nm: float = 80.0
@@ -587,7 +588,10 @@ def friction_estimator(cfg: WbcConfig, n_legs: int) -> FrictionEstimator | None:
     return FrictionEstimator(
         n_legs,
         FrictionEstimateConfig(
-            nominal_mu=cfg.mu, min_mu=cfg.friction_min_mu, slip_speed_m_s=cfg.friction_slip_speed_m_s
+            nominal_mu=cfg.mu,
+            min_mu=cfg.friction_min_mu,
+            slip_speed_m_s=cfg.friction_slip_speed_m_s,
+            slip_steps=cfg.friction_slip_steps,
         ),
     )
 
