@@ -361,6 +361,7 @@ class MpcWbcController:
         self.walk3_pending = False  # three_legs="always": walk on three legs once wbc_qp's swing has begun
         self.n_walks3 = 0
         self.time_in_three_leg_modes_s = 0.0
+        self.rough_seen = False
         self.target_prev: np.ndarray | None = None
         self.target_vel = np.zeros(3)
         self.reach = WbcQPController(r, self._wbc_reach_given)
@@ -621,6 +622,11 @@ class MpcWbcController:
         moved = self.planned_target is None or np.linalg.norm(target_world - self.planned_target) > cfg.replan_tol_m
         self.target_world, self.dt_last = target_world, dt  # the lifted foot's goal (_locomotion_step)
         self._track_target_velocity(target_world, dt)
+        # blind roughness, sticky: feet touching the ground have once stood at heights more than
+        # rough_spread_m apart (three feet on the paper's terrain can stand level by chance)
+        touching = state.foot_contact
+        if not self.rough_seen and touching.sum() >= 2:
+            self.rough_seen = bool(np.ptp(state.foot_pos_world[touching, 2]) > cfg.rough_spread_m)
         if moved:
             self.planned_target = target_world.copy()
             walk = self.needs_walk(state, target_world)
@@ -753,13 +759,12 @@ class MpcWbcController:
         """The mode rule for a walk that is needed now (``tripod.walk_on_three_legs``)."""
         if self.mode in THREE_LEG_MODES:
             return self.cfg.three_legs != "off"  # already on three legs: a walk goes on on three
-        spread = float(np.ptp(state.foot_pos_world[list(self.robot.spec.stance_indices), 2]))
         return walk_on_three_legs(
             self.cfg.three_legs,
             self.foot_up(state),
             self.carrying(),
             standing_start=self.mode == "init",
-            rough=spread > self.cfg.rough_spread_m,
+            rough=self.rough_seen,
         )
 
     def _enter_walk3(self, state: RobotState) -> None:
@@ -928,6 +933,11 @@ class MpcWbcController:
             )
         self.wbc.force_refs = forces
         refs = self._wbc_refs(state, yaw)
+        f_load = self._carried_load_force()
+        if f_load is not None:  # its share of the base dynamics (last step's foot Jacobian, as wbc_qp's observer)
+            refs = dataclasses.replace(
+                refs, ext_wrench_base=self.wbc.foot_jacobian(r.spec.swing_index)[:, :6].T @ f_load
+            )
         try:
             sol = self.wbc.solve(q, v, refs, contacts)
         except QPFailure as exc:
@@ -952,9 +962,20 @@ class MpcWbcController:
         self.fail_streak = 0
         self.hold_joint_pos = None
         lim = cfg.wbc_walk.torque_limit_nm
-        tau = np.clip(sol.tau_nm, -lim, lim)
+        tau = sol.tau_nm
+        if f_load is not None:  # the joints hold the load: J_s' f_load less torque (wbc_qp does the same)
+            tau = tau - r.joints_from_pin_v(self.wbc.foot_jacobian(r.spec.swing_index).T @ f_load)
+        tau = np.clip(tau, -lim, lim)
         self.last_tau = tau
         return JointCommand(torque_ff_nm=tau, info=info)
+
+    def _carried_load_force(self) -> np.ndarray | None:
+        """(3,) N, world: the load at the lifted foot (the mass ``wbc_qp``'s observer fitted before the walk,
+        its weight and its inertia at the reference's acceleration), None when nothing is carried."""
+        if self.mode not in THREE_LEG_MODES or self.carried_kg <= 0 or not self.wbc.built:
+            return None
+        acc = self.wbc.swing_refs[self.robot.spec.swing_index].acc
+        return -self.carried_kg * (np.array([0.0, 0.0, 9.81]) + acc)
 
     def _ground_mean(self) -> float:
         """Mean height (m) where the legs the gait walks on last stood (a lifted foot's is stale)."""

@@ -166,3 +166,21 @@ def test_rough_ground_walks_on_four_by_default():
     # "auto" keeps the foot up only where the stance feet stand level (within rough_spread_m)
     assert not walk_on_three_legs("auto", foot_up=True, carrying=True, standing_start=False, rough=True)
     assert walk_on_three_legs("always", foot_up=True, carrying=False, standing_start=False, rough=True)
+
+
+def test_rough_ground_is_told_from_the_feet_that_touch():
+    # the paper's terrain (rough_s1): after the landing the feet stand at heights more than rough_spread_m
+    # apart, and the flag stays; on flat ground it never rises
+    from pedibench.sim.world import scaled_terrain
+
+    for terrain, expect in ((None, False), (scaled_terrain("rough", 1, 1.0), True)):
+        world = WorldConfig() if terrain is None else WorldConfig(terrain=terrain, friction=0.8)
+        sim = Simulator(world)
+        ctrl = make_mpc_wbc(ROBOT)
+        state = sim.reset()
+        ctrl.reset(ROBOT, state)
+        for _ in range(200):
+            state = sim.state()
+            sim.apply(ctrl.compute(state, np.array([0.6, -0.25, -0.25])))
+            sim.step(1)
+        assert ctrl.rough_seen == expect
