@@ -39,6 +39,19 @@ docs/realism.md); it counts as a stance foot only after ``touchdown_trust_delay_
 is tracked as a swing foot until then. Contacts in the first ``landing_trust_s`` after reset are the robot
 settling onto the feet it starts on and count at once.
 
+**Height**: in contact a foot still dips (3 mm in the first 30 ms, the impact compressing the contact) and
+rebounds (5 mm by about 120 ms) before it stays put. Read as base motion, through the legs' vertical
+velocity or a foothold pinned mid-rebound, that lowered the height estimate by about 5 mm per stance while
+trotting. With ``vertical_leg_velocity`` false the stance legs' vertical velocity is not used (horizontal is);
+with ``touchdown_trust_delay_s`` past the rebound the foothold is pinned where the foot stays (docs/realism.md).
+``ground_height_noise_m`` > 0 adds the MIT Cheetah 3 filter's foot-height measurement: a stance foothold lies
+on the ground level of the start (right on flat ground only).
+
+**Latency compensation** (``predict_state``): the estimate describes the time of its newest sample, a
+latency ago; the plant carries it forward to the controller's time with the estimated rates (``rates()``).
+The states built here are ``EstimatedState`` (``is_estimate``): a controller that differentiates them can
+tell them from the simulator's exact state.
+
 Nothing measures absolute position, so the base position is odometry: it drifts when stance feet
 slip and with the integrated noise. The filter starts from the true pose (the odometry frame is the
 world frame at the start of an episode, as a robot's is where it boots).

@@ -4,8 +4,9 @@
 (``pedibench.fidelity.sensing``), passes them through the observation latency to the estimator
 (``pedibench.fidelity.estimator``), and runs the drives (``pedibench.fidelity.actuation``) on the command the
 command delay has released. The episode runner gives the controller ``observe()`` instead of the
-simulator's state; metrics keep the simulator's ground truth. Under the ``ideal`` profile no
-``Plant`` is built at all (``make_plant`` returns None), so ideal episodes are unchanged.
+simulator's state; metrics keep the simulator's ground truth. With ``[estimator] latency_compensation`` the
+state ``observe()`` returns is the estimate predicted forward over the latency (``estimator.predict_state``).
+Under the ``ideal`` profile no ``Plant`` is built at all (``make_plant`` returns None), so ideal episodes are unchanged.
 """
 
 from __future__ import annotations
