@@ -1,14 +1,14 @@
 """``overview.png``: the headline comparison of every controller in one figure, from a results root.
 
-Six panels, one dot per controller (and ground type) in the controller's colour, the paper's numbers
+Seven panels, one dot per controller (and ground type) in the controller's colour, the paper's numbers
 marked (star: simulation, diamond: real robot), 95 % intervals as error bars where summary.json has them
 (``<figure>_ci95``):
 
 (a) close-range mean error, (b) far-range mean error, (c) workspace volume reached (with the fixed-base IK
 kinematic set for reference), (d) largest constant base push survived per direction, (e) mean error with
 0-3 kg at the foot, (f) fall rates of every experiment, (g) the loco-pedipulation map of ``teleop_tracking``
-(share of walking time with the swing foot in the air against the error while the target moves). A missing experiment leaves its panel empty with a
-note; extra controllers and rough-ground results join automatically.
+(share of walking time with the swing foot in the air against the error while the target moves). A missing
+experiment leaves its panel empty with a note; extra controllers and rough-ground results join automatically.
 
 Experiments also run under a second fidelity profile (``EXPERIMENT.PROFILE/`` beside ``EXPERIMENT/``, as
 ``pedibench reproduce`` runs the headline ones) show it side by side: in (a), (b) and (e) a faded dot under
