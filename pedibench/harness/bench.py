@@ -58,7 +58,8 @@ class BenchRig:
         harness's ``run_episode``) and its wall time in s."""
         world = WorldConfig(robot=self.robot)
         sim = Simulator(world)
-        spec = EpisodeSpec(world=world, duration_s=duration_s, targets=((0.0, tuple(target_control)),))
+        x, y, z = (float(v) for v in target_control)
+        spec = EpisodeSpec(world=world, duration_s=duration_s, targets=((0.0, (x, y, z)),))
         t0 = time.perf_counter()
         rec = run_episode(sim, controller, spec)
         return rec, time.perf_counter() - t0
