@@ -80,8 +80,7 @@ from pedibench.control.stance import stance_on_feet, support_margin, three_leg_s
 from pedibench.control.stand import static_stance_torques
 from pedibench.core.errors import PedibenchError, QPFailure, UnknownNameError
 from pedibench.core.frames import ControlFrame, Frame, yaw_rotation
-from pedibench.core.state import JointCommand, RobotState
-from pedibench.fidelity.estimator import is_estimate
+from pedibench.core.state import JointCommand, RobotState, is_estimate
 from pedibench.robots.model import RobotModel
 from pedibench.robots.spec import DEFAULT_ROBOT
 

@@ -62,11 +62,6 @@ EXCEPTIONS = {
     ): "close_range_box_control: the controller picks its swing path for the benchmark's close-range box, "
     "which only experiments/close_range_tracking.toml defines",
     (
-        "pedibench.baselines.wbc_qp",
-        "pedibench.fidelity.estimator",
-    ): "is_estimate(state): the friction estimate trusts only measured states; the EstimatedState marker "
-    "belongs in core.state (both files are being edited for the friction estimate)",
-    (
         "pedibench.learned.distill_rollout",
         "pedibench.baselines.mpc_wbc",
     ): "the DAgger teacher needs wbc_reach.foot_fade_m = 0.3, a nested setting mpc_wbc's registry argument "

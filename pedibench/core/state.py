@@ -70,6 +70,18 @@ class RobotState:
 
 
 @dataclass(frozen=True)
+class EstimatedState(RobotState):
+    """A ``RobotState`` an estimator built from measurements (not the simulator's truth): a controller
+    that differentiates it may want to know (``is_estimate``). Defined here, beside ``RobotState``, so that a
+    controller can ask without importing the fidelity layer that builds it."""
+
+
+def is_estimate(state: RobotState) -> bool:
+    """Whether ``state`` is an estimate from measurements (a non-ideal profile) rather than exact."""
+    return isinstance(state, EstimatedState)
+
+
+@dataclass(frozen=True)
 class JointCommand:
     """A controller's output; any field may be None.
 

@@ -60,12 +60,12 @@ world frame at the start of an episode, as a robot's is where it boots).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from pedibench.core.state import RobotState, quat_to_rotation
+# EstimatedState and is_estimate are defined beside RobotState (core.state); importable here too.
+from pedibench.core.state import EstimatedState, RobotState, is_estimate, quat_to_rotation  # noqa: F401
 from pedibench.fidelity.profile import EstimatorConfig
 from pedibench.fidelity.sensing import SensorSample
 from pedibench.robots.model import RobotModel
@@ -125,17 +125,6 @@ class LegKinematics:
             pos[i] = pin.updateFramePlacement(m, d, f).translation
             vel[i] = pin.getFrameVelocity(m, d, f, self._world).linear
         return pos, vel
-
-
-@dataclass(frozen=True)
-class EstimatedState(RobotState):
-    """A ``RobotState`` an estimator built from measurements (not the simulator's truth): a controller
-    that differentiates it may want to know (``is_estimate``)."""
-
-
-def is_estimate(state: RobotState) -> bool:
-    """Whether ``state`` is an estimate from measurements (a non-ideal profile) rather than exact."""
-    return isinstance(state, EstimatedState)
 
 
 def predict_state(
