@@ -18,7 +18,9 @@ Inputs per control step (``FrictionEstimator.update``), per stance foot:
 The rule:
 
 - a foot **slips** once its speed has been above ``slip_speed_m_s`` for ``slip_steps`` control steps in a
-  row (a single noisy sample does not count);
+  row (a single noisy sample does not count), moving against the tangential force the QP asked the ground
+  to give it (within 60 deg, ``slides_against``: a foot the ground cannot hold is pushed the other way by
+  its leg; a foot that rolls on its sphere or moves as the body tips goes anyhow);
 - at slip the estimate drops to ``margin`` x the force ratio asked of that foot when its speed first
   crossed the threshold (never below ``min_mu``, never up). While a foot keeps slipping it drops again
   by the factor ``margin`` every ``drop_interval_s``: a foot that slides has lost static friction, so the
@@ -102,10 +104,11 @@ class FrictionEstimator:
         speed_m_s: np.ndarray,
         force_ratio: np.ndarray,
         loaded: np.ndarray,
+        against_force: np.ndarray | None = None,
     ) -> float:
         """Advance to time ``t_s`` with, per foot of ``legs``: its horizontal speed (m/s), the ratio
-        ``|f_t| / f_z`` the QP asked of it at the previous step, and whether it carried load then.
-        Returns the estimate."""
+        ``|f_t| / f_z`` the QP asked of it at the previous step, whether it carried load then and (if given)
+        whether it moves against the tangential force asked of it (``slides_against``). Returns the estimate."""
         cfg = self.cfg
         dt = 0.0 if self._t_prev is None else max(0.0, t_s - self._t_prev)
         self._t_prev = t_s
@@ -115,7 +118,7 @@ class FrictionEstimator:
             if not loaded[k]:
                 continue
             active[leg] = True
-            if speed_m_s[k] > cfg.slip_speed_m_s:
+            if speed_m_s[k] > cfg.slip_speed_m_s and (against_force is None or against_force[k]):
                 if self._fast[leg] == 0:
                     self._ratio_at_onset[leg] = force_ratio[k]
                 self._fast[leg] += 1
@@ -144,6 +147,17 @@ class FrictionEstimator:
         return self.mu
 
 
+def slides_against(vel_xy_m_s: np.ndarray, force_t_xy_n: np.ndarray, cos_min: float = 0.5) -> np.ndarray:
+    """(n,) whether each foot's horizontal velocity (n, 2) points against the tangential force (n, 2) the QP asked
+    the ground to give it, within ``acos(cos_min)`` (60 deg). A foot the ground cannot hold is pushed by its leg
+    the other way than the force it was to get, so it slides that way; a foot that rolls or tips moves anyhow."""
+    v = np.asarray(vel_xy_m_s, float)
+    f = np.asarray(force_t_xy_n, float)
+    nv, nf = np.linalg.norm(v, axis=1), np.linalg.norm(f, axis=1)
+    dot = -(v * f).sum(axis=1)
+    return (nv > 0) & (nf > 0) & (dot >= cos_min * nv * nf)
+
+
 def foot_force_ratios(forces_world_n: np.ndarray, eps_n: float = 1e-6) -> np.ndarray:
     """(n,) ``|f_t| / f_z`` of contact forces (n, 3) N, world frame (ground normal z); 0 where ``f_z <= eps_n``."""
     f = np.asarray(forces_world_n, float)
@@ -151,4 +165,4 @@ def foot_force_ratios(forces_world_n: np.ndarray, eps_n: float = 1e-6) -> np.nda
     return np.where(fz > eps_n, np.hypot(f[:, 0], f[:, 1]) / np.maximum(fz, eps_n), 0.0)
 
 
-__all__ = ["FrictionEstimateConfig", "FrictionEstimator", "foot_force_ratios"]
+__all__ = ["FrictionEstimateConfig", "FrictionEstimator", "foot_force_ratios", "slides_against"]

@@ -64,7 +64,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pinocchio as pin
 import qpsolvers
-from pedibench.baselines.friction_estimate import FrictionEstimateConfig, FrictionEstimator, foot_force_ratios
+from pedibench.baselines.friction_estimate import (
+    FrictionEstimateConfig,
+    FrictionEstimator,
+    foot_force_ratios,
+    slides_against,
+)
 from pedibench.baselines.gait import min_jerk
 from pedibench.baselines.wbc_high_reach import HighReach
 from pedibench.baselines.wbc_observer import BaseWrenchObserver
@@ -305,6 +310,7 @@ class WbcQPController:
         self.foot_pushed = False  # the held foot was pushed off: the hold force is on
         self._asked_ratio = np.zeros(r.spec.n_legs)  # |f_t| / f_z the last QP asked of each foot
         self._asked_loaded = np.zeros(r.spec.n_legs, bool)  # and whether it asked at least f_min_n
+        self._asked_t_xy = np.zeros((r.spec.n_legs, 2))  # N, world: the tangential force it asked
         self.lifted_off = False  # the swing foot has left the ground since the swing began
         self.dt_last = 0.0
         self._begun = False
@@ -480,7 +486,7 @@ class WbcQPController:
             return self._safe_hold(state, q, contacts, phase, exc)
         self.solve_times_s.append(time.perf_counter() - t_start)
         if self.friction is not None:
-            self._update_friction(state, v, sol)
+            self._update_friction(state, v, sol, refs.fz_max_n)
         tau = sol.tau_nm
         if self.cfg.observer:
             prob = sol.problem
@@ -542,18 +548,26 @@ class WbcQPController:
             self.foot_pushed = True
         return f * (min(n, cfg.foot_hold_max_n) / n) if n > 0 else None
 
-    def _update_friction(self, state: RobotState, v: np.ndarray, sol) -> None:
+    def _update_friction(self, state: RobotState, v: np.ndarray, sol, unloading: dict | None) -> None:
         """Feed the friction estimate: the stance feet's horizontal speed now (``J_c v`` of this step's
-        build, from the state as given) and the force ratio the previous QP asked of each."""
+        build, from the state as given) and the force the previous QP asked of each. A foot being unloaded
+        (``unloading``: the CoM shift's swing foot, its normal force bounded to zero) slides on what little load
+        it has left: it does not count."""
         legs = sol.contacts
         foot_vel = (sol.problem["Jc"] @ v).reshape(len(legs), 3)
         speed = np.hypot(foot_vel[:, 0], foot_vel[:, 1])
-        loaded = self._asked_loaded[list(legs)] & np.asarray(state.foot_contact, bool)[list(legs)]
-        self.friction.update(state.time_s, legs, speed, self._asked_ratio[list(legs)], loaded)
+        idx = list(legs)
+        loaded = self._asked_loaded[idx] & np.asarray(state.foot_contact, bool)[idx]
+        against = slides_against(foot_vel[:, :2], self._asked_t_xy[idx])
+        self.friction.update(state.time_s, legs, speed, self._asked_ratio[idx], loaded, against)
         self._asked_ratio[:] = 0.0
         self._asked_loaded[:] = False
-        self._asked_ratio[list(legs)] = foot_force_ratios(sol.forces_world_n)
-        self._asked_loaded[list(legs)] = sol.forces_world_n[:, 2] >= self.cfg.f_min_n - 1e-6
+        self._asked_t_xy[:] = 0.0
+        self._asked_ratio[idx] = foot_force_ratios(sol.forces_world_n)
+        self._asked_loaded[idx] = sol.forces_world_n[:, 2] >= self.cfg.f_min_n - 1e-6
+        for leg in unloading or ():
+            self._asked_loaded[leg] = False
+        self._asked_t_xy[idx] = sol.forces_world_n[:, :2]
 
     def _com_margin(self) -> float:
         d = self.qp.data

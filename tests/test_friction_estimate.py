@@ -194,3 +194,18 @@ def test_episode_metric_of_the_estimate():
     # the lowest per 0.1 s bin, repeated values (to 3 decimals) dropped
     assert m["friction_mu_series"] == [[0.3, 0.6], [0.47, 0.073], [1.85, 0.09]]
     assert friction_estimate(np.array([[0.3, 0.6]]))["friction_mu_first_drop_s"] is None
+
+
+def test_only_feet_sliding_against_the_asked_force_count():
+    from pedibench.baselines.friction_estimate import slides_against
+
+    f = np.array([[10.0, 0.0], [10.0, 0.0], [10.0, 0.0], [0.0, 0.0]])
+    v = np.array([[-0.1, 0.0], [-0.1, 0.15], [0.1, 0.0], [-0.1, 0.0]])  # against, 56 deg off, along, no force
+    np.testing.assert_array_equal(slides_against(v, f), [True, True, False, False])
+    np.testing.assert_array_equal(slides_against(np.array([[-0.1, 0.2]]), f[:1]), [False])  # 63 deg off
+    est = FrictionEstimator(4, FrictionEstimateConfig(slip_steps=3))
+    t = 0.0
+    for _ in range(20):  # fast, loaded, but moving with the force (a foot that rolls or tips): no slip
+        t += DT
+        est.update(t, (0, 2, 3), np.full(3, 0.2), np.full(3, 0.2), np.ones(3, bool), np.zeros(3, bool))
+    assert est.mu == 0.6 and est.slip_events == 0
