@@ -184,3 +184,18 @@ def test_check_command_accepts_what_the_simulator_takes(robot):
     assert check_command(JointCommand(), 12) is None  # nothing at all: zero torque
     assert "not numeric" in check_command(JointCommand(torque_ff_nm=["a"] * 12), 12)
     assert "shape (3, 4)" in check_command(JointCommand(torque_ff_nm=np.zeros((3, 4))), 12)
+
+
+def test_run_prints_the_diverged_count_and_the_first_one(capsys):
+    from pedibench.cli import _print_summary
+
+    first = {"scenario": "huge", "episode": 0, "seed": 0, "time_s": 0.0, "reason": "simulator_warning", "detail": "bad"}
+    _print_summary(
+        {
+            "experiment": "e",
+            "kind": "tracking",
+            "controllers": {"stand": {"n_episodes": 1, "n_diverged_episodes": 2, "diverged": [first, first]}},
+        }
+    )
+    out = capsys.readouterr().out
+    assert "2 episodes diverged (left out of every figure), first: huge #0 seed 0: simulator_warning at 0 s: bad" in out
