@@ -72,7 +72,7 @@ from pedibench.core.errors import PedibenchError, check_target
 from pedibench.core.frames import ControlFrame, Frame
 from pedibench.core.state import JointCommand, RobotState, quat_to_rotation
 from pedibench.robots.model import RobotModel
-from pedibench.robots.spec import DEFAULT_ROBOT
+from pedibench.robots.spec import DEFAULT_ROBOT, get_robot_spec
 
 from .leg_ik import LegChain
 
@@ -295,12 +295,15 @@ def kinematic_workspace(
     return np.isfinite(residual) & (residual <= tol_m)
 
 
+# The benchmark's close-range box for ANYmal C, control frame, m (experiments/close_range_tracking.toml's
+# [targets] low/high; tests/test_fixed_base_ik.py keeps the two equal). A controller never reads experiment
+# files: the box is the design range its joint path is checked against (``choose_joint_path``).
+CLOSE_RANGE_BOX_CONTROL_M = ((0.45, -0.45, -0.35), (0.75, -0.05, -0.15))
+
+
 def close_range_box_control(robot: str = DEFAULT_ROBOT) -> tuple[np.ndarray, np.ndarray]:
-    """The benchmark's close-range box (lower (3,), upper (3,)) m in the control frame, scaled to ``robot``.
-
-    Read from ``experiments/close_range_tracking.toml``, the one place it is defined.
-    """
-    from pedibench.harness.experiment import load_experiment
-
-    t = load_experiment("close_range_tracking", robot=robot).targets
-    return np.array(t.low), np.array(t.high)
+    """The close-range box (lower (3,), upper (3,)) m in the control frame, scaled to ``robot`` by its
+    ``length_scale`` as the experiment files are."""
+    L = get_robot_spec(robot).length_scale
+    lo, hi = CLOSE_RANGE_BOX_CONTROL_M
+    return np.array([v * L for v in lo]), np.array([v * L for v in hi])

@@ -234,3 +234,13 @@ def test_no_cycle_on_unreachable_target_near_singularity(ctrl):
     errs = [ctrl._scalar.solve(target, q0, 0.01, 0.0, k)[1] for k in range(40)]
     assert all(b <= a + 1e-12 for a, b in zip(errs, errs[1:], strict=False))
     assert errs[-1] < errs[0] - 0.01  # and it actually moves toward the closest point (0.767 m)
+
+
+@pytest.mark.parametrize("robot_name", ["anymal_c", "go2"])
+def test_the_close_range_box_is_the_experiments(robot_name):
+    """The controller's design box is experiments/close_range_tracking.toml's, scaled alike (bit for bit)."""
+    from pedibench.harness.experiment import load_experiment
+
+    t = load_experiment("close_range_tracking", robot=robot_name).targets
+    lo, hi = close_range_box_control(robot_name)
+    assert np.array_equal(lo, np.array(t.low)) and np.array_equal(hi, np.array(t.high))

@@ -57,11 +57,6 @@ TOOL_MAX_FLOOR = FLOORS["harness"]
 # (importer, imported module): why it is allowed for now. The test fails when an entry is no longer needed.
 EXCEPTIONS = {
     (
-        "pedibench.baselines.fixed_base_ik",
-        "pedibench.harness.experiment",
-    ): "close_range_box_control: the controller picks its swing path for the benchmark's close-range box, "
-    "which only experiments/close_range_tracking.toml defines",
-    (
         "pedibench.learned.distill_rollout",
         "pedibench.baselines.mpc_wbc",
     ): "the DAgger teacher needs wbc_reach.foot_fade_m = 0.3, a nested setting mpc_wbc's registry argument "
