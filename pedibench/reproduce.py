@@ -266,10 +266,11 @@ def rebuild_summary(out: Path) -> Path:
             raise ResultsFileError(str(d / "provenance.json"), "no 'config' object (not written by pedibench run?)")
         modes.add(bool(cfg.get("quick")))
         robots.add((cfg.get("experiment") or {}).get("robot") or DEFAULT_ROBOT)
+        prof_cfg = cfg.get("profile") or IDEAL.provenance()
         if _second_profile(d.name):
             others.add(_second_profile(d.name))
-        elif d.name not in BOTH_PROFILES:
-            prof_cfg = cfg.get("profile") or IDEAL.provenance()
+        # (an experiment of both profiles has its ideal table under its own name, whatever the others ran under)
+        elif d.name not in BOTH_PROFILES or prof_cfg.get("digest") != IDEAL.digest():
             # the same profile by content: `run` records the default's file path, `reproduce` no path
             key = prof_cfg.get("digest") or prof_cfg.get("path") or prof_cfg.get("name", "ideal")
             profiles.setdefault(key, prof_cfg)
