@@ -155,8 +155,9 @@ def _reproduce(
                 if timing:
                     time_profile.PROFILE.add(run_dir.name, "(tables)", "figures", time.perf_counter() - t_fig)
             timings[exp.name] = time.time() - t0
-            if timing:
+            if timing:  # written after every experiment: an interrupted run keeps its profile so far
                 time_profile.PROFILE.wall_s[exp.name] = timings[exp.name]
+                time_profile.PROFILE.write(out / "timing.json")
             ran[exp.name] = run_ctrls
             print(f"{exp.name}: {timings[exp.name]:.0f} s ({', '.join(run_ctrls)})", flush=True)
     finally:
