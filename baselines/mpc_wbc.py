@@ -1077,8 +1077,12 @@ class MpcWbcController:
 _NESTED = ("gait", "gait3", "foot3", "wbc_walk", "wbc_walk3", "wbc_reach")
 
 
+_WBC_GROUPS = ("wbc_walk", "wbc_reach")  # whole-body QP configs whose scalars ``GROUP.FIELD=value`` sets
+
+
 def parse_arg(arg: str | None) -> MpcWbcConfig:
-    """Config from ``field=value`` overrides (planner fields; ``gait=crawl`` picks the gait kind)."""
+    """Config from ``field=value`` overrides (planner fields; ``gait=crawl`` picks the gait kind;
+    ``wbc_reach.foot_fade_m=0.3`` one scalar of the walking or reaching QP's config)."""
     cfg = MpcWbcConfig()
     if not arg:
         return cfg
@@ -1100,8 +1104,25 @@ def parse_arg(arg: str | None) -> MpcWbcConfig:
             except ValueError as exc:
                 raise PedibenchError(f"mpc_wbc: {exc}") from None
             continue
+        group, dot, sub = key.partition(".")
+        if dot and sep and group in _WBC_GROUPS:  # one scalar of a whole-body QP's config, e.g. wbc_reach.foot_fade_m
+            wbc = changes.get(group, getattr(cfg, group))
+            scalars = {
+                f.name
+                for f in dataclasses.fields(wbc)
+                if isinstance(getattr(wbc, f.name), int | float | str) and not isinstance(getattr(wbc, f.name), bool)
+            }
+            if sub not in scalars:
+                raise UnknownNameError(f"mpc_wbc {group} setting", sub, sorted(scalars))
+            default = getattr(wbc, sub)
+            try:
+                changes[group] = replace(wbc, **{sub: type(default)(val)})
+            except ValueError:
+                raise PedibenchError(f"mpc_wbc setting {key}={val!r}: expected {type(default).__name__}") from None
+            continue
         if not sep or key not in fields or key in _NESTED:
-            raise UnknownNameError("mpc_wbc setting", key, ["gait", *(k for k in fields if k not in _NESTED)])
+            valid = ["gait", *(k for k in fields if k not in _NESTED), *(f"{g}.FIELD" for g in _WBC_GROUPS)]
+            raise UnknownNameError("mpc_wbc setting", key, valid)
         default = getattr(cfg, key)
         try:
             changes[key] = type(default)(val)

@@ -3,7 +3,6 @@ student (a β mixture) drives, and each round's targets."""
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,9 +85,8 @@ class DaggerRollout:
         ``noise_std`` > 0 (DART): a teacher-driven step executes ``clip(label + N(0, noise_std^2))``,
         drawn from ``noise_rng``; the label (and the mixture draw from ``rng``) are unchanged.
         """
-        from pedibench.baselines.mpc_wbc import MpcWbcConfig, MpcWbcController
-
-        from pedibench.core.frames import ControlFrame
+        from pedibench.control.protocol import make_controller
+        from pedibench.core.frames import ControlFrame, express
         from pedibench.core.state import JointCommand
         from pedibench.sim.world import steps_per_period
 
@@ -101,12 +99,12 @@ class DaggerRollout:
             q, tau = self.transition.at(k * self.policy_dt_s)
             sim.apply(JointCommand(joint_pos_target_rad=q, torque_ff_nm=tau))
             sim.step(n_sub)
-        base = MpcWbcConfig()
-        reach = dataclasses.replace(base.wbc_reach, foot_fade_m=self.teacher_foot_fade_m)
-        teacher = MpcWbcController(robot, dataclasses.replace(base, wbc_reach=reach))
+        # through the registry, as any controller: mpc_wbc with its reaching QP's foot fade set
+        teacher = make_controller(f"mpc_wbc:wbc_reach.foot_fade_m={self.teacher_foot_fade_m!r}", robot)
         state = sim.state()
         teacher.reset(robot, state)
-        target_teacher = teacher.frame.from_world(target_world)
+        # the target in the teacher's frame, locked where it starts (what a controller is given)
+        target_teacher = express(target_world, teacher.target_frame, state, ControlFrame.lock(state))
         n_steps = int(round((duration_s - self.transition.duration_s) / self.policy_dt_s))
         obs_l, lab_l, fail_l, exe_l = [], [], [], []
         last = np.zeros(len(self.default))

@@ -55,13 +55,7 @@ LEARNED_TOOLS = {
 TOOL_MAX_FLOOR = FLOORS["harness"]
 
 # (importer, imported module): why it is allowed for now. The test fails when an entry is no longer needed.
-EXCEPTIONS = {
-    (
-        "pedibench.learned.distill_rollout",
-        "pedibench.baselines.mpc_wbc",
-    ): "the DAgger teacher needs wbc_reach.foot_fade_m = 0.3, a nested setting mpc_wbc's registry argument "
-    "does not accept yet (mpc_wbc.parse_arg; the file is being reworked for the tripod gait)",
-}
+EXCEPTIONS: dict[tuple[str, str], str] = {}
 # Cycles left for now (sorted module lists), with the reason.
 CYCLE_EXCEPTIONS = {
     (

@@ -439,3 +439,23 @@ def test_a_target_rising_out_of_the_level_reach_during_a_reach_is_reached_high_n
     assert ctrl.reach.high_reach is not None and ctrl.reach.high_reach.engaged
     err = np.linalg.norm(ctrl.frame.from_world(states[-1].foot_pos_world[ROBOT.spec.swing_index]) - target(4.5))
     assert err < 0.05
+
+
+def test_one_scalar_of_a_whole_body_qp_config_is_a_registry_argument():
+    """``mpc_wbc:wbc_reach.foot_fade_m=0.3`` (the distillation teacher's setting) changes that field only."""
+    from pedibench.baselines.mpc_wbc import parse_arg
+
+    from pedibench.control.protocol import make_controller
+
+    base = MpcWbcConfig()
+    cfg = parse_arg("wbc_reach.foot_fade_m=0.3,wbc_walk.w_com=2")
+    assert cfg.wbc_reach == replace(base.wbc_reach, foot_fade_m=0.3)
+    assert cfg.wbc_walk == replace(base.wbc_walk, w_com=2.0)
+    assert replace(cfg, wbc_reach=base.wbc_reach, wbc_walk=base.wbc_walk) == base
+    assert make_controller("mpc_wbc:wbc_reach.foot_fade_m=0.3", ROBOT).cfg.wbc_reach.foot_fade_m == 0.3
+    with pytest.raises(UnknownNameError, match="foot_fade_m"):
+        parse_arg("wbc_reach.no_such_field=1")
+    with pytest.raises(PedibenchError, match="expected float"):
+        parse_arg("wbc_reach.foot_fade_m=abc")
+    with pytest.raises(UnknownNameError, match="wbc_reach.FIELD"):
+        parse_arg("gait3.kind=hop3")  # only the whole-body QP configs take GROUP.FIELD
