@@ -35,7 +35,7 @@ from pedibench.robots.model import RobotModel, load_robot
 from pedibench.robots.spec import DEFAULT_ROBOT
 
 from .curriculum import CommandBox, Curriculum, CurriculumConfig
-from .env_config import SMOOTHNESS_TERMS, EnvConfig, EnvSnapshotError, _with_defaults
+from .env_config import SMOOTHNESS_TERMS, EnvConfig, EnvSnapshotError, with_defaults
 from .observations import (
     build_observations,
     obs_dim,
@@ -45,7 +45,7 @@ from .observations import (
 )
 from .randomisation import DomainRandomisation
 from .rewards import reward_terms, total_reward
-from .training_model import _copy_model, _swing_hip_offset_base, build_training_model, swing_body_name
+from .training_model import build_training_model, copy_model, swing_body_name, swing_hip_offset_base
 
 # The config and the training model live in env_config.py and training_model.py; their names stay importable here.
 __all__ = [
@@ -88,7 +88,7 @@ class PedipulationEnv:
         self.num_obs = obs_dim(self.robot.spec.n_joints)
         self.model, self.groups = build_training_model(self.robot, cfg)
         m = self.model
-        self.models = [_copy_model(m) for _ in range(self.num_envs)]
+        self.models = [copy_model(m) for _ in range(self.num_envs)]
         self.datas = [mujoco.MjData(m) for _ in range(max(1, cfg.nthread))]
         self.pool = mj_rollout.Rollout(nthread=cfg.nthread)
         self.ground_geom = m.geom("ground").id
@@ -96,7 +96,7 @@ class PedipulationEnv:
         self.control_spec = mujoco.mjtState.mjSTATE_CTRL.value | mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
         self.ncontrol = mujoco.mj_stateSize(m, self.control_spec)
         self.swing_body = m.body(swing_body_name(self.robot)).id
-        self.hip_offset_base = _swing_hip_offset_base(m, self.robot)
+        self.hip_offset_base = swing_hip_offset_base(m, self.robot)
         self.base_body = int(m.jnt_bodyid[np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0]])
         self.base_com_base = np.array(m.body_ipos[self.base_body], float)  # CoM in the base frame (constant)
         self._index_sensors()
@@ -221,7 +221,7 @@ class PedipulationEnv:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self._reset_envs(np.arange(self.num_envs))
-        self.obs = self._observe()
+        self.obs = self.observe()
         self._started = True
         return self.obs
 
@@ -299,7 +299,7 @@ class PedipulationEnv:
     def snapshot_mismatch(self, snap: dict) -> list[str]:
         """Why ``snap`` cannot be restored here (empty if it can): differing config fields or shapes."""
         why = [f"num_envs {snap['num_envs']} != {self.num_envs}"] if snap["num_envs"] != self.num_envs else []
-        theirs, ours = _with_defaults(snap.get("config", {})), self.snapshot_config()
+        theirs, ours = with_defaults(snap.get("config", {})), self.snapshot_config()
         why += [f"config.{k}: {theirs.get(k)!r} != {ours[k]!r}" for k in ours if theirs.get(k) != ours[k]]
         for k in self._SNAPSHOT_ARRAYS:
             a = snap["arrays"].get(k)
@@ -443,7 +443,7 @@ class PedipulationEnv:
             self._sample_commands(again)
         self._reset_envs(done_ids)
         self.curriculum.update(info)
-        self.obs = self._observe()
+        self.obs = self.observe()
         return self.obs, reward, terminated, timed_out, info
 
     def _hip_xy_world(self, R: np.ndarray, base_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -456,7 +456,7 @@ class PedipulationEnv:
         """Reward weights with the smoothness penalties multiplied by ``penalty_scale``."""
         return {k: w * (self.penalty_scale if k in SMOOTHNESS_TERMS else 1.0) for k, w in self.weights.items()}
 
-    def _observe(self) -> np.ndarray:
+    def observe(self) -> np.ndarray:
         x = self.state
         R = quat_to_rotation_batch(x[:, self.x_base_quat])
         cmd_b = world_to_base_batch(self.target_world, x[:, self.x_base_pos], R)

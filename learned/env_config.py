@@ -67,7 +67,7 @@ class EnvConfig:
         return int(round(self.episode_s / self.policy_dt_s))
 
 
-def _with_defaults(snap_config: dict) -> dict:
+def with_defaults(snap_config: dict) -> dict:
     """A snapshot's config with every field it lacks (top level, or one level down in a nested config such
     as ``curriculum``) set to EnvConfig's default: a field added after the snapshot was written keeps the
     old behaviour by its default, so older checkpoints still resume exactly."""

@@ -104,7 +104,7 @@ def evaluate_in_training_env(policy_path: str | Path, n: int = 30, seed: int = 0
     c, s_ = np.cos(env.frame_yaw), np.sin(env.frame_yaw)
     p = targets + offset
     env.target_world = env.frame_origin + np.c_[c * p[:, 0] - s_ * p[:, 1], s_ * p[:, 0] + c * p[:, 1], p[:, 2]]
-    obs = env._observe()
+    obs = env.observe()
     errs, fell = [], np.zeros(n, bool)
     steps = int(round(duration_s / env.cfg.policy_dt_s))
     for k in range(steps):

@@ -86,7 +86,7 @@ def _final_observations(env: PedipulationEnv, ids: np.ndarray, target_before: np
         env.target_world = target_before
         env.last_action = np.clip(np.asarray(action, float), -env.cfg.action_clip, env.cfg.action_clip)
         env.rng = rng
-        return env._observe()[ids]
+        return env.observe()[ids]
     finally:
         env.state, env.target_world, env.last_action, env.rng = saved
 

@@ -83,7 +83,7 @@ def build_training_model(robot: RobotModel, cfg: EnvConfig) -> tuple[mujoco.MjMo
     return spec.compile(), groups
 
 
-def _swing_hip_offset_base(m: mujoco.MjModel, robot: RobotModel) -> np.ndarray:
+def swing_hip_offset_base(m: mujoco.MjModel, robot: RobotModel) -> np.ndarray:
     """Origin of the swing leg's hip-abduction body in the base frame (m): fixed, as that body hangs
     from the floating base (checked)."""
     hip = m.body(robot.body_of_joint(robot.spec.hip_abduction_joint(robot.spec.swing_leg)))
@@ -92,7 +92,7 @@ def _swing_hip_offset_base(m: mujoco.MjModel, robot: RobotModel) -> np.ndarray:
     return np.array(m.body_pos[hip.id], float)
 
 
-def _copy_model(m: mujoco.MjModel) -> mujoco.MjModel:
+def copy_model(m: mujoco.MjModel) -> mujoco.MjModel:
     import copy
 
     return copy.copy(m)

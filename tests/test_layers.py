@@ -56,6 +56,11 @@ TOOL_MAX_FLOOR = FLOORS["harness"]
 
 # (importer, imported module): why it is allowed for now. The test fails when an entry is no longer needed.
 EXCEPTIONS: dict[tuple[str, str], str] = {}
+# Private names (``_x``) imported from another module, with the reason.
+PRIVATE_EXCEPTIONS = {
+    ("pedibench.baselines.mpc_wbc", "pedibench.baselines.wbc_qp._incenter"): "mpc_wbc also reads wbc_qp's "
+    "private state (_begun, _pin_q); both files are being reworked (tripod gait, friction estimate)",
+}
 # Cycles left for now (sorted module lists), with the reason.
 CYCLE_EXCEPTIONS = {
     (
@@ -98,6 +103,22 @@ def _imported(path: Path, module: str) -> list[tuple[str, int]]:
                 name = node.module or ""
             out.append((name, node.lineno))
             out += [(f"{name}.{a.name}", node.lineno) for a in node.names]
+    return out
+
+
+def _private_imports() -> dict[tuple[str, str], int]:
+    """(importer, "module._name"): line, for every ``from module import _name`` of another module."""
+    out = {}
+    for mod, path in _sources().items():
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            base = package.split(".")[: len(package.split(".")) - (node.level - 1)] if node.level else []
+            source = ".".join(base + ([node.module] if node.module else []))
+            for a in node.names:
+                if a.name.startswith("_") and not a.name.startswith("__") and source != mod:
+                    out.setdefault((mod, f"{source}.{a.name}"), node.lineno)
     return out
 
 
@@ -163,6 +184,13 @@ def test_every_import_runs_downward():
             found.append(f"{importer}:{line} imports {imported}: {why}")
     assert not found, "\n".join(found)
     assert used == set(EXCEPTIONS), f"exceptions no longer needed: {set(EXCEPTIONS) - used}"
+
+
+def test_no_private_name_is_imported_from_another_module():
+    found = _private_imports()
+    new = [f"{m}:{line} imports {name}" for (m, name), line in found.items() if (m, name) not in PRIVATE_EXCEPTIONS]
+    assert not new, "\n".join(new)
+    assert set(PRIVATE_EXCEPTIONS) <= set(found), f"no longer needed: {set(PRIVATE_EXCEPTIONS) - set(found)}"
 
 
 def _cycles(edges: dict[str, dict[str, int]]) -> list[tuple[str, ...]]:

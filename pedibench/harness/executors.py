@@ -98,7 +98,7 @@ def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
         ) from None
 
 
-def _import_ray():
+def import_ray():
     try:
         import ray
     except ImportError as exc:
@@ -139,7 +139,7 @@ class RayExecutor:
     def _ensure_started(self):
         if self._ray is not None:
             return self._ray
-        ray = _import_ray()
+        ray = import_ray()
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if self.address is None:
@@ -208,7 +208,7 @@ def make_executor(
             raise PedibenchError("--address only applies to --executor ray")
         return LocalExecutor(workers)
     if name == "ray":
-        _import_ray()  # fail before anything is written
+        import_ray()  # fail before anything is written
         # A local Ray gets --workers CPUs; on a cluster --workers caps the tasks this run has in flight.
         in_flight = workers if address is not None else None
         return RayExecutor(address=address, num_cpus=workers, max_retries=max_retries, max_in_flight=in_flight)

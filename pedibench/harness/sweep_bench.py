@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from pedibench.core.errors import PedibenchError
-from pedibench.harness.executors import Executor, LocalExecutor, RayExecutor, _import_ray
+from pedibench.harness.executors import Executor, LocalExecutor, RayExecutor, import_ray
 from pedibench.harness.experiment import load_experiment
 from pedibench.harness.sweep import run_experiment
 
@@ -42,7 +42,7 @@ def bench(quick: bool = True) -> dict[str, float | str]:
         out["sweep_s_1_worker"], out["sweep_s_2_workers"] = t1, t2
         out["sweep_scaling_efficiency_2_workers"] = t1 / t2 / 2.0
         try:
-            _import_ray()
+            import_ray()
         except PedibenchError as exc:
             out["sweep_ray_error"] = str(exc)
             return out

@@ -263,7 +263,7 @@ def film_episode(
     return Film(controller_name, frames, times, rec, float(final))
 
 
-def _caption_of(controller: str, exp: Experiment, choice: EpisodeChoice) -> str:
+def caption_of(controller: str, exp: Experiment, choice: EpisodeChoice) -> str:
     """The controller, and the scenario where the experiment has several (e.g. ``wbc_qp  push/+x/132N``)."""
     return f"{controller}  {choice.scenario}" if len(exp.scenarios) > 1 else controller
 

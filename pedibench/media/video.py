@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 # The parts live in gl_backend, video_config, filming and video_files; their names stay importable here.
-from pedibench.media.filming import EpisodeChoice, Film, _caption_of, choose_episode, film_episode, tile
+from pedibench.media.filming import EpisodeChoice, Film, caption_of, choose_episode, film_episode, tile
 from pedibench.media.gl_backend import (
     GL_BACKENDS,
     OFFSCREEN_BACKENDS,
@@ -107,7 +107,7 @@ def make_video(
     films = []
     with tqdm(total=n * len(controllers), unit="frame", desc=f"video {exp.name}", disable=not progress) as bar:
         for c in controllers:
-            films.append(film_episode(c, choice.spec, cfg, progress=bar.update, caption=_caption_of(c, exp, choice)))
+            films.append(film_episode(c, choice.spec, cfg, progress=bar.update, caption=caption_of(c, exp, choice)))
     write_video(tile(films), out_path, cfg.fps)
     return out_path, films
 
@@ -154,7 +154,7 @@ def reproduce_videos(
         n = cfg.n_frames(choice.spec.duration_s)
         with tqdm(total=n * len(ctrls), unit="frame", desc=f"video {name}", disable=not progress) as bar:
             films = [
-                film_episode(c, choice.spec, cfg, progress=bar.update, caption=_caption_of(c, exp, choice))
+                film_episode(c, choice.spec, cfg, progress=bar.update, caption=caption_of(c, exp, choice))
                 for c in ctrls
             ]
         written[name] = write_gif_within(tile(films), out / VIDEO_DIR / f"{name}.gif", cfg.fps)
