@@ -630,7 +630,7 @@ class MpcWbcController:
         if moved:
             self.planned_target = target_world.copy()
             walk = self.needs_walk(state, target_world)
-            if not walk and self.cfg.three_legs != "off" and self.foot_up(state):
+            if not walk and self.foot_up(state) and self._three_legs(state):
                 ahead = target_world.copy()  # where a moving target will be: start walking in time
                 ahead[:2] += cfg.target_lead_s * self.target_vel[:2]
                 walk = self.needs_walk(state, ahead)
