@@ -100,6 +100,17 @@ def test_episode_metrics_of_a_three_legged_follower():
     assert m["n_steps"] == 2 and m["distance_walked_m"] == pytest.approx(1.5)
 
 
+def test_swing_air_is_read_from_the_contact_flags():
+    walk = [(1.0, 1.2), (1.9, 2.5)]  # TRACE's stance-leg air spells from 1 s on: legs 0, 3 (1.9-2.0) and 2
+    walking, air = lm.walking_and_swing_air_s(T, np.zeros(len(T), bool), TRACE, 1.0)  # never touched the ground
+    assert walking == pytest.approx(sum(b - a for a, b in walk), abs=1e-9)
+    assert air == pytest.approx(walking, abs=1e-9)  # in the air all the time, though it never lifted off
+    c = np.zeros(len(T), bool)
+    c[(T >= 2.0) & (T < 2.2)] = True  # down for 0.2 s of the second interval
+    assert lm.walking_and_swing_air_s(T, c, TRACE, 1.0)[1] == pytest.approx(walking - 0.2, abs=1e-9)
+    assert lm.walking_and_swing_air_s(T, np.ones(len(T), bool), TRACE, 1.0)[1] == 0.0
+
+
 def _row(fallen=False, final=0.03, touched=0.0, walking=4.0, air=4.0, moving=0.1):
     return {
         "metrics": {

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from pedibench.harness.gait_trace import swing_air_while_walking_s, trace_base_xy
+from pedibench.harness.gait_trace import trace_base_xy, walking_intervals
 
 MAX_LAG_S = 5.0  # the lag search covers shifts up to this (and up to the length of the motion)
 MIN_STEP_M = 0.03  # a touchdown this far from the leg's previous foothold is a step (summary.MIN_STEP_M)
@@ -105,6 +105,25 @@ def contact_after_lift_s(
     return lift, contact_time_s(t_s, contact, lift, until_s)
 
 
+def walking_and_swing_air_s(
+    t_s: np.ndarray, swing_contact: np.ndarray, trace: dict, after_s: float = 0.0
+) -> tuple[float, float]:
+    """(walking time s, of it with the swing foot in the air s), from ``after_s`` on.
+
+    Walking: some stance leg stepping (``gait_trace.walking_intervals`` on the trace's contact edges). The
+    swing foot's air time is read from its contact flag at the record samples, so that a foot lifted before
+    it ever touched the ground counts as in the air (it has no lift-off edge in the trace)."""
+    walk = [(max(t0, after_s), t1) for t0, t1 in walking_intervals(trace) if t1 > after_s]
+    walking = float(sum(t1 - t0 for t0, t1 in walk))
+    t = np.asarray(t_s, float)
+    up = ~np.asarray(swing_contact, bool)
+    dur = _sample_durations(t)
+    inside = np.zeros(len(t), bool)
+    for t0, t1 in walk:
+        inside |= (t >= t0 - 1e-9) & (t < t1 - 1e-9)
+    return walking, min(walking, float(np.sum(dur[inside & up])))
+
+
 def distance_walked_m(trace: dict, after_s: float = 0.0) -> float:
     """Length [m] of the base's horizontal path from ``after_s`` on, at the trace's 0.1 s sampling (so that
     standing sway adds little)."""
@@ -150,7 +169,7 @@ def episode_loco_metrics(
     err = np.linalg.norm(np.asarray(swing_foot_world, float) - np.asarray(target_world, float), axis=1)
     mean, rms = error_while_moving(err, t, moving_start_s, moving_end_s)
     lag, lag_err = lag_s(t, swing_foot_world, target_world, moving_start_s, moving_end_s)
-    walking, air = swing_air_while_walking_s(trace, moving_start_s)
+    walking, air = walking_and_swing_air_s(t, swing_contact, trace, moving_start_s)
     lift, touch_after = contact_after_lift_s(t, swing_contact)
     return {
         "moving_error_mean_m": mean,
