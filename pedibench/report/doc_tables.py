@@ -44,7 +44,7 @@ class Column:
 
 
 def _fmt(value, ci=None) -> str:
-    """4 significant decimals for lengths, 2 for rates and fractions (keys ending in rate/fraction)."""
+    """4 decimals (2 from 10 up), with the 95 % interval in brackets when given; "–" for a missing value."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "–"
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -57,7 +57,8 @@ def _fmt(value, ci=None) -> str:
 
 
 def _fmt_key(key: str, value, ci=None) -> str:
-    if key.endswith(("rate", "fraction")) and isinstance(value, int | float) and value is not None:
+    """Rates and fractions (keys ending so) with 2 decimals, everything else as ``_fmt``."""
+    if key.endswith(("rate", "fraction")) and isinstance(value, int | float):
         if ci and len(ci) == 2:
             return f"{value:.2f} [{ci[0]:.2f}–{ci[1]:.2f}]"
         return f"{value:.2f}"
