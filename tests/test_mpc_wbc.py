@@ -150,8 +150,12 @@ def test_short_walk_moves_the_base_toward_the_goal_at_walking_speed():
         swung |= ~s.foot_contact
     assert swung.all()
     assert ctrl.n_mpc_failures == 0 and ctrl.n_qp_failures == 0
-    # zero MPC force on the legs the gait has in the air
-    assert ctrl.mpc_sol is not None
+    # the walking MPC's last plan is a solution that carries the robot: over its horizon the feet's vertical
+    # forces average its weight (a level walk at steady speed)
+    sol = ctrl.mpc_sol
+    assert sol is not None and sol.status == "solved" and np.all(np.isfinite(sol.forces_world_n))
+    weight_n = ROBOT.total_mass_kg * 9.81
+    assert sol.forces_world_n[:, :, 2].sum(axis=1).mean() == pytest.approx(weight_n, rel=0.1)
 
 
 def test_mpc_forces_are_zero_on_swing_legs_while_walking():
