@@ -106,6 +106,7 @@ class WbcConfig:
     friction_min_mu: float = 0.05
     friction_slip_speed_m_s: float = 0.05
     friction_slip_steps: int = 8
+    friction_level_slope: float = 0.3  # |v_z| / |v_xy| of a slide that counts (17 deg)
     f_min_n: float = 10.0  # minimum normal force of a stance foot
     f_max_n: float = 600.0
     torque_limit_nm: float = 80.0
@@ -558,7 +559,10 @@ class WbcQPController:
         speed = np.hypot(foot_vel[:, 0], foot_vel[:, 1])
         idx = list(legs)
         loaded = self._asked_loaded[idx] & np.asarray(state.foot_contact, bool)[idx]
-        against = slides_against(foot_vel[:, :2], self._asked_t_xy[idx])
+        # against the asked force, and level: a foot that slides down a facet of rough ground (its path tilted
+        # beyond friction_level_slope) says nothing about the friction of a level contact
+        level = np.abs(foot_vel[:, 2]) <= self.cfg.friction_level_slope * speed
+        against = slides_against(foot_vel[:, :2], self._asked_t_xy[idx]) & level
         self.friction.update(state.time_s, legs, speed, self._asked_ratio[idx], loaded, against)
         self._asked_ratio[:] = 0.0
         self._asked_loaded[:] = False
