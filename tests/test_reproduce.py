@@ -23,6 +23,12 @@ EXTRA = {
         n: {"success_rate", "success_rate_ci95", "time_to_success_s", "peak_force_n"}
         for n in ("box_push", "door_push", "button_press", "button_press_low", "backpack_transport", "fridge_pull")
     },
+    **{
+        n: {"moving_error_mean_m_mean", "moving_error_mean_m_mean_ci95", "lag_s_mean", "swing_air_share"}
+        | {"success_rate", "success_rate_ci95", "distance_walked_m_mean", "n_steps_mean"}
+        for n in ("teleop_tracking", "carry")
+    },
+    "door_walk_through": {"success_rate", "success_rate_ci95", "door_open_max_deg_median", "base_past_door_m_median"},
 }
 
 
@@ -35,6 +41,11 @@ def _tiny(name):
         tg["step_time_s"] = 0.2
     if "n" in tg:
         tg["n"] = 3
+    if tg.get("sampler") == "random_path":  # moving targets: a short path that fits the 0.6 s
+        z = [tg["start_low"][2], tg["start_high"][2]]
+        tg.update(length_m=[0.05, 0.1], speed_m_s=[1.0, 2.0], hold_s=0.1, height_m=z)
+        if "return_fraction" in tg:
+            tg.update(return_fraction=[0.1, 0.2], return_hold_s=0.05)
     if "scene" in raw:
         raw["scene"]["n_episodes"] = 1
     for sc in raw["scenario"]:
