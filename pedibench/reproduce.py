@@ -268,8 +268,8 @@ def rebuild_summary(out: Path) -> Path:
         modes.add(bool(cfg.get("quick")))
         robots.add((cfg.get("experiment") or {}).get("robot") or DEFAULT_ROBOT)
         prof_cfg = cfg.get("profile") or IDEAL.provenance()
-        if _second_profile(d.name):
-            others.add(_second_profile(d.name))
+        if second := _second_profile(d.name):
+            others.add(second)
         # (an experiment of both profiles has its ideal table under its own name, whatever the others ran under)
         elif d.name not in BOTH_PROFILES or prof_cfg.get("digest") != IDEAL.digest():
             # the same profile by content: `run` records the default's file path, `reproduce` no path

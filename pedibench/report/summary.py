@@ -436,7 +436,9 @@ def scene_figures(rs: list[dict]) -> dict:
     if any("carried_without_touch" in x for x in m):  # backpack_transport: carried with the foot up throughout
         kc = sum(bool(x.get("carried_without_touch")) for x in m)
         out.update(
-            n_carried_without_touch=kc, carried_without_touch_rate=kc / n, carried_without_touch_rate_ci95=_wilson(kc, n)
+            n_carried_without_touch=kc,
+            carried_without_touch_rate=kc / n,
+            carried_without_touch_rate_ci95=_wilson(kc, n),
         )
     if any("door_open_max_deg" in x for x in m):  # door_walk_through: how far the door opened, the base got
         for key in ("door_open_max_deg", "base_past_door_m"):
@@ -495,8 +497,8 @@ def loco_figures(rs: list[dict], tol_m: float) -> dict:
     walked = walk >= MIN_WALKING_S
     out["n_walked_episodes"] = int(walked.sum())
     out["n_four_legged_episodes"] = int(np.sum(walked & (air < FOUR_LEGGED_AIR_SHARE * walk)))
-    k = sum(loco_success(x, tol_m) for x in m)
-    out.update(n_success=k, success_rate=k / len(m) if m else None, success_rate_ci95=_wilson(k, len(m)))
+    n_ok = sum(loco_success(x, tol_m) for x in m)
+    out.update(n_success=n_ok, success_rate=n_ok / len(m) if m else None, success_rate_ci95=_wilson(n_ok, len(m)))
     return out
 
 
