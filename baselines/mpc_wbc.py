@@ -84,6 +84,15 @@ def _three_leg_gait() -> GaitConfig:
     return GaitConfig(kind=DEFAULT_THREE_LEG_GAIT, **THREE_LEG_TIMING[DEFAULT_THREE_LEG_GAIT])
 
 
+# ... and the one walked with a load at the foot: carry --quick, seeds 0-3 (8 episodes), 2 kg: hop3 no fall and
+# 7 reached, walk3 3 falls and 4 reached (its two-foot phases hold the load at the torque limit)
+LOADED_THREE_LEG_GAIT = "hop3"
+
+
+def _loaded_three_leg_gait() -> GaitConfig:
+    return GaitConfig(kind=LOADED_THREE_LEG_GAIT, **THREE_LEG_TIMING[LOADED_THREE_LEG_GAIT])
+
+
 def _walk_wbc() -> WbcConfig:
     # While walking the MPC forces set the base motion: the CoM task only damps the velocity error.
     return WbcConfig(solver="daqp", f_min_n=5.0, w_com=5.0, com_kp=0.0, com_kd=10.0, w_posture=0.2, w_ori=1.0)
@@ -103,6 +112,7 @@ class MpcWbcConfig:
     mpc: MpcConfig = field(default_factory=MpcConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)  # four legs (the foot put down)
     gait3: GaitConfig = field(default_factory=_three_leg_gait)  # three legs (the foot kept up)
+    gait3_load: GaitConfig = field(default_factory=_loaded_three_leg_gait)  # three legs, a load at the foot
     foot3: FootFilterConfig = field(default_factory=FootFilterConfig)  # the lifted foot's reference
     # when to walk on three legs (baselines/tripod.py): "off", "auto" (the foot already up or loaded),
     # "always" (a standing start too: the foot lifts first)
@@ -191,8 +201,11 @@ class MpcWbcConfig:
             raise ValueError("mpc_period_s, v_max_m_s and goal_tol_m must be > 0")
         if self.three_legs not in THREE_LEG_POLICIES:
             raise ValueError(f"three_legs={self.three_legs!r}: expected one of {', '.join(THREE_LEG_POLICIES)}")
-        if self.gait.kind not in FOUR_LEG_KINDS or self.gait3.kind not in THREE_LEG_KINDS:
-            raise ValueError(f"gait {self.gait.kind!r} must be four-legged and gait3 {self.gait3.kind!r} three-legged")
+        if self.gait.kind not in FOUR_LEG_KINDS or {self.gait3.kind, self.gait3_load.kind} - set(THREE_LEG_KINDS):
+            raise ValueError(
+                f"gait {self.gait.kind!r} must be four-legged, gait3 {self.gait3.kind!r} and gait3_load "
+                f"{self.gait3_load.kind!r} three-legged"
+            )
 
 
 class LocomotionQP(WholeBodyQP):
@@ -278,6 +291,7 @@ def for_robot(cfg: MpcWbcConfig, robot: RobotModel) -> MpcWbcConfig:
         wbc_walk=wbc_for_robot(cfg.wbc_walk, robot),
         wbc_walk3=wbc_for_robot(cfg.wbc_walk3, robot),
         gait3=scale_gait(cfg.gait3, scale),
+        gait3_load=scale_gait(cfg.gait3_load, scale),
         wbc_reach=wbc_for_robot(cfg.wbc_reach, robot),
         **{k: getattr(cfg, k) * scale for k in LENGTH_SETTINGS},
     )
@@ -354,8 +368,10 @@ class MpcWbcController:
         self.wbc3 = LocomotionQP(r, cfg.wbc_walk3, cfg.w_swing, cfg.swing_kp, cfg.swing_kd, cfg.w_force_track)
         self.gait4 = Gait(cfg.gait, self.nominal_feet_xy)
         self.gait3 = Gait(cfg.gait3, self.three_leg_feet_xy, lifted_leg=r.spec.swing_index)
+        self.gait3_load = Gait(cfg.gait3_load, self.three_leg_feet_xy, lifted_leg=r.spec.swing_index)
         self.gait4.reset(state.time_s)
         self.gait3.reset(state.time_s)
+        self.gait3_load.reset(state.time_s)
         self.gait = self.gait4  # the one in use: gait3 while walking on three legs
         self.foot_ref = FootReference(cfg.foot3)
         self.walk3_pending = False  # three_legs="always": walk on three legs once wbc_qp's swing has begun
@@ -777,7 +793,9 @@ class MpcWbcController:
         elif self.mode not in THREE_LEG_MODES:
             self.foot_ref.reset(state.foot_pos_world[r.spec.swing_index])
         self.gait4.stop()
-        self.gait = self.gait3
+        if self.mode not in THREE_LEG_MODES:  # (a schedule is not switched mid-swing)
+            loaded = self.carried_kg >= self.cfg.lift_first_min_load_kg * r.spec.mass_scale
+            self.gait = self.gait3_load if loaded else self.gait3
         self.wbc = self.wbc3
         stance = list(r.spec.stance_indices)
         self.ground_z[stance] = state.foot_pos_world[stance, 2]
@@ -1074,7 +1092,7 @@ class MpcWbcController:
         return safe_hold(self, state, q, contacts, dict(info, qp_failed=True, qp_status=exc.status))
 
 
-_NESTED = ("gait", "gait3", "foot3", "wbc_walk", "wbc_walk3", "wbc_reach")
+_NESTED = ("gait", "gait3", "gait3_load", "foot3", "wbc_walk", "wbc_walk3", "wbc_reach")
 
 
 _WBC_GROUPS = ("wbc_walk", "wbc_reach")  # whole-body QP configs whose scalars ``GROUP.FIELD=value`` sets
@@ -1096,7 +1114,7 @@ def parse_arg(arg: str | None) -> MpcWbcConfig:
             # three-legged one (also from a standing start)
             try:
                 if val in THREE_LEG_KINDS:
-                    changes["gait3"] = replace(cfg.gait3, kind=val, **THREE_LEG_TIMING[val])
+                    changes["gait3"] = changes["gait3_load"] = replace(cfg.gait3, kind=val, **THREE_LEG_TIMING[val])
                     changes["three_legs"] = "always"
                 else:
                     changes["gait"] = replace(cfg.gait, kind=val)

@@ -184,3 +184,17 @@ def test_rough_ground_is_told_from_the_feet_that_touch():
             sim.apply(ctrl.compute(state, np.array([0.6, -0.25, -0.25])))
             sim.step(1)
         assert ctrl.rough_seen == expect
+
+
+def test_a_walk_with_a_load_at_the_foot_hops():
+    # with a load (>= lift_first_min_load_kg, as wbc_qp's observer fitted it) the three-legged schedule
+    # is gait3_load (hop3: no two-foot phases to hold the load through), without one gait3 (walk3)
+    for kg, kind in ((0.0, "walk3"), (2.0, "hop3")):
+        ctrl = make_mpc_wbc(ROBOT)
+        state = Simulator(WorldConfig()).reset()
+        ctrl.reset(ROBOT, state)
+        ctrl.carried_kg = kg
+        ctrl._enter_walk3(state)
+        assert ctrl.mode == "walk3" and ctrl.gait.cfg.kind == kind and ctrl.gait.lifted[ROBOT.spec.swing_index]
+    # a named three-legged gait is walked with or without a load
+    assert make_mpc_wbc(ROBOT, "gait=walk3").cfg.gait3_load.kind == "walk3"
