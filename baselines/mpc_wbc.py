@@ -3,8 +3,10 @@
 Three parts, each in its own module:
 
 - ``baselines/convex_mpc.py``: single-rigid-body MPC of the ground forces (50 Hz here).
-- ``baselines/gait.py``: trot (or crawl) contact schedule, Raibert footholds, swing trajectories,
-  touchdown from ``RobotState.foot_contact`` (blind: no height map).
+- ``baselines/gait.py``: contact schedules as per-leg (offset, stance fraction) tables (trot, crawl,
+  and the three-legged walk3 and hop3 with the pedipulating foot lifted), Raibert footholds, swing
+  trajectories, touchdown from ``RobotState.foot_contact`` (blind: no height map).
+- ``baselines/tripod.py``: walking on three legs: footprint, the lifted foot's reference, the mode rule.
 - ``baselines/wbc_problem.py`` / ``wbc_tasks.py``: the whole-body inverse-dynamics QP, shared with
   ``wbc_qp``: ``LocomotionQP`` below is ``WholeBodyQP`` plus two more task terms of ``wbc_tasks``
   (``foot_position_task`` for several swing feet with their own references, and
@@ -31,7 +33,12 @@ The planner (``MpcWbcController``) works in modes:
   stop is judged by the stance solve alone, so episodes that never re-plant are unchanged.
 
 A target that moves by more than ``replan_tol_m`` is re-planned: from ``reach`` the robot walks
-again if the new target is out of reach (RF simply becomes the first swing foot).
+again if the new target is out of reach. Whether it puts RF down for that walk (RF becomes the first
+swing foot of the trot) or walks on the other three legs is the mode rule of ``baselines/tripod.py``
+(``three_legs``): with RF up or loaded, on ground that has not been rough, it walks on three legs
+(``walk3``; ``stopping3`` and ``hold3`` at its goal), RF a world-frame foot task of the locomotion QP
+following the target, the gait ``gait3`` (a three-beat walk), or ``gait3_load`` (a tripod hop) with
+a load at the foot.
 
 Failures: an MPC solve that fails (``MpcFailure``) is counted (``n_mpc_failures``,
 ``info["mpc_failed"]``) and the stance forces fall back to the previous solution's next step, or
