@@ -107,6 +107,9 @@ class WbcConfig:
     friction_slip_speed_m_s: float = 0.05
     friction_slip_steps: int = 8
     friction_level_slope: float = 0.3  # |v_z| / |v_xy| of a slide that counts (17 deg)
+    # While the observer's unexplained force on the base exceeds this (a hard push, a door pulled at 200 N),
+    # the stance forces the QP asks are not what the ground carries: slides then do not count.
+    friction_trust_force_n: float = 60.0
     f_min_n: float = 10.0  # minimum normal force of a stance foot
     f_max_n: float = 600.0
     torque_limit_nm: float = 80.0
@@ -206,7 +209,7 @@ class WbcConfig:
 # Lower bounds of the numeric settings (a user may set any field as ``wbc_qp:field=value``):
 # ">0" strictly positive, ">=0" non-negative; fields not named here are free.
 _POSITIVE = (
-    "mu friction_min_mu friction_slip_speed_m_s"
+    "mu friction_min_mu friction_slip_speed_m_s friction_trust_force_n"
     " f_max_n torque_limit_nm joint_limit_horizon_s qdd_max_rad_s2 com_hard_horizon_s com_hard_acc_max_m_s2"
     " shift_duration_s swing_ref_omega_rad_s reach_radius_m unreachable_tol_m foot_err_max_m foot_fade_m"
     " foot_hold_settle_s foot_hold_ref_m foot_hold_tol_m foot_hold_push_m foot_hold_max_n"
@@ -559,6 +562,8 @@ class WbcQPController:
         speed = np.hypot(foot_vel[:, 0], foot_vel[:, 1])
         idx = list(legs)
         loaded = self._asked_loaded[idx] & np.asarray(state.foot_contact, bool)[idx]
+        if self.cfg.observer and np.linalg.norm(self.observer.estimate[:3]) > self.cfg.friction_trust_force_n:
+            loaded = np.zeros(len(idx), bool)
         # against the asked force, and level: a foot that slides down a facet of rough ground (its path tilted
         # beyond friction_level_slope) says nothing about the friction of a level contact
         level = np.abs(foot_vel[:, 2]) <= self.cfg.friction_level_slope * speed
