@@ -547,7 +547,9 @@ class WbcQPController:
         f = self.observer.foot_force_world_n - self.observer.foot_load_world_n
         n = float(np.linalg.norm(f))
         if not self.foot_pushed:
-            if touching or e_ref < cfg.foot_hold_push_m or n < cfg.foot_hold_min_n:
+            # a hard push on the body (beyond friction_trust_force_n) carries the foot with it: not held against
+            hard = cfg.observer and np.linalg.norm(self.observer.estimate[:3]) > cfg.friction_trust_force_n
+            if touching or e_ref < cfg.foot_hold_push_m or n < cfg.foot_hold_min_n or hard:
                 return None
             self.foot_pushed = True
         return f * (min(n, cfg.foot_hold_max_n) / n) if n > 0 else None
