@@ -130,7 +130,7 @@ def test_ray_rows_equal_local_rows(exp_path, local_reference, ray_session, tmp_p
     assert prov["history"][-1]["executor"] == "ray"
 
 
-@pytest.mark.heavy  # ~30 s alone on 2 cores (a Ray driver started, killed, resumed); test_sweep covers SIGKILL resume
+@pytest.mark.heavy  # 13-30 s alone on 2 cores (a Ray driver started, killed, resumed); test_sweep covers SIGKILL resume
 def test_killed_ray_driver_resumes_to_the_local_rows(exp_path, local_reference, ray_session, tmp_path):
     address = ray_session.get_runtime_context().gcs_address
     out = tmp_path / "killed"
