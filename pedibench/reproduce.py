@@ -580,6 +580,8 @@ def summary_markdown(
     row("close-range fall rate", "close_range_tracking", rate("fall_rate"), "–")
     row("far-range mean error [m]", "far_range_tracking", err("mean_error_m"), "0.043 (learned)")
     row("far-range fall rate", "far_range_tracking", rate("fall_rate"), "–")
+    row("far-range mean error on μ = 0.3, friction not told [m]", "far_range_low_friction", err("mean_error_m"), "–")
+    row("far-range fall rate on μ = 0.3", "far_range_low_friction", rate("fall_rate"), "–")
     row(
         "far-range base travel [m] / walking time [s], episodes that stood",
         "far_range_tracking",

@@ -24,8 +24,8 @@ def test_all_experiments_listed():
     scenes = {"box_push", "door_push", "button_press", "button_press_low", "backpack_transport", "fridge_pull"}
     scenes |= {"door_walk_through"}
     loco = {"teleop_tracking", "carry"}  # moving targets (tests/test_loco_experiments.py)
-    # + issue 13's ideal-vs-realistic, issue 14's task scenes, issue 30's loco-pedipulation
-    assert set(list_experiments()) == PAPER_EXPERIMENTS | {"sim_to_real"} | scenes | loco
+    extra = {"sim_to_real", "far_range_low_friction"}  # ideal vs realistic; far range on mu = 0.3, untold
+    assert set(list_experiments()) == PAPER_EXPERIMENTS | extra | scenes | loco
 
 
 @pytest.mark.parametrize("name", sorted(PAPER_EXPERIMENTS))
