@@ -125,9 +125,9 @@ class MpcWbcConfig:
     # "always" (a standing start too: the foot lifts first)
     three_legs: str = "auto"
     v3_max_m_s: float = 0.45  # forward speed limit on three legs (sideways: v_lat_max_m_s)
-    # a moving target: its velocity (finite differences, each limited to target_speed_max_m_s, low-passed
-    # over target_vel_tau_s) feeds the walk on three legs forward, and the walk starts once the target
-    # will be out of reach target_lead_s ahead
+    # a moving target: its velocity (finite differences low-passed over target_vel_tau_s; a step faster
+    # than target_speed_max_m_s is a jump and ignored) feeds the walk on three legs forward, and the walk
+    # starts once the target will be out of reach target_lead_s ahead
     target_speed_max_m_s: float = 1.0
     target_vel_tau_s: float = 0.2
     target_lead_s: float = 0.5
@@ -750,13 +750,12 @@ class MpcWbcController:
         return self._locomotion_step(state)
 
     def _track_target_velocity(self, target_world: np.ndarray, dt: float) -> None:
-        """Low-passed target velocity (m/s, world); a jump counts as target_speed_max_m_s."""
+        """Low-passed target velocity (m/s, world); a step faster than target_speed_max_m_s is a jump and ignored."""
         cfg = self.cfg
         if self.target_prev is not None and dt > 0:
             v = (target_world - self.target_prev) / dt
-            n = float(np.linalg.norm(v))
-            if n > cfg.target_speed_max_m_s:
-                v *= cfg.target_speed_max_m_s / n
+            if float(np.linalg.norm(v)) > cfg.target_speed_max_m_s:
+                v = self.target_vel  # a jump (a new scripted target), not a motion: the estimate holds
             a = min(1.0, dt / cfg.target_vel_tau_s) if cfg.target_vel_tau_s > 0 else 1.0
             self.target_vel = (1.0 - a) * self.target_vel + a * v
         self.target_prev = target_world.copy()

@@ -198,3 +198,20 @@ def test_a_walk_with_a_load_at_the_foot_hops():
         assert ctrl.mode == "walk3" and ctrl.gait.cfg.kind == kind and ctrl.gait.lifted[ROBOT.spec.swing_index]
     # a named three-legged gait is walked with or without a load
     assert make_mpc_wbc(ROBOT, "gait=walk3").cfg.gait3_load.kind == "walk3"
+
+
+def test_target_velocity_follows_a_ramp_and_ignores_a_jump():
+    # a scripted target that jumps (fridge_pull's move to the handle) is no motion: a lead from it started a
+    # walk that lost the handle; a target ramping at 0.3 m/s is estimated at 0.3 m/s
+    ctrl = make_mpc_wbc(ROBOT)
+    ctrl.reset(ROBOT, Simulator(WorldConfig()).reset())
+    dt, p = 0.0025, np.zeros(3)
+    for _ in range(400):
+        ctrl._track_target_velocity(p, dt)
+    ctrl._track_target_velocity(p + np.array([0.47, 0.05, 0.2]), dt)  # the jump
+    assert np.linalg.norm(ctrl.target_vel) < 1e-9
+    p = p + np.array([0.47, 0.05, 0.2])
+    for _ in range(800):  # 2 s of a 0.3 m/s ramp: ten filter time constants
+        p = p + np.array([0.3 * dt, 0.0, 0.0])
+        ctrl._track_target_velocity(p, dt)
+    np.testing.assert_allclose(ctrl.target_vel, [0.3, 0.0, 0.0], atol=1e-3)
