@@ -95,3 +95,15 @@ def test_the_bounds_table_states_the_code_bounds():
     }
     wrong = {k: v for k, v in expected.items() if v not in bounds}
     assert not wrong, f"docs/experiments.md's bounds differ from pedibench.harness.experiment: {wrong}"
+
+
+def test_every_field_the_parser_reads_is_documented():
+    src = (ROOT / "pedibench" / "harness" / "experiment.py").read_text(encoding="utf-8")
+    read = r'(?:\.(?:get|positive|choice|vec3)\(|_(?:span|numbers|hold)\(\w+, )"([a-z_0-9]+)"'
+    fields = set(re.findall(read, src))
+    assert {"duration_s", "sampler", "terrain", "magnitudes_n", "waypoints"} <= fields, "the field pattern broke"
+    scene_src = (ROOT / "pedibench" / "harness" / "scenes.py").read_text(encoding="utf-8")
+    fields |= set(re.search(r"fields = \{([^}]*)\}", scene_src).group(1).replace('"', "").replace(" ", "").split(","))
+    text = _text("experiments.md")
+    missing = sorted(f for f in fields if not re.search(rf"\b{f}\b", text))
+    assert not missing, f"docs/experiments.md does not document the fields {missing}"
