@@ -570,6 +570,7 @@ class WbcQPController:
         # beyond friction_level_slope) says nothing about the friction of a level contact
         level = np.abs(foot_vel[:, 2]) <= self.cfg.friction_level_slope * speed
         against = slides_against(foot_vel[:, :2], self._asked_t_xy[idx]) & level
+        assert self.friction is not None  # called only with an estimate (compute's guard)
         self.friction.update(state.time_s, legs, speed, self._asked_ratio[idx], loaded, against)
         self._asked_ratio[:] = 0.0
         self._asked_loaded[:] = False
