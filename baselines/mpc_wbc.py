@@ -124,6 +124,7 @@ class MpcWbcConfig:
     # when to walk on three legs (baselines/tripod.py): "off", "auto" (the foot already up or loaded),
     # "always" (a standing start too: the foot lifts first)
     three_legs: str = "auto"
+    reach_radius3_m: float = 0.35  # on three legs the base goal keeps the target this far from RF's hip
     v3_max_m_s: float = 0.45  # forward speed limit on three legs (sideways: v_lat_max_m_s)
     # a moving target: its velocity (finite differences low-passed over target_vel_tau_s; a step faster
     # than target_speed_max_m_s is a jump and ignored) feeds the walk on three legs forward, and the walk
@@ -267,6 +268,7 @@ LENGTH_SETTINGS = (
     "lift_first_min_m",
     "lift_first_tol_m",
     "reach_radius_m",
+    "reach_radius3_m",
     "reach_fwd_min_m",
     "reach_fwd_max_m",
     "reach_out_m",
@@ -430,11 +432,15 @@ class MpcWbcController:
         return float(math.atan2(R[1, 0], R[0, 0]))
 
     # ------------------------------------------------------------------ planner
-    def reach_point(self, base_xy: np.ndarray, yaw: float, target_z: float, base_z: float) -> np.ndarray:
-        """(2,) where, for a base at ``base_xy``/``yaw``, a target at height ``target_z`` is best reached."""
+    def reach_point(
+        self, base_xy: np.ndarray, yaw: float, target_z: float, base_z: float, radius_m: float | None = None
+    ) -> np.ndarray:
+        """(2,) where, for a base at ``base_xy``/``yaw``, a target at height ``target_z`` is best reached
+        (``radius_m``: the comfortable reach radius, default ``reach_radius_m``)."""
         cfg = self.cfg
+        radius = cfg.reach_radius_m if radius_m is None else radius_m
         dz = target_z - (base_z + self.hip_offset[2])
-        fwd = math.sqrt(max(cfg.reach_radius_m**2 - dz * dz, 0.0))
+        fwd = math.sqrt(max(radius**2 - dz * dz, 0.0))
         fwd = min(max(fwd, cfg.reach_fwd_min_m), cfg.reach_fwd_max_m)
         side = -1.0 if self.hip_offset[1] < 0 else 1.0
         local = self.hip_offset[:2] + np.array([fwd, side * cfg.reach_out_m])
@@ -558,7 +564,7 @@ class MpcWbcController:
         if np.linalg.norm(d) > cfg.heading_dist_m:
             yaw = math.atan2(d[1], d[0])
         # the target's offset from the base goal in the heading frame: the reach point, then wbc_qp's shift
-        local = self.reach_point(np.zeros(2), 0.0, tz, bz)
+        local = self.reach_point(np.zeros(2), 0.0, tz, bz, cfg.reach_radius3_m if three_legs else None)
         if not three_legs:
             local = local + self.reach_shift_xy
         goal = base_xy
