@@ -1050,6 +1050,11 @@ class MpcWbcController:
             self.com_des_xy = com[:2].copy()
         else:  # integrated since the last MPC call, solved or not
             self.com_des_xy = self.com_des_xy + self.v_cmd * (t - self.com_des_t)
+        if self.mode == "hold3":
+            # standing on three feet where the walk left them: the CoM goes to the triangle's incentre, as in
+            # wbc_qp's reach (left where the walk stopped, near an edge, a held stance sank at the torque limit)
+            tri = state.foot_pos_world[list(r.spec.stance_indices), :2]
+            self.com_des_xy = _incenter(tri)
         self.com_des_t = t
         lag = self.com_des_xy - com[:2]
         n = np.linalg.norm(lag)
