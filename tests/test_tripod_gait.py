@@ -215,3 +215,25 @@ def test_target_velocity_follows_a_ramp_and_ignores_a_jump():
         p = p + np.array([0.3 * dt, 0.0, 0.0])
         ctrl._track_target_velocity(p, dt)
     np.testing.assert_allclose(ctrl.target_vel, [0.3, 0.0, 0.0], atol=1e-3)
+
+
+def test_holding_on_three_feet_puts_the_com_reference_at_the_triangle_incentre():
+    # hold3: the MPC's CoM reference heads for the stance triangle's incentre (at most com_lead_max_m ahead
+    # of the CoM), not where the walk left the CoM
+    import pinocchio as pin
+    from pedibench.baselines.wbc_qp import _incenter
+
+    ctrl = make_mpc_wbc(ROBOT)
+    state = Simulator(WorldConfig()).reset()
+    ctrl.reset(ROBOT, state)
+    ctrl.compute(state, np.array([0.6, -0.25, -0.25]))  # sets the target and the step
+    ctrl._enter_walk3(state)
+    ctrl.gait.stop()
+    ctrl._enter("hold3", state.time_s)
+    ctrl._locomotion_step(state)
+    q = ROBOT.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
+    com = pin.centerOfMass(ROBOT.pin_model, ROBOT.pin_model.createData(), q)[:2]
+    centre = _incenter(state.foot_pos_world[list(ROBOT.spec.stance_indices), :2])
+    step = ctrl.com_des_xy - com
+    assert np.linalg.norm(step) == pytest.approx(ctrl.cfg.com_lead_max_m, abs=1e-9)  # the centre is farther
+    np.testing.assert_allclose(step / np.linalg.norm(step), (centre - com) / np.linalg.norm(centre - com), atol=1e-9)
