@@ -187,6 +187,12 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     return tuple(out)
 
 
+def _definition(raw: dict | None, quick: bool) -> dict | None:
+    """The part of an experiment file a run in this mode depends on: a full run ignores the ``[quick]``
+    overrides, so re-sizing the quick pass leaves the full tables resumable."""
+    return raw if quick or not isinstance(raw, dict) else {k: v for k, v in raw.items() if k != "quick"}
+
+
 def table_seeds(config: dict) -> tuple[int, ...]:
     """The sampling seeds a table's provenance config lists (tables before multi-seed runs: ``seed``)."""
     if "seeds" in config:
@@ -282,7 +288,7 @@ def _run_experiment(
             f"{run_dir} holds a run under profile {old_profile['name']!r} ({old_profile['digest']}); this one is "
             f"{profile.name!r} ({profile.digest()}): choose another --out"
         )
-    if old and old["config"].get("experiment") != json.loads(dumps(exp.raw)):
+    if old and _definition(old["config"].get("experiment"), quick) != _definition(json.loads(dumps(exp.raw)), quick):
         # Same keys, edited definition: resuming would pass old rows off as the new experiment.
         raise PedibenchError(f"{run_dir} was made from a different definition of {exp.name}: choose another --out")
     # A controller that declares a fingerprint (e.g. its policy file's hash) must not resume rows
