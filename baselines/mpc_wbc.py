@@ -134,6 +134,9 @@ class MpcWbcConfig:
     target_lead_s: float = 0.5
     target_still_m_s: float = 0.05  # a walk on three legs stops at its goal only once the target is this slow
     lift_wait_s: float = 0.3  # "always": the foot is this long into wbc_qp's swing before the walk starts
+    # from wbc_qp's reach (its high-reach pose raises and tilts the base) the three feet first stand this long
+    # under the locomotion QP, the base back to its walking height and level, before the first lift-off
+    walk3_settle_s: float = 0.3
     wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
     wbc_walk3: WbcConfig = field(default_factory=_walk3_wbc)  # the whole-body QP on three legs
     wbc_reach: WbcConfig = field(default_factory=WbcConfig)
@@ -387,6 +390,7 @@ class MpcWbcController:
         self.n_walks3 = 0
         self.time_in_three_leg_modes_s = 0.0
         self.rough_seen = False
+        self.walk3_start_t: float | None = None  # the first lift-off of a walk on three legs
         self.target_prev: np.ndarray | None = None
         self.target_vel = np.zeros(3)
         self.reach = WbcQPController(r, self._wbc_reach_given)
@@ -731,6 +735,8 @@ class MpcWbcController:
                     self._enter_reach(state, after_walk=True)
                     return self.compute(state, target)
                 return self._replant(state, problem)
+        if self.mode == "walk3" and not self.gait.walking and t >= self.walk3_start_t:
+            self.gait.start(t, first_leg=self._first_swing_leg(state))  # after walk3_settle_s
         if self.mode == "walk3":
             self.plan(state, target_world, three_legs=True)  # the goal follows a moving target at once
             dist, e_yaw = self._update_command(state, dt)
@@ -798,6 +804,7 @@ class MpcWbcController:
     def _enter_walk3(self, state: RobotState) -> None:
         """Walk on three legs from here, the foot kept up and following the target."""
         t, r = state.time_s, self.robot
+        from_reach = self.mode == "reach"
         if self.mode == "reach" and self.reach._begun:
             self.carried_kg = float(self.reach.observer.foot_mass_kg)
         if self.mode == "reach" and self.reach.swing_p is not None:  # continue wbc_qp's own swing reference
@@ -816,7 +823,9 @@ class MpcWbcController:
         self.n_walks += 1
         self.n_walks3 += 1
         self.com_des_xy = None
-        self.gait.start(t, first_leg=self._first_swing_leg(state))
+        self.walk3_start_t = t + (self.cfg.walk3_settle_s if from_reach else 0.0)
+        if self.walk3_start_t <= t:
+            self.gait.start(t, first_leg=self._first_swing_leg(state))
 
     def _lifted_foot_ref(self, state: RobotState) -> SwingRef:
         """The lifted foot's reference: the target clamped to the reach from here (wbc_qp's clamp), filtered."""
