@@ -134,8 +134,8 @@ class MpcWbcConfig:
     target_lead_s: float = 0.5
     target_still_m_s: float = 0.05  # a walk on three legs stops at its goal only once the target is this slow
     lift_wait_s: float = 0.3  # "always": the foot is this long into wbc_qp's swing before the walk starts
-    # from wbc_qp's reach (its high-reach pose raises and tilts the base) the three feet first stand this long
-    # under the locomotion QP, the base back to its walking height and level, before the first lift-off
+    # with a load, from wbc_qp's reach (the base raised and tilted by its pose) the three feet first stand this
+    # long under the locomotion QP, the base back to its walking height and level, before the first lift-off
     walk3_settle_s: float = 0.3
     wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
     wbc_walk3: WbcConfig = field(default_factory=_walk3_wbc)  # the whole-body QP on three legs
@@ -823,7 +823,10 @@ class MpcWbcController:
         self.n_walks += 1
         self.n_walks3 += 1
         self.com_des_xy = None
-        self.walk3_start_t = t + (self.cfg.walk3_settle_s if from_reach else 0.0)
+        # with a load, hopping straight off wbc_qp's reach pose fell (carry); without one the settle is not
+        # used: on Go2's test walk it changed the first steps' timing and the trunk tilted 31 deg
+        loaded_start = from_reach and self.gait is self.gait3_load and self.carried_kg > 0
+        self.walk3_start_t = t + (self.cfg.walk3_settle_s if loaded_start else 0.0)
         if self.walk3_start_t <= t:
             self.gait.start(t, first_leg=self._first_swing_leg(state))
 
