@@ -175,6 +175,7 @@ GOALS = {
     "train_env_vs_raw_ratio": (">=", 0.6),
     "sweep_scaling_efficiency_2_workers": (">=", 0.95),
     "mpc_wbc_realtime_factor": (">=", 1.0),  # fast enough to run on a robot
+    "mpc_wbc_tripod_realtime_factor": (">=", 1.0),  # the same, walking on three legs
     "video_wall_per_sim_s": ("<=", 3.0),
     "reproduce_quick_wall_s": ("<=", 180.0),  # from a timing.json (--timing-file)
     "reproduce_full_wall_s": ("<=", 1800.0),
