@@ -122,3 +122,18 @@ def test_the_committed_docs_match_the_committed_results():
     if not D.marked_tables(ROOT):
         pytest.skip("no marked table in README.md or docs/*.md yet")
     assert D.check_docs(ROOT, ROOT / "results") == []
+
+
+def test_the_headline_puts_each_controllers_realistic_row_under_its_ideal_one(tmp_path):
+    res = tmp_path / "results"
+    for c in D.HEADLINE:
+        _summary(res / c.experiment, "tracking", {"a": {c.key: 0.5}, "b": {c.key: 0.25}})
+        _summary(res / f"{c.experiment}.realistic", "tracking", {"a": {c.key: 0.75}})
+    lines = D.render("headline", res).splitlines()
+    assert lines[0].startswith("| controller | profile | close-range mean error [m] |")
+    assert [line.split(" | ")[:3] for line in lines[2:]] == [
+        ["| a", "ideal", "0.5000"],
+        ["| a", "realistic", "0.7500"],
+        ["| b", "ideal", "0.2500"],
+        ["| b", "realistic", "–"],
+    ]

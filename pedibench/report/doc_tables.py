@@ -93,16 +93,31 @@ def controller_table(results: Path, columns: list[Column]) -> str:
     return "\n".join(lines)
 
 
+HEADLINE = [
+    Column("close-range mean error [m]", "close_range_tracking", "mean_error_m"),
+    Column("far-range mean error [m]", "far_range_tracking", "mean_error_m"),
+    Column("far-range fall rate", "far_range_tracking", "fall_rate"),
+    Column("moving-target error [m]", "teleop_tracking", "moving_error_mean_m_mean"),
+    Column("base push: fall rate", "base_disturbance", "fall_rate"),
+]
+SECOND_PROFILE = "realistic"  # the headline experiments' twin tables: EXPERIMENT.realistic (pedibench reproduce)
+
+
 def _headline(results: Path) -> str:
-    return controller_table(
-        results,
-        [
-            Column("close-range mean error [m]", "close_range_tracking", "mean_error_m"),
-            Column("far-range mean error [m]", "far_range_tracking", "mean_error_m"),
-            Column("far-range fall rate", "far_range_tracking", "fall_rate"),
-            Column("base push: fall rate", "base_disturbance", "fall_rate"),
-        ],
-    )
+    """The headline figures, each controller under ``ideal`` and, in the row under it, under ``realistic``
+    (read from the ``EXPERIMENT.realistic`` tables where they exist; "–" where one was not run)."""
+    ideal = controller_table(results, HEADLINE).splitlines()
+    twins = [Column(c.label, f"{c.experiment}.{SECOND_PROFILE}", c.key, c.terrain) for c in HEADLINE]
+    if not all((results / c.experiment / "summary.json").exists() for c in twins):
+        return "\n".join(ideal)
+    other = {line.split(" | ", 1)[0]: line for line in controller_table(results, twins).splitlines()[2:]}
+    lines = [ideal[0].replace("| controller |", "| controller | profile |"), "|---" + ideal[1]]
+    for line in ideal[2:]:
+        head, rest = line.split(" | ", 1)
+        lines.append(f"{head} | ideal | {rest}")
+        twin = other[head].split(" | ", 1)[1] if head in other else " | ".join(["–"] * len(HEADLINE)) + " |"
+        lines.append(f"{head} | {SECOND_PROFILE} | {twin}")
+    return "\n".join(lines)
 
 
 def _scenes(results: Path) -> str:
