@@ -126,9 +126,12 @@ def test_the_committed_docs_match_the_committed_results():
 
 def test_the_headline_puts_each_controllers_realistic_row_under_its_ideal_one(tmp_path):
     res = tmp_path / "results"
+    keys: dict[str, list[str]] = {}
     for c in D.HEADLINE:
-        _summary(res / c.experiment, "tracking", {"a": {c.key: 0.5}, "b": {c.key: 0.25}})
-        _summary(res / f"{c.experiment}.realistic", "tracking", {"a": {c.key: 0.75}})
+        keys.setdefault(c.experiment, []).append(c.key)
+    for exp, ks in keys.items():
+        _summary(res / exp, "tracking", {"a": dict.fromkeys(ks, 0.5), "b": dict.fromkeys(ks, 0.25)})
+        _summary(res / f"{exp}.realistic", "tracking", {"a": dict.fromkeys(ks, 0.75)})
     lines = D.render("headline", res).splitlines()
     assert lines[0].startswith("| controller | profile | close-range mean error [m] |")
     assert [line.split(" | ")[:3] for line in lines[2:]] == [
