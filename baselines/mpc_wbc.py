@@ -735,7 +735,8 @@ class MpcWbcController:
                     self._enter_reach(state, after_walk=True)
                     return self.compute(state, target)
                 return self._replant(state, problem)
-        if self.mode == "walk3" and not self.gait.walking and t >= self.walk3_start_t:
+        start_t = self.walk3_start_t  # set whenever walk3 is entered
+        if self.mode == "walk3" and not self.gait.walking and start_t is not None and t >= start_t:
             self.gait.start(t, first_leg=self._first_swing_leg(state))  # after walk3_settle_s
         if self.mode == "walk3":
             self.plan(state, target_world, three_legs=True)  # the goal follows a moving target at once
