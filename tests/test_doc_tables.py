@@ -130,7 +130,8 @@ def test_the_headline_puts_each_controllers_realistic_row_under_its_ideal_one(tm
     for c in D.HEADLINE:
         keys.setdefault(c.experiment, []).append(c.key)
     for exp, ks in keys.items():
-        _summary(res / exp, "tracking", {"a": dict.fromkeys(ks, 0.5), "b": dict.fromkeys(ks, 0.25)})
+        rows = {"a": dict.fromkeys(ks, 0.5), "b": dict.fromkeys(ks, 0.25), "b:variant": dict.fromkeys(ks, 0.1)}
+        _summary(res / exp, "tracking", rows)
         _summary(res / f"{exp}.realistic", "tracking", {"a": dict.fromkeys(ks, 0.75)})
     lines = D.render("headline", res).splitlines()
     assert lines[0].startswith("| controller | profile | close-range mean error [m] |")

@@ -104,8 +104,8 @@ SECOND_PROFILE = "realistic"  # the headline experiments' twin tables: EXPERIMEN
 
 
 def _headline(results: Path) -> str:
-    """The headline figures, each controller under ``ideal`` and, in the row under it, under ``realistic``
-    (read from the ``EXPERIMENT.realistic`` tables where they exist; "–" where one was not run)."""
+    """The headline figures, each default controller under ``ideal`` and, in the row under it, under
+    ``realistic`` (read from the ``EXPERIMENT.realistic`` tables where they exist; "–" where one was not run)."""
     ideal = controller_table(results, HEADLINE).splitlines()
     twins = [Column(c.label, f"{c.experiment}.{SECOND_PROFILE}", c.key, c.terrain) for c in HEADLINE]
     if not all((results / c.experiment / "summary.json").exists() for c in twins):
@@ -114,6 +114,8 @@ def _headline(results: Path) -> str:
     lines = [ideal[0].replace("| controller |", "| controller | profile |"), "|---" + ideal[1]]
     for line in ideal[2:]:
         head, rest = line.split(" | ", 1)
+        if ":" in head:  # variants (mpc_wbc:gait=trot, ...) are in SUMMARY.md; the headline has the defaults
+            continue
         lines.append(f"{head} | ideal | {rest}")
         twin = other[head].split(" | ", 1)[1] if head in other else " | ".join(["–"] * len(HEADLINE)) + " |"
         lines.append(f"{head} | {SECOND_PROFILE} | {twin}")
