@@ -50,7 +50,12 @@ def _expected(root: Path) -> list[dict]:
     return rows
 
 
-def _check_row(tidy: dict, row: dict, read=lambda v, kind: v) -> None:
+def _as_written(v, kind):
+    """A list metric (a thinned series such as ``friction_mu_series``) is one JSON text cell."""
+    return json.loads(v) if kind is list and isinstance(v, str) else v
+
+
+def _check_row(tidy: dict, row: dict, read=_as_written) -> None:
     """``tidy`` (as read back through ``read``) holds exactly the values of the results.jsonl ``row``."""
     for f in KEY_FIELDS:
         assert read(tidy[f], type(row["key"][f])) == row["key"][f]
@@ -89,6 +94,8 @@ def test_tidy_rows_cover_every_row_and_metric(results_tree):
 def _csv_read(v, kind):
     if v == "":
         return None
+    if kind is list:
+        return _as_written(v, kind)
     if kind is bool:
         return {"True": True, "False": False}[v]
     if kind is int:
@@ -119,6 +126,8 @@ def test_jsonl_reads_back(results_tree, tmp_path):
 def _pandas_read(v, kind):
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return None
+    if kind is list:
+        return _as_written(v, kind)
     if kind is bool:
         return bool(v)
     if kind is int:

@@ -56,7 +56,7 @@ def _flatten(prefix: str, d: dict, out: dict[str, Any]) -> None:
         if isinstance(v, dict):
             _flatten(f"{name}.", v, out)
         elif isinstance(v, list):
-            out[name] = json.dumps(v)  # not one value: kept as JSON text (no metric is a list today)
+            out[name] = json.dumps(v)  # not one value (e.g. friction_mu_series): one JSON text cell
         else:
             out[name] = v
 

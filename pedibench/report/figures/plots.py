@@ -885,7 +885,7 @@ def draw_by_param(run: Run) -> Figure:
     return fig
 
 
-# --------------------------------------------------------------------------------- task scenes (issue 14)
+# --------------------------------------------------------------------------------------------- task scenes
 
 
 def draw_scene(run: Run) -> Figure:
@@ -930,11 +930,8 @@ def draw_scene(run: Run) -> Figure:
     ax.invert_yaxis()
     ax.set_xlim(0, 105)
     ax.set_xlabel("success [%]")
-    ax.set_title("success (95 % Wilson)")
-    handles = controller_handles(ctrls) + [
-        Line2D([], [], color="gray", ls="--", lw=0.8, label="success threshold"),
-        Line2D([], [], color="gray", ls=":", lw=0.8, label="80 % (issue 14's goal)"),
-    ]
+    ax.set_title("success (95 % Wilson; dotted: 80 %)")  # the 80 % line is named here: the legend is full
+    handles = controller_handles(ctrls) + [Line2D([], [], color="gray", ls="--", lw=0.8, label="success threshold")]
     if any((r.get("metrics") or {}).get("fallen") for r in run.rows):
         handles.append(_fell_handle())
     _legend_right(fig, handles)
