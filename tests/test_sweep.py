@@ -136,7 +136,7 @@ def test_edited_definition_refuses_to_resume(tmp_path):
         run_experiment(load_experiment(str(exp_path)), ["stand"], tmp_path / "o", workers=1, progress=False)
 
 
-def test_resized_quick_pass_keeps_the_full_table_resumable(tmp_path):
+def test_reworded_or_resized_quick_pass_keeps_the_full_table_resumable(tmp_path):
     """A full run depends on the file without its [quick] overrides; a quick run on all of it."""
     from pedibench.core.errors import PedibenchError
 
@@ -146,7 +146,8 @@ def test_resized_quick_pass_keeps_the_full_table_resumable(tmp_path):
     run_experiment(load_experiment(str(exp_path)), ["stand"], tmp_path / "full", workers=1, progress=False)
     run_experiment(load_experiment(str(exp_path), quick=True), ["stand"], tmp_path / "q", workers=1, progress=False,
                    quick=True)
-    exp_path.write_text(base + "[quick.episode]\nduration_s = 1.0\n")
+    exp_path.write_text(base.replace('kind = "tracking"', 'kind = "tracking"\ndescription = "reworded"')
+                        + "[quick.episode]\nduration_s = 1.0\n")
     run_experiment(load_experiment(str(exp_path)), ["stand"], tmp_path / "full", workers=1, progress=False)
     assert len(_table(tmp_path / "full" / "kill_test" / "results.jsonl")) == 2  # resumed: nothing added
     with pytest.raises(PedibenchError, match="different definition"):

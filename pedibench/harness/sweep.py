@@ -188,9 +188,13 @@ def parse_seeds(text: str) -> tuple[int, ...]:
 
 
 def _definition(raw: dict | None, quick: bool) -> dict | None:
-    """The part of an experiment file a run in this mode depends on: a full run ignores the ``[quick]``
-    overrides, so re-sizing the quick pass leaves the full tables resumable."""
-    return raw if quick or not isinstance(raw, dict) else {k: v for k, v in raw.items() if k != "quick"}
+    """The part of an experiment file a run in this mode depends on: the prose ``description`` never, and a
+    full run not the ``[quick]`` overrides, so rewording a file or re-sizing its quick pass leaves the tables
+    resumable."""
+    if not isinstance(raw, dict):
+        return raw
+    unused = {"description"} if quick else {"description", "quick"}
+    return {k: v for k, v in raw.items() if k not in unused}
 
 
 def table_seeds(config: dict) -> tuple[int, ...]:
