@@ -153,3 +153,35 @@ def test_committed_results_compare_within_one_folder():
     (r,) = [x for x in rep["pairs"][0]["results"] if x["terrain"] == "flat"]
     assert r["n_shared"] >= 8 and {"final_error_m", "fell", "stance_kept"} <= set(r)
     assert r["final_error_m"]["n_pairs"] + r["n_failed"] <= r["n_shared"]
+
+
+def test_disagreeing_interval_and_test_name_the_p_value_once():
+    from pedibench.report.compare import error_verdict
+    from pedibench.report.stats import PairedDifference
+
+    d = PairedDifference(40, 0.20, 0.22, -0.02, (-0.05, 0.01), -0.01, 0.03)
+    assert d.tests_disagree and not d.significant
+    verdict = error_verdict(d, "a", "b")
+    assert verdict == "no clear difference: a - b = -20.0 mm [-50.0, +10.0] (interval and test disagree)"
+    rep = {
+        "pairs": [
+            {
+                "a": {"label": "a"},
+                "b": {"label": "b"},
+                "results": [
+                    {
+                        "experiment": "x",
+                        "terrain": "flat",
+                        "n_shared": 40,
+                        "final_error_m": {**d.as_dict(), "verdict": verdict},
+                        "fell": {"verdict": "neither fell"},
+                        "n_failed": 0,
+                    }
+                ],
+                "skipped": [],
+                "notes": [],
+            }
+        ]
+    }
+    text = format_report(rep)
+    assert text.count("signed-rank p = 0.03") == 1

@@ -112,7 +112,7 @@ def error_verdict(d: PairedDifference | None, a: str, b: str) -> str:
     if ci is not None:
         diff += f" [{ci[0] * 1000:+.1f}, {ci[1] * 1000:+.1f}]"
     if d.tests_disagree:
-        return f"no clear difference: {diff}, signed-rank p = {d.wilcoxon_p:.2g} (interval and test disagree)"
+        return f"no clear difference: {diff} (interval and test disagree)"
     return f"no detectable difference: {diff}"
 
 
