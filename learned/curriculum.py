@@ -44,7 +44,7 @@ class CurriculumConfig:
     min_commands: int = 256  # finished commands averaged before a level decision
     start_box_share: float = 0.3  # share of commands always drawn from the level-0 box (not in the paper)
     # Range replay (not in the paper): a current-level command comes from the box of a level drawn
-    # uniformly in 0..level, so every range keeps being trained as the box grows (issue 12's lever).
+    # uniformly in 0..level, so every range keeps being trained as the box grows.
     range_replay: bool = False
     # With range replay, the share of the current-level commands that come from the current level's box
     # itself instead of a replayed level (not in the paper; segment 7's lever): uniform replay over 0..10

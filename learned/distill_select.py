@@ -85,7 +85,7 @@ def evaluate_candidate(
 
 
 VALIDATION_PUSH = Path(__file__).with_name("validation") / "push_132n.toml"
-PUSH_AXIS_X = "px"  # the validation file's +x push: the one whose displacement issue 12 bounds (0.1 m)
+PUSH_AXIS_X = "px"  # the validation file's +x push: the one whose base displacement the selection bounds (0.1 m)
 
 
 def evaluate_pushes(policy_path, seeds=(7, 8), experiment=VALIDATION_PUSH) -> dict:
@@ -138,7 +138,7 @@ def checkpoint_score(scores: dict) -> float:
     return float(far["mean_error_m"] + close["mean_error_m"] + 1.0 * falls)
 
 
-# Issue 12's targets: the scales of the segment-4 rule (``target_score``).
+# The selection's targets: the scales of the segment-4 rule (``target_score``).
 CLOSE_TARGET_M, FAR_TARGET_M, FALL_RATE_TARGET = 0.037, 0.08, 0.02
 
 
@@ -159,7 +159,7 @@ def target_score(scores: dict) -> float:
     )
 
 
-PUSH_DISPLACEMENT_TARGET_M = 0.1  # issue 12: <= 0.1 m of base displacement at 132 N along +x
+PUSH_DISPLACEMENT_TARGET_M = 0.1  # <= 0.1 m of base displacement at 132 N along +x
 
 
 def target_push_score(scores: dict) -> float:

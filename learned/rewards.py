@@ -51,7 +51,7 @@ def base_approach(
 ) -> np.ndarray:
     """Base speed toward a target out of reach, clip(v . u / v_ref, -1, 1); 1 once within ``radius_m``.
 
-    Not in the paper (issue 12's far-range lever, off unless its weight is set): a dense reward for
+    Not in the paper (a far-range lever, off unless its weight is set): a dense reward for
     walking toward a target the foot cannot reach from where the base stands (horizontal base-to-target
     distance > ``radius_m``). Inside the radius it is constant at its maximum, so it never pays to stay
     outside. 1.0 m: the benchmark's close-range targets lie within it of the stance base (no reason to walk
@@ -73,7 +73,7 @@ def hip_approach(
 ) -> np.ndarray:
     """``base_approach`` measured at the swing leg's hip (its HAA origin) with a 0.7 m radius.
 
-    Not in the paper (issue 12's lever after segment 3): the base-centred term is saturated for
+    Not in the paper (a lever added after training segment 3): the base-centred term is saturated for
     targets within 1.0 m of the base centre, which includes cross-body targets 0.6-1.2 m to the left of
     the robot that the right front foot cannot reach (the segment-3 policy missed them by 0.4-1.0 m without
     stepping). At the hip, turning toward a target pays as well as walking (the hip velocity includes

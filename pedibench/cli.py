@@ -133,7 +133,7 @@ def _cmd_run(args) -> int:
 def _print_summary(summary: dict) -> None:
     cols: tuple[str, ...] = ("n_episodes", "mean_error_m", "median_error_m", "p90_error_m", "fall_rate")
     cols += ("stance_kept_rate",)
-    if summary.get("kind") == "scene":  # task scenes (issue 14): the task's own figures
+    if summary.get("kind") == "scene":  # task scenes: the task's own figures
         cols = ("n_episodes", "success_rate", "time_to_success_s", "peak_force_n", "fall_rate")
     print(f"{summary['experiment']}:")
     w = max(17, *(len(c) + 1 for c in cols))  # 17 for the common columns

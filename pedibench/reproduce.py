@@ -386,7 +386,7 @@ def _scenario_figures(run_dir: Path) -> dict[str, dict[str, dict]]:
 
 
 def scenes_block(out: Path, not_applicable: dict[str, list[str]]) -> str:
-    """SUMMARY.md's task-scene table (issue 14): per scene and controller, success rate with its Wilson
+    """SUMMARY.md's task-scene table: per scene and controller, success rate with its Wilson
     interval, median time to success, median peak robot-object force and fall rate; "n/a" where the
     controller cannot attempt the scene (it does not walk)."""
     scenes = [n for n in list_experiments() if _load(out, n).get("kind") == "scene"]

@@ -36,7 +36,7 @@ def _tiny(name):
     raw = tomllib.loads((EXPERIMENTS_DIR / f"{name}.toml").read_text())
     raw["episode"]["duration_s"] = 0.6
     raw["episode"]["settle_s"] = min(raw["episode"].get("settle_s", 0.1), 0.1)
-    tg = raw.get("targets", {})  # task scenes (issue 14) have none
+    tg = raw.get("targets", {})  # task scenes have none
     if tg.get("step_time_s"):
         tg["step_time_s"] = 0.2
     if "n" in tg:

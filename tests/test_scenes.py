@@ -1,4 +1,4 @@
-"""Task scenes (issue 14): success detectors, [scene] validation, seeded poses, the world-side object
+"""Task scenes: success detectors, [scene] validation, seeded poses, the world-side object
 logic, and a short smoke run through sweep, summary, figure and SUMMARY.md."""
 
 from __future__ import annotations
