@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from pedibench.control.protocol import make_controller  # noqa: E402
 from pedibench.harness.episode import EpisodeSpec, episode_trace, run_episode  # noqa: E402
 from pedibench.harness.experiment import load_experiment  # noqa: E402
-from pedibench.report.figures.plots import draw_top_view, shade_walking  # noqa: E402
+from pedibench.report.figures.paths import draw_top_view, shade_walking  # noqa: E402
 from pedibench.robots.model import load_robot  # noqa: E402
 from pedibench.sim.world import Simulator  # noqa: E402
 

@@ -123,7 +123,7 @@ def _cmd_run(args) -> int:
     _print_summary(summary)
     print(f"wrote {run_dir}/ in {time.time() - t0:.1f} s")
     if args.plot:
-        from pedibench.report.figures.plots import plot_run
+        from pedibench.report.figures.registry import plot_run
 
         for p in plot_run(run_dir):
             print(f"wrote {p}")
@@ -162,7 +162,7 @@ def _print_summary(summary: dict) -> None:
 
 
 def _cmd_plot(args) -> int:
-    from pedibench.report.figures.plots import plot_tree
+    from pedibench.report.figures.registry import plot_tree
     from pedibench.report.summary import write_summary
 
     root = Path(args.dir)

@@ -22,7 +22,7 @@ from pedibench.harness.lock import ResultsLock
 from pedibench.harness.results import ResultsTable, atomic_write_text
 from pedibench.harness.sweep import check_run_settings, run_experiment
 from pedibench.report.figures.overview import plot_overview
-from pedibench.report.figures.plots import figures_markdown, plot_run
+from pedibench.report.figures.registry import figures_markdown, plot_run
 from pedibench.report.summary import PUSH_REFERENCE_N, push_reference_n, write_summary
 from pedibench.robots.model import load_robot
 from pedibench.robots.spec import DEFAULT_ROBOT, get_robot_spec
@@ -735,7 +735,7 @@ def summary_markdown(
         "",
         ("Run time per experiment [s]: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items())) if timings else "",
         "",
-        figures_markdown(out),  # overview and each figure, captions naming the paper's figures (plots.py)
+        figures_markdown(out),  # overview and each figure, captions naming the paper's figures (figures/registry.py)
         "",
     ]
     return "\n".join(lines)

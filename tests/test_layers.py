@@ -260,7 +260,7 @@ def test_reporting_needs_no_simulator():
     figure, whose thresholds come from the scene's parameters, drawn from the committed button_press run."""
     code = (
         "import sys; from pedibench.report.figures.data import load_run; "
-        "from pedibench.report.figures.plots import draw_scene; import pedibench.report.compare; "
+        "from pedibench.report.figures.scene import draw_scene; import pedibench.report.compare; "
         "fig = draw_scene(load_run('results/button_press')); "
         "print(len(fig.axes) > 1, 'mujoco' in sys.modules)"
     )

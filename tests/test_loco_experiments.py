@@ -10,7 +10,7 @@ from pedibench.cli import main
 from pedibench.core.errors import ExperimentFileError
 from pedibench.harness.experiment import EXPERIMENTS_DIR, load_experiment, parse_experiment
 from pedibench.harness.sweep import run_experiment
-from pedibench.report.figures.plots import plot_run
+from pedibench.report.figures.registry import plot_run
 from pedibench.report.summary import write_summary
 from pedibench.robots.model import load_robot
 

@@ -22,9 +22,10 @@ from matplotlib.figure import Figure
 from pedibench.harness.experiment import EXPERIMENTS_DIR, list_experiments
 from pedibench.harness.results import RowKey, atomic_write_json, dumps
 from pedibench.report.figures.check import layout_problems
+from pedibench.report.figures.common import paper_reference
 from pedibench.report.figures.data import load_run, run_dirs
 from pedibench.report.figures.overview import OVERVIEW_NAME, draw_overview, load_runs
-from pedibench.report.figures.plots import draw_run, figure_caption, figures_markdown, paper_reference, plot_tree
+from pedibench.report.figures.registry import draw_run, figure_caption, figures_markdown, plot_tree
 from pedibench.report.figures.style import (
     CONTROLLER_COLORS,
     EXTRA_COLORS,

@@ -7,7 +7,7 @@ import pytest
 
 from pedibench.harness.experiment import EXPERIMENTS_DIR, list_experiments, parse_experiment
 from pedibench.harness.sweep import run_experiment
-from pedibench.report.figures.plots import plot_run
+from pedibench.report.figures.registry import plot_run
 from pedibench.report.summary import write_summary
 from pedibench.reproduce import summary_markdown
 

@@ -300,7 +300,7 @@ def test_box_push_smoke_run(tmp_path):
     from pedibench.harness.sweep import run_experiment
     from pedibench.report.figures.check import layout_problems
     from pedibench.report.figures.data import load_run
-    from pedibench.report.figures.plots import draw_run, plot_run
+    from pedibench.report.figures.registry import draw_run, plot_run
     from pedibench.report.summary import write_summary
 
     exp = load_experiment("box_push", quick=True)

@@ -144,7 +144,8 @@ def test_oracle_layers_are_looked_up_by_seed_and_episode():
 
 def test_workspace_figure_keeps_each_seeds_targets(tmp_path):
     from pedibench.report.figures.data import load_run
-    from pedibench.report.figures.plots import _workspace_targets, plot_run
+    from pedibench.report.figures.registry import plot_run
+    from pedibench.report.figures.workspace import workspace_targets
 
     path = tmp_path / "w.toml"
     path.write_text(EXP.replace('kind = "tracking"', 'kind = "workspace"\noracles = true').replace("n = 2", "n = 3"))
@@ -154,7 +155,7 @@ def test_workspace_figure_keeps_each_seeds_targets(tmp_path):
     oracles = json.loads((run_dir / "oracles.json").read_text())
     assert set(oracles["by_seed"]) == {"0", "1"} and oracles["targets"] == oracles["by_seed"]["0"]["targets"]
     write_summary(run_dir)
-    keys, targets, layers = _workspace_targets(load_run(run_dir))
+    keys, targets, layers = workspace_targets(load_run(run_dir))
     rows = {
         (r["key"]["seed"], r["key"]["episode"]): r["target"] for r in ResultsTable(run_dir / "results.jsonl").rows()
     }

@@ -17,7 +17,7 @@ from pedibench.harness.results import ResultsTable, RowKey, atomic_write_json, d
 from pedibench.harness.sweep import run_experiment
 from pedibench.report.figures.check import layout_problems
 from pedibench.report.figures.data import WALK_MIN_TRAVEL_M, load_run, row_trace, trace_footholds, walked
-from pedibench.report.figures.plots import draw_extras, draw_run, figures_markdown, plot_run
+from pedibench.report.figures.registry import draw_extras, draw_run, figures_markdown, plot_run
 from pedibench.report.summary import summarize
 
 REPO_RESULTS = Path(__file__).resolve().parent.parent / "results"

@@ -1,8 +1,8 @@
 """The figures' shared look: one colour per controller, one line style and marker per terrain or direction.
 
-Every figure of :mod:`pedibench.report.figures.plots` and :mod:`pedibench.report.figures.overview` takes its
-colours, styles, legends and error bars from here, so a controller, terrain or direction added later looks the
-same everywhere.
+Every figure (each family of :mod:`pedibench.report.figures.registry`, and the overview) takes its colours,
+styles, legends and error bars from here, so a controller, terrain or direction added later looks the same
+everywhere.
 
 Colours are the Okabe-Ito colour-blind-safe set. The mapping is fixed for the known controllers
 (``CONTROLLER_COLORS``); a variant ``name:arg`` of a known controller gets a darker shade of its colour;
