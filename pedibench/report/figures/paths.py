@@ -85,7 +85,7 @@ def _extent(rows: list[dict]) -> np.ndarray:
 
 def draw_paths(run: Run) -> Figure | None:
     """Far range: top view of every episode's base path, footholds and target, one panel per controller and
-    ground type; None when no row has a trace or no episode walked (plot_data.walked)."""
+    ground type; None when no row has a trace or no episode walked (data.walked)."""
     traced = [r for r in run.rows if row_trace(r) is not None]
     if not any(walked(r) for r in traced):
         return None
@@ -160,7 +160,7 @@ def draw_step_walking(run: Run) -> Figure | None:
         squeeze=False,
         width_ratios=[1, 1.5],
         # Twice the default padding: with equal-aspect top views the constrained layout left their y labels
-        # 3 px outside the figure (figure_check) once four controllers walked.
+        # 3 px outside the figure (check.layout_problems) once four controllers walked.
         layout=ConstrainedLayoutEngine(w_pad=6 / 72),
     )
     step_t = float(run.experiment.get("targets", {}).get("step_time_s", 0.0))
