@@ -369,3 +369,141 @@ def test_the_height_estimate_stays_within_bounds_over_a_trot():
     # the vertical velocity only).
     assert drift < 0.01
     assert drift_legacy > 3 * drift
+
+
+class _DenseKF(KinematicKF):
+    """The filter's update in its textbook dense form (the form the shipped, restructured update was
+    derived from): full F P F^T, (I - K H) P, a general solve, the gate by matrix inverse. The two must
+    agree to round-off on any input."""
+
+    def update(self, s):
+        from pedibench.core.state import quat_to_rotation
+        from pedibench.fidelity.estimator import _ACC_LOWPASS_S, _quat_exp, _quat_mul, _skew
+
+        c, dt, nf = self.cfg, self.dt, self.n_feet
+        R = quat_to_rotation(self.quat)
+        a = s.accel_m_s2
+        f = a - self.acc_lin_world @ R
+        norm = np.linalg.norm(f)
+        e = _skew(f / norm) @ R[2] if 0.5 * self._g_norm < norm < 1.5 * self._g_norm else np.zeros(3)
+        self.gyro_bias = self.gyro_bias - c.gyro_bias_gain_1_s2 * e * dt
+        self.omega = s.gyro_rad_s - self.gyro_bias
+        self.quat = _quat_mul(self.quat, _quat_exp((self.omega + c.attitude_gain_1_s * e) * dt))
+        self.quat = self.quat / np.linalg.norm(self.quat)
+        R = quat_to_rotation(self.quat)
+        acc_world = R @ a + self.g
+        x = self.x.copy()
+        x[0:3] += x[3:6] * dt + 0.5 * dt * dt * acc_world
+        x[3:6] += acc_world * dt
+        touching = np.asarray(s.foot_contact, bool)
+        self._since_reset_s += dt
+        landing = self._since_reset_s < c.landing_trust_s
+        self.contact_age_s = np.where(touching, np.inf if landing else self.contact_age_s + dt, 0.0)
+        contact = touching & (self.contact_age_s > c.touchdown_trust_delay_s)
+        F = np.eye(self.nx)
+        F[0:3, 3:6] = dt * np.eye(3)
+        q_acc = (c.accel_process_noise_m_s2 * dt) ** 2
+        foot_sd = np.where(contact, c.stance_foot_noise_m_s, c.swing_foot_noise_m_s)
+        Q = np.concatenate([np.full(3, 0.25 * q_acc * dt * dt), np.full(3, q_acc), np.repeat(foot_sd**2 * dt, 3)])
+        P = F @ self.P @ F.T + np.diag(Q)
+        r, dr = self.legs.feet(s.joint_pos_rad, s.joint_vel_rad_s)
+        self.r_base, self.dr_base = r, dr
+        v_from_leg = -(r @ _skew(self.omega).T + dr) @ R.T
+        z = np.concatenate([(r @ R.T).reshape(-1), v_from_leg.reshape(-1)])
+        vel_var = np.where(contact, c.leg_velocity_noise_m_s**2, 1e4)
+        self.slipping = np.zeros(nf, bool)
+        if c.slip_gate_chi2 > 0:
+            y = v_from_leg - x[3:6]
+            d2 = np.einsum("ij,ij->i", y @ np.linalg.inv(P[3:6, 3:6] + c.leg_velocity_noise_m_s**2 * np.eye(3)), y)
+            out = contact & (d2 > c.slip_gate_chi2)
+            self.slipping = out if 2 * out.sum() <= contact.sum() else np.zeros(nf, bool)
+            self.slip_count += self.slipping
+            vel_var[self.slipping] = 1e4
+            for i in np.flatnonzero(self.slipping):
+                P[6 + 3 * i : 9 + 3 * i, 6 + 3 * i : 9 + 3 * i] += np.eye(3) * (
+                    (c.swing_foot_noise_m_s**2 - c.stance_foot_noise_m_s**2) * dt
+                )
+        vel_var = np.repeat(vel_var, 3)
+        if not c.vertical_leg_velocity:
+            vel_var[2::3] = 1e4
+        Rm = np.concatenate([np.full(3 * nf, c.kinematics_noise_m**2), vel_var])
+        if c.ground_height_noise_m > 0:
+            z = np.concatenate([z, np.full(nf, self.ground_z)])
+            trusted = contact & ~self.slipping
+            Rm = np.concatenate([Rm, np.where(trusted, c.ground_height_noise_m**2, 1e4)])
+        H = self.H
+        S = H @ P @ H.T + np.diag(Rm)
+        K = np.linalg.solve(S, H @ P).T
+        self.x = x + K @ (z - H @ x)
+        P = (np.eye(self.nx) - K @ H) @ P
+        self.P = 0.5 * (P + P.T)
+        v = self.x[3:6]
+        self.acc_lin_world = self.acc_lin_world + (dt / (dt + _ACC_LOWPASS_S)) * (
+            (v - self._v_post) / dt - self.acc_lin_world
+        )
+        self._v_post = v.copy()
+        self.last = s
+
+
+def _closed_loop_samples(duration_s=2.0):
+    """The samples the filter received in a closed-loop `realistic` episode of `stand` pushed sideways
+    (sensor noise, biases, latency), recorded to be replayed."""
+    sim = Simulator(WorldConfig(), (ForceDisturbance("base", (0.0, 150.0, 0.0), 0.5, 0.5, "half_sine"),))
+    truth = sim.reset(seed=3)
+    plant = make_plant(sim, load_profile("realistic"), 3)
+    got = []
+    est_reset, est_update = plant.estimator.reset, plant.estimator.update
+    plant.estimator.reset = lambda s: (got.append(s), est_reset(s))
+    plant.estimator.update = lambda s: (got.append(s), est_update(s))
+    ctrl = make_stand(sim.robot)
+    ctrl.reset(sim.robot, plant.reset(truth))
+    n = round(ctrl.control_dt_s / sim.cfg.physics_dt_s)
+    for _ in range(round(duration_s / ctrl.control_dt_s)):
+        seen = plant.observe(sim.state())
+        plant.apply(ctrl.compute(seen, seen.foot_pos_world[1]))
+        plant.step(n)
+    return got
+
+
+def _replay(kf, samples, legs=None):
+    """The filter's outputs after every sample: (x, P, quat, gyro bias, slip counts, state feet, rates)."""
+    clock = {"t": 0.0}
+    if legs is not None:
+        kf.legs.feet = lambda q, qd: legs.feet_at(clock["t"])
+    out = []
+    for k, s in enumerate(samples):
+        clock["t"] = s.time_s
+        kf.reset(s) if k == 0 else kf.update(s)
+        acc, foot_vel = kf.rates()
+        feet = kf.state(s.time_s).foot_pos_world
+        parts = (kf.x, kf.P.ravel(), kf.quat, kf.gyro_bias, kf.slip_count, feet.ravel(), acc, foot_vel.ravel())
+        out.append(np.concatenate(parts))
+    return np.array(out)
+
+
+def test_the_restructured_update_matches_the_dense_form():
+    robot = load_robot("anymal_c")
+    shipped = load_profile("realistic").estimator
+    recorded = _closed_loop_samples()
+    other = replace(shipped, ground_height_noise_m=0.01, vertical_leg_velocity=True)
+    cases = [
+        ("closed loop, realistic", shipped, recorded, None),
+        ("closed loop, ground height + vertical legs", other, recorded, None),
+    ]
+    trot = [replace(s, foot_contact=np.ones(4, bool)) for s in _static_samples(robot, 800, np.zeros(3), np.zeros(3))]
+    gated = 0
+    for name, cfg, samples, legs_of in [
+        *cases,
+        ("planted slip, gate on", shipped, trot, lambda kf: _SlidingLegs(kf.legs, (0,), 0.5, 1.0, 1.2)),
+        ("trot, gate off", replace(shipped, slip_gate_chi2=0.0), None, lambda kf: _TrottingLegs(kf.legs)),
+    ]:
+        dense, fast = _DenseKF(robot, cfg, 0.0025), KinematicKF(robot, cfg, 0.0025)
+        if samples is None:  # the trot: its own contacts
+            legs = _TrottingLegs(dense.legs)
+            samples = [replace(s, foot_contact=legs.contact(s.time_s)) for s in trot]
+        ref = _replay(dense, samples, legs_of(dense) if legs_of else None)
+        got = _replay(fast, samples, legs_of(fast) if legs_of else None)
+        gated += int(dense.slip_count.sum())
+        err = np.abs(got - ref) / np.maximum(1.0, np.abs(ref))
+        assert err.max() < 1e-12, (name, float(err.max()))  # measured <= 4e-14
+    assert gated > 0  # the gate's branch was taken (and agreed)

@@ -63,6 +63,7 @@ import math
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 # EstimatedState and is_estimate are defined beside RobotState (core.state); importable here too.
 from pedibench.core.state import EstimatedState, RobotState, is_estimate, quat_to_rotation  # noqa: F401
@@ -98,6 +99,50 @@ def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
         return np.array([1.0, *(0.5 * rotvec)])
     s = np.sin(0.5 * angle) / angle
     return np.array([np.cos(0.5 * angle), *(s * rotvec)])
+
+
+# The estimator runs at every physics step (400 Hz) under a non-ideal profile, so its small 3- and 4-vector
+# steps are done on Python floats below: a NumPy call on a 3-vector costs about 1 us, the float arithmetic
+# tens of ns, with the same IEEE double operations (the outputs agree with the array form to round-off).
+
+
+def _rotation(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """(3, 3) rotation matrix of the unit quaternion (w, x, y, z) given as floats (``quat_to_rotation``'s)."""
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _rotate_quat(
+    w: float, x: float, y: float, z: float, rx: float, ry: float, rz: float
+) -> tuple[float, float, float, float]:
+    """The unit quaternion (w, x, y, z) turned by the rotation vector (rx, ry, rz) rad in its own (body)
+    frame, ``q * exp(r)``, normalised."""
+    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if angle < 1e-12:
+        bw, bx, by, bz = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
+    else:
+        s = math.sin(0.5 * angle) / angle
+        bw, bx, by, bz = math.cos(0.5 * angle), s * rx, s * ry, s * rz
+    qw = w * bw - x * bx - y * by - z * bz
+    qx = w * bx + x * bw + y * bz - z * by
+    qy = w * by - x * bz + y * bw + z * bx
+    qz = w * bz + x * by - y * bx + z * bw
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return qw / n, qx / n, qy / n, qz / n
+
+
+def _solve_spd(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """S^-1 B for a symmetric positive definite S (LAPACK's Cholesky solve; a third of ``np.linalg.solve``'s
+    call overhead at the filter's sizes)."""
+    _, x, info = lapack.dposv(S, B)
+    if info != 0:  # not positive definite (cannot happen with positive noise variances): the general solve
+        return np.linalg.solve(S, B)
+    return x
 
 
 class LegKinematics:
@@ -210,7 +255,12 @@ class GroundTruthEstimator:
 
 
 class KinematicKF:
-    """IMU + leg kinematics + contacts -> base pose, velocity and footholds (see the module doc)."""
+    """IMU + leg kinematics + contacts -> base pose, velocity and footholds (see the module doc).
+
+    The update runs at every physics step, so what does not change between samples (the measurement
+    matrix and its transpose, the constant process and measurement noises, index sets) is built once
+    here, and the small vector steps are done on floats (see ``_rotation``).
+    """
 
     def __init__(self, robot: RobotModel, cfg: EstimatorConfig, dt_s: float, gravity_m_s2=(0.0, 0.0, -9.81)):
         self.cfg = cfg
@@ -233,16 +283,22 @@ class KinematicKF:
             Hg[np.arange(nf), 6 + 3 * np.arange(nf) + 2] = 1.0
             H = np.vstack([H, Hg])
         self.H = H
+        self._Ht = np.ascontiguousarray(H.T)
         self.ground_z = 0.0  # m, odometry frame: the ground level the feet started on
-        self._diag = np.diag_indices(6 + 3 * nf)
-        self._diag_m = np.diag_indices(H.shape[0])
-        F = np.eye(self.nx)
-        F[0:3, 3:6] = self.dt * np.eye(3)
-        self.F = F
-        self._I = np.eye(self.nx)
+        # Constant parts of the process noise Q (the diagonal of P's prediction) and of the measurement noise.
+        dt = self.dt
+        q_acc = (cfg.accel_process_noise_m_s2 * dt) ** 2
+        self._q_base = np.concatenate([np.full(3, 0.25 * q_acc * dt * dt), np.full(3, q_acc)])
+        self._q_foot = (cfg.stance_foot_noise_m_s**2 * dt, cfg.swing_foot_noise_m_s**2 * dt)  # per foot coordinate
+        self._slip_extra = (cfg.swing_foot_noise_m_s**2 - cfg.stance_foot_noise_m_s**2) * dt
+        self._untrusted_var = 1e4  # a measurement left out: its variance made huge (its rows stay in H)
+        m = H.shape[0]
+        self._z = np.zeros(m)  # the measurement vector, filled per sample (ground rows: the start's level)
+        self._Rm = np.full(m, cfg.kinematics_noise_m**2)  # its noise variances (velocity and ground rows per sample)
         self.x = np.zeros(self.nx)
         self.P = np.eye(self.nx)
         self.quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self._R, self._R_of = np.eye(3), self.quat  # the rotation of self.quat (recomputed if quat is replaced)
         self.gyro_bias = np.zeros(3)
         self.omega = np.zeros(3)
         self.r_base = np.zeros((nf, 3))
@@ -263,7 +319,7 @@ class KinematicKF:
         self.quat = np.array(sample.truth_base_quat_wxyz, float)
         self.gyro_bias = np.zeros(3)
         self.omega = sample.gyro_rad_s.copy()
-        R = quat_to_rotation(self.quat)
+        R = self._rotation()
         r, dr = self.legs.feet(sample.joint_pos_rad, sample.joint_vel_rad_s)
         self.r_base, self.dr_base = r, dr
         self.acc_world = np.zeros(3)
@@ -283,26 +339,36 @@ class KinematicKF:
 
     def update(self, s: SensorSample) -> None:
         """One prediction over ``dt_s`` with the sample's IMU, then the leg-kinematics correction."""
-        c, dt, nf = self.cfg, self.dt, self.n_feet
+        c, dt, nf, nx = self.cfg, self.dt, self.n_feet, self.nx
         # --- attitude (Mahony): gravity direction from the accelerometer corrects roll and pitch
-        R = quat_to_rotation(self.quat)
-        up_est = R[2]  # world z in the base frame (R.T @ e_z)
+        qw, qx, qy, qz = self.quat.tolist()
+        R = self._rotation()
         a = s.accel_m_s2
         # Gravity's direction is what the accelerometer reads less the base's own acceleration: that
         # acceleration is taken from the velocity estimate (legs + IMU), so walking does not tilt the estimate.
-        f = a - self.acc_lin_world @ R
-        norm = math.sqrt(float(f @ f))
+        fx, fy, fz = (a - self.acc_lin_world @ R).tolist()
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
         g = self._g_norm
-        e = _skew(f / norm) @ up_est if 0.5 * g < norm < 1.5 * g else np.zeros(3)
-        self.gyro_bias -= c.gyro_bias_gain_1_s2 * e * dt
-        self.omega = s.gyro_rad_s - self.gyro_bias
-        self.quat = _quat_mul(self.quat, _quat_exp((self.omega + c.attitude_gain_1_s * e) * dt))
-        self.quat /= np.linalg.norm(self.quat)
-        R = quat_to_rotation(self.quat)
+        ex = ey = ez = 0.0
+        if 0.5 * g < norm < 1.5 * g:
+            fx, fy, fz = fx / norm, fy / norm, fz / norm
+            ux, uy, uz = R[2].tolist()  # world z in the base frame (R.T @ e_z)
+            ex, ey, ez = fy * uz - fz * uy, fz * ux - fx * uz, fx * uy - fy * ux  # f x up
+        kb, ka = c.gyro_bias_gain_1_s2, c.attitude_gain_1_s
+        bx, by, bz = self.gyro_bias.tolist()
+        bx, by, bz = bx - kb * ex * dt, by - kb * ey * dt, bz - kb * ez * dt
+        self.gyro_bias = np.array([bx, by, bz])
+        gx, gy, gz = s.gyro_rad_s.tolist()
+        wx, wy, wz = gx - bx, gy - by, gz - bz
+        self.omega = np.array([wx, wy, wz])
+        quat = _rotate_quat(qw, qx, qy, qz, (wx + ka * ex) * dt, (wy + ka * ey) * dt, (wz + ka * ez) * dt)
+        self.quat = np.array(quat)
+        R = self._R = _rotation(*quat)
+        self._R_of = self.quat
         # --- prediction
         acc_world = R @ a + self.g
         self.acc_world = acc_world
-        x = self.x
+        x = self.x.copy()
         x[0:3] += x[3:6] * dt + 0.5 * dt * dt * acc_world
         x[3:6] += acc_world * dt
         touching = np.asarray(s.foot_contact, bool)
@@ -314,63 +380,87 @@ class KinematicKF:
         landing = self._since_reset_s < c.landing_trust_s
         self.contact_age_s = np.where(touching, np.inf if landing else self.contact_age_s + dt, 0.0)
         contact = touching & (self.contact_age_s > c.touchdown_trust_delay_s)
-        q_acc = (c.accel_process_noise_m_s2 * dt) ** 2
-        foot_sd = np.where(contact, c.stance_foot_noise_m_s, c.swing_foot_noise_m_s)
-        Q = np.concatenate([np.full(3, 0.25 * q_acc * dt * dt), np.full(3, q_acc), np.repeat(foot_sd**2 * dt, 3)])
-        P = self.F @ self.P @ self.F.T
-        P[self._diag] += Q
-        self.P = P
+        # P <- F P F^T + Q with F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]: only the position rows and
+        # columns change (F's one off-diagonal block), done as two slice updates instead of two products.
+        P = self.P.copy()
+        P[0:3] += dt * P[3:6]
+        P[:, 0:3] += dt * P[:, 3:6]
+        diag = P.reshape(-1)[:: nx + 1]  # a view of P's diagonal
+        diag[0:6] += self._q_base
+        diag[6:] += np.repeat(np.where(contact, *self._q_foot), 3)
         # --- correction from the legs
         r, dr = self.legs.feet(s.joint_pos_rad, s.joint_vel_rad_s)
         self.r_base, self.dr_base = r, dr
         rel_world = r @ R.T
-        v_from_leg = -(r @ _skew(self.omega).T + dr) @ R.T
-        z = np.concatenate([rel_world.reshape(-1), v_from_leg.reshape(-1)])
-        vel_var = np.where(contact, c.leg_velocity_noise_m_s**2, 1e4)
+        skew_w = np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
+        v_from_leg = -(r @ skew_w.T + dr) @ R.T
+        untrusted = self._untrusted_var
+        z, Rm = self._z, self._Rm
+        z[0 : 3 * nf] = rel_world.reshape(-1)
+        z[3 * nf : 6 * nf] = v_from_leg.reshape(-1)
+        vel_var = Rm[3 * nf : 6 * nf].reshape(nf, 3)  # a view: the legs' velocity rows, per foot
+        vel_var[:] = np.where(contact, c.leg_velocity_noise_m_s**2, untrusted)[:, None]
         if c.slip_gate_chi2 > 0:
-            self.slipping = self._gate(contact, v_from_leg)
-            self.slip_count += self.slipping
-            vel_var[self.slipping] = 1e4
-            extra = (c.swing_foot_noise_m_s**2 - c.stance_foot_noise_m_s**2) * dt
-            for i in np.flatnonzero(self.slipping):
-                idx = np.arange(6 + 3 * i, 9 + 3 * i)
-                self.P[idx, idx] += extra
-        vel_var = np.repeat(vel_var, 3)
+            self.slipping = self._gate(contact, v_from_leg, P, x[3:6])
+            if self.slipping.any():
+                self.slip_count += self.slipping
+                vel_var[self.slipping] = untrusted
+                for i in np.flatnonzero(self.slipping):
+                    diag[6 + 3 * i : 9 + 3 * i] += self._slip_extra
         if not c.vertical_leg_velocity:
-            vel_var[2::3] = 1e4  # the contact's compression and rebound, not base motion (module doc)
-        Rm = np.concatenate([np.full(3 * nf, c.kinematics_noise_m**2), vel_var])
+            vel_var[:, 2] = untrusted  # the contact's compression and rebound, not base motion (module doc)
         if c.ground_height_noise_m > 0:
-            z = np.concatenate([z, np.full(nf, self.ground_z)])
+            z[6 * nf :] = self.ground_z
             trusted = contact & ~self.slipping if c.slip_gate_chi2 > 0 else contact
-            Rm = np.concatenate([Rm, np.where(trusted, c.ground_height_noise_m**2, 1e4)])
-        H, P = self.H, self.P
-        PHt = P @ H.T
+            Rm[6 * nf :] = np.where(trusted, c.ground_height_noise_m**2, untrusted)
+        H = self.H
+        PHt = P @ self._Ht
         S = H @ PHt
-        S[self._diag_m] += Rm
-        K = np.linalg.solve(S, PHt.T).T
+        S.reshape(-1)[:: S.shape[0] + 1] += Rm
+        K = _solve_spd(S, PHt.T).T
         self.x = x + K @ (z - H @ x)
-        P = (self._I - K @ H) @ P
+        P -= K @ PHt.T  # (I - K H) P, with H P = (P H^T)^T
         self.P = 0.5 * (P + P.T)
         v = self.x[3:6]
         self.acc_lin_world += (dt / (dt + _ACC_LOWPASS_S)) * ((v - self._v_post) / dt - self.acc_lin_world)
         self._v_post = v.copy()
         self.last = s
 
+    def _rotation(self) -> np.ndarray:
+        """(3, 3) base-to-world rotation of ``self.quat`` (kept from the last update unless quat was replaced)."""
+        if self._R_of is not self.quat:
+            self._R, self._R_of = _rotation(*self.quat.tolist()), self.quat
+        return self._R
+
     def rates(self) -> tuple[np.ndarray, np.ndarray]:
         """(base acceleration (3,) m/s^2, foot velocities (n_feet, 3) m/s), world frame, at the last sample:
         the low-passed acceleration of the velocity estimate (the IMU's own is too spiky at impacts to
         extrapolate with), and the feet from the estimate and the legs."""
-        R = quat_to_rotation(self.quat)
+        R = self._rotation()
         return self.acc_lin_world.copy(), _foot_velocity_world(R, self.x[3:6], self.omega, self.r_base, self.dr_base)
 
-    def _gate(self, contact: np.ndarray, v_from_leg: np.ndarray) -> np.ndarray:
+    def _gate(self, contact: np.ndarray, v_from_leg: np.ndarray, P: np.ndarray, v_pred: np.ndarray) -> np.ndarray:
         """(n_feet,) bool: contact feet whose leg velocity is an outlier against the predicted base
-        velocity (squared Mahalanobis distance above ``slip_gate_chi2``); see the module doc."""
+        velocity ``v_pred`` (covariance ``P``'s velocity block; squared Mahalanobis distance above
+        ``slip_gate_chi2``); see the module doc."""
         c = self.cfg
-        S = self.P[3:6, 3:6] + c.leg_velocity_noise_m_s**2 * np.eye(3)
-        y = v_from_leg - self.x[3:6]
-        d2 = np.einsum("ij,ij->i", y @ np.linalg.inv(S), y)
-        out = contact & (d2 > c.slip_gate_chi2)
+        out = np.zeros(self.n_feet, bool)
+        if not contact.any():
+            return out
+        # S = P_vv + sigma^2 I (3 x 3, symmetric positive definite), inverted by cofactors.
+        n2 = c.leg_velocity_noise_m_s**2
+        (a, b, d), (_, e, f), (_, _, i) = P[3:6, 3:6].tolist()
+        a, e, i = a + n2, e + n2, i + n2
+        A, B, C = e * i - f * f, f * d - b * i, b * f - e * d  # cofactors (the adjugate is symmetric)
+        E, F, I = a * i - d * d, b * d - a * f, a * e - b * b
+        det = a * A + b * B + d * C
+        chi2 = c.slip_gate_chi2 * det  # d2 > chi2  <=>  y^T adj(S) y > chi2 det (det > 0)
+        vx, vy, vz = v_pred.tolist()
+        for k, (lx, ly, lz) in enumerate(v_from_leg.tolist()):
+            if contact[k]:
+                x, y, z = lx - vx, ly - vy, lz - vz
+                q = A * x * x + E * y * y + I * z * z + 2.0 * (B * x * y + C * x * z + F * y * z)
+                out[k] = q > chi2
         if 2 * out.sum() > contact.sum():
             # More than half the stance legs disagree with the prediction: then the prediction is the
             # likelier outlier (an impact, or feet spreading symmetrically at touchdown), not the legs.
@@ -381,7 +471,7 @@ class KinematicKF:
         """The estimate as a ``RobotState`` (joints as measured, feet from the estimate + kinematics)."""
         s = self.last
         assert s is not None, "reset() first"
-        R = quat_to_rotation(self.quat)
+        R = self._rotation()
         p = self.x[0:3].copy()
         return EstimatedState(
             time_s=time_s,
