@@ -11,7 +11,9 @@ pedipulating foot lifted), the foot is a task of the whole-body QP in the world 
   ``wbc_qp``'s own clamp) filtered to what the leg can follow: a critically damped second-order
   filter (``omega_rad_s``) with its velocity and acceleration limited. A target that jumps or runs
   away from the walking robot gives a reference that the foot task can track.
-- ``walk_on_three_legs``: the mode rule (``MpcWbcConfig.three_legs``).
+- ``walk_on_three_legs``: the mode rule (``MpcWbcConfig.three_legs``); ``weigh_first`` and
+  ``walk_on_three_legs_after_weighing``: a far target given while a reach is starting, before the
+  foot is up, waits for the lift to tell whether the foot carries a load.
 """
 
 from __future__ import annotations
@@ -98,3 +100,25 @@ def walk_on_three_legs(policy: str, foot_up: bool, carrying: bool, standing_star
     if foot_up or carrying:
         return True
     return policy == "always" and standing_start
+
+
+def weigh_first(policy: str, reach_begun: bool, foot_up: bool, rough: bool = False) -> bool:
+    """True if a walk that is needed now waits until the foot is up, so that the load is known.
+
+    With "auto", a far target that comes while ``wbc_qp``'s reach is under way but before its swing
+    (landing, CoM shift: the robot is already shifting onto three legs) does not put the foot back
+    down at once: the lift finishes and ``wbc_qp``'s load observer weighs the foot, then
+    ``walk_on_three_legs_after_weighing`` decides. Blind to the load, the foot would otherwise trot
+    with a bag on it (``backpack_transport``). Not from a standing start (``reach_begun`` False): a lift
+    just to weigh would cost every far walk a lift and a put-down. Not on rough ground, which walks on
+    four anyway.
+    """
+    if policy not in THREE_LEG_POLICIES:
+        raise ValueError(f"three_legs={policy!r}: expected one of {', '.join(THREE_LEG_POLICIES)}")
+    return policy == "auto" and reach_begun and not foot_up and not rough
+
+
+def walk_on_three_legs_after_weighing(carrying: bool, target_moving: bool) -> bool:
+    """The rule once a weighed foot is up: three legs with a load, or to follow a moving target (as from
+    any lifted foot); a still target without a load walks on four, as from a standing start."""
+    return carrying or target_moving
