@@ -221,7 +221,7 @@ class HighReach:
     a ramp is under way bends the references smoothly instead of restarting them from rest.
 
     ``ctrl`` is the ``WbcQPController`` (its plan from ``_begin``: ``hip_world``, ``rotation_ref``,
-    ``base_z_ref``, ``com_ref_xy``, ``_stance_joint_pos``; its settings ``cfg.high_reach_*``)."""
+    ``base_z_ref``, ``com_ref_xy``, ``stance_joint_pos``; its settings ``cfg.high_reach_*``)."""
 
     def __init__(self, ctrl):
         self.ctrl = ctrl
@@ -257,7 +257,7 @@ class HighReach:
                 return common, c.hip_world, cfg.reach_radius_m
             self.active = True
             # the level base's references, from which the first ramp starts
-            self.v_level = self._vector(0.0, 0.0, c.base_z_ref, c.com_ref_xy, c.hip_world, c._stance_joint_pos)
+            self.v_level = self._vector(0.0, 0.0, c.base_z_ref, c.com_ref_xy, c.hip_world, c.stance_joint_pos)
         # Once on, the mode stays on for the episode (the base does not drop back under a pressing foot);
         # the pose is re-planned when the target has moved on.
         if self.target_planned is None or np.linalg.norm(target - self.target_planned) > cfg.high_reach_replan_m:
@@ -290,8 +290,8 @@ class HighReach:
             state.foot_pos_world,
             self.yaw,
             target,
-            c._pin_q(state) if self.pose is None else self.pose.q_pin,
-            c._stance_joint_pos,
+            c.pin_q(state) if self.pose is None else self.pose.q_pin,
+            c.stance_joint_pos,
             margin_m=cfg.com_hard_margin_m + cfg.high_reach_extra_margin_m,
             knee_min_rad=cfg.high_reach_knee_min_rad,
             tilt_max_rad=cfg.high_reach_tilt_max_rad,

@@ -13,7 +13,7 @@ from pedibench.robots.model import RobotModel
 G = 9.81  # m/s^2
 
 if TYPE_CHECKING:
-    from pedibench.baselines.wbc_qp import WbcConfig
+    from pedibench.baselines.wbc_config import WbcConfig
 
 
 class BaseWrenchObserver:

@@ -58,7 +58,7 @@ from pedibench.core.errors import QPFailure, UnknownNameError
 from pedibench.robots.model import RobotModel
 
 if TYPE_CHECKING:  # the settings live with the controller, which imports this module
-    from pedibench.baselines.wbc_qp import WbcConfig
+    from pedibench.baselines.wbc_config import WbcConfig
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 QP_SOLVERS = ("osqp", "daqp", "quadprog", "proxqp", "clarabel")

@@ -1,9 +1,9 @@
 """``wbc_qp``: whole-body inverse-dynamics QP that reaches with the swing leg (ANYmal C: RF) while balancing
 on the other three.
 
-This module is the controller: settings (``WbcConfig``), phases and references, the clamp of the
-goal, the landing phase and the safe hold after a failed QP. The QP lives in two modules shared
-with ``mpc_wbc``:
+This module is the controller: phases and references, the clamp of the goal, the landing phase and
+the safe hold after a failed QP. Its settings (``WbcConfig``, re-exported here) live in ``wbc_config``,
+which the QP and the observer read too. The QP lives in two modules shared with ``mpc_wbc``:
 
 - ``wbc_tasks``: task functions that each return their cost terms and the named constraint blocks,
   with row offsets computed from the block sizes;
@@ -57,9 +57,8 @@ gravity feed-forward) and reports ``info["qp_failed"] = True``.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import pinocchio as pin
@@ -71,6 +70,8 @@ from pedibench.baselines.friction_estimate import (
     slides_against,
 )
 from pedibench.baselines.gait import min_jerk
+from pedibench.baselines.support_geometry import incenter
+from pedibench.baselines.wbc_config import FORCE_SETTINGS, LENGTH_SETTINGS, WbcConfig, check_ranges, for_robot
 from pedibench.baselines.wbc_high_reach import HighReach
 from pedibench.baselines.wbc_observer import BaseWrenchObserver
 from pedibench.baselines.wbc_problem import (
@@ -89,179 +90,8 @@ from pedibench.core.state import JointCommand, RobotState, is_estimate
 from pedibench.robots.model import RobotModel
 from pedibench.robots.spec import DEFAULT_ROBOT
 
-
-@dataclass(frozen=True)
-class WbcConfig:
-    """Gains (1/s^2, 1/s), weights (dimensionless), limits and timing of the controller."""
-
-    # DAQP: the fastest installed solver that passes the accuracy tests (docs/performance.md); OSQP,
-    # quadprog, proxqp and clarabel stay selectable as ``wbc_qp:<solver>`` or ``wbc_qp:solver=<name>``.
-    solver: str = "daqp"
-    # Friction coefficient of the QP's cones (ground is 1.0 by default). With ``friction_estimate`` on (the
-    # default) it is the estimate's nominal value, where it starts and where it returns to; ``wbc_qp:mu=X``
-    # alone fixes the cones at X (the estimate off, unless ``friction_estimate=true`` is given too).
-    mu: float = 0.6
-    # Friction estimate (baselines/friction_estimate.py): stance feet that slide lower the cones.
-    friction_estimate: bool = True
-    friction_min_mu: float = 0.05
-    friction_slip_speed_m_s: float = 0.05
-    friction_slip_steps: int = 8
-    friction_level_slope: float = 0.3  # |v_z| / |v_xy| of a slide that counts (17 deg)
-    # While the observer's unexplained force on the base exceeds this (a hard push, a door pulled at 200 N),
-    # the stance forces the QP asks are not what the ground carries: slides then do not count.
-    friction_trust_force_n: float = 60.0
-    f_min_n: float = 10.0  # minimum normal force of a stance foot
-    f_max_n: float = 600.0
-    torque_limit_nm: float = 80.0
-    joint_limit_horizon_s: float = 0.1  # joint limits become qdd bounds over this horizon
-    qdd_max_rad_s2: float = 1000.0
-    knee_min_bend_rad: float = 0.05
-    # hard CoM constraint in the swing phase: the CoM, extrapolated over the horizon, stays this
-    # far inside the LF-LH-RH triangle, whatever the foot task asks (the soft CoM task aims deeper)
-    com_hard_margin_m: float = 0.03
-    com_hard_horizon_s: float = 0.25
-    com_hard_acc_max_m_s2: float = 5.0
-    # timing
-    shift_duration_s: float = 1.0  # four-foot phase: CoM shift, then RF unloading
-    unload_start_s: float = 0.5
-    swing_ref_omega_rad_s: float = 6.0  # bandwidth of the swing reference filter
-    reach_radius_m: float = 0.65  # swing goal kept within this distance of the starting hip (HFE)
-    swing_min_height_m: float = 0.03  # swing goal at least this far above the stance feet
-    over_back_m: float = 0.1  # goals this far inward of / behind the hip are at most this far above it
-    unreachable_tol_m: float = 0.02  # settled foot farther than this from the target: "unreachable"
-    # High reach (baselines/wbc_high_reach.py): a target out of the reach ball and above the hip by
-    # this much plans a whole-body pose (base raised, rolled and pitched) and ramps the base there.
-    # Far targets near the hip's height are left to the clamp: raising the hip does little for them,
-    # and the far sideways poses it plans there lost a stance foot (far_range_tracking, docs/scenes.md).
-    high_reach: bool = True
-    high_reach_above_hip_m: float = 0.15
-    high_reach_ramp_s: float = 0.7  # min-jerk ramp of the base references to each planned pose
-    high_reach_replan_m: float = 0.05  # re-plan once the target has moved this far from the planned one
-    high_reach_knee_min_rad: float = 0.1  # the pose's least knee bend (the QP's own bound is knee_min_bend_rad)
-    high_reach_tilt_max_rad: float = 0.7  # |roll|, |pitch| of the planned base
-    high_reach_extra_margin_m: float = 0.01  # the pose's CoM margin beyond com_hard_margin_m
-    high_reach_max_error_m: float = 0.02  # a pose whose foot falls farther short of the target is not used
-    # foot_ki while the mode is engaged: a stretched leg pressing a spring needs its force built
-    # within a press's time
-    high_reach_foot_ki: float = 3000.0
-    # task gains
-    foot_kp: float = 400.0
-    foot_kd: float = 40.0
-    foot_err_max_m: float = 0.1  # saturates the position error so far targets don't explode
-    foot_fade_m: float = 0.05  # beyond this error the foot weight fades as (fade / error)^2
-    # Integral of the foot error (1/s^3): the legs are light, so the acceleration-level PD is a
-    # soft spring in force terms (a 2 kg payload would make it sag ~15 cm); the integral removes that.
-    foot_ki: float = 800.0
-    foot_int_max_m_s2: float = 50.0
-    com_kp: float = 100.0
-    com_kd: float = 20.0
-    base_z_kp: float = 100.0
-    base_z_kd: float = 20.0
-    ori_kp: float = 100.0
-    ori_kd: float = 20.0
-    posture_kp: float = 30.0
-    posture_kd: float = 10.0
-    # external base wrench observer (a sustained push would otherwise be unmodelled)
-    observer: bool = True
-    observer_tau_s: float = 0.05  # low-pass time constant of the estimate
-    observer_max_force_n: float = 300.0
-    observer_max_moment_nm: float = 100.0
-    # Largest load (N, straight down) the observer attributes to a mass hanging at the swing foot and
-    # feeds to the QP as a known foot force: 3.5 kg covers the payload experiment (up to 3 kg) and the
-    # 2 kg backpack. Only the downward vertical part counts: a push on a button, door or box is not
-    # compensated (wbc_observer says why); 0 turns the load off.
-    foot_load_max_n: float = 35.0
-    # The load's inertia (fitted mass x the QP's foot acceleration) is part of the known foot force:
-    # without it a 2 kg load makes the foot oscillate by a few cm (a lighter leg in the model).
-    foot_load_inertia: bool = True
-    # Until the swing foot first leaves the ground the load is invisible (the ground carries it) and a
-    # heavy one keeps the foot down: meanwhile the assumed load rises at this rate (N/s, 0.5 s to the max).
-    foot_load_probe_n_s: float = 70.0
-    # The mass is fitted only while the foot touches nothing; the contact flag sees only the ground, so an
-    # object (door, box, button) is told by a horizontal foot force the load does not explain, beyond this.
-    foot_load_contact_n: float = 8.0
-    foot_load_holdoff_s: float = 0.2  # and the fit waits this long after the last contact
-    # Foot hold: a foot that held its goal and is then pushed off it (> foot_hold_push_m from its reference,
-    # the goal unchanged) by an external force beyond foot_hold_min_n holds against that force, up to
-    # foot_hold_max_n: the joints add the observer's estimate of it (as for the load), until the goal moves.
-    # A foot blocked short of its goal by an object never held it, so is not pressed harder (no wind-up).
-    foot_hold: bool = True
-    foot_hold_settle_s: float = 0.3  # the goal unchanged this long, its reference within foot_hold_ref_m
-    foot_hold_ref_m: float = 0.06
-    foot_hold_tol_m: float = 0.01  # and the foot within this of the reference: the foot holds its goal
-    foot_hold_push_m: float = 0.015
-    foot_hold_min_n: float = 8.0
-    foot_hold_max_n: float = 40.0
-    com_ref: str = "incenter"  # CoM target in the LF-LH-RH triangle: "incenter" (largest margin) or "centroid"
-    lean_gain: float = 0.5  # CoM shifts against the estimated push: this fraction of the CoP shift it causes
-    contact_kd: float = 0.0  # optional damping of stance-foot velocity (0: exact zero acceleration)
-    # task weights
-    w_foot: float = 100.0
-    w_com: float = 50.0
-    w_base_z: float = 10.0
-    w_ori: float = 10.0
-    w_posture: float = 0.5
-    w_qdd: float = 1e-4
-    w_force: float = 1e-5
-    osqp_eps: float = 1e-6
-
-
-# Lower bounds of the numeric settings (a user may set any field as ``wbc_qp:field=value``):
-# ">0" strictly positive, ">=0" non-negative; fields not named here are free.
-_POSITIVE = (
-    "mu friction_min_mu friction_slip_speed_m_s friction_trust_force_n"
-    " f_max_n torque_limit_nm joint_limit_horizon_s qdd_max_rad_s2 com_hard_horizon_s com_hard_acc_max_m_s2"
-    " shift_duration_s swing_ref_omega_rad_s reach_radius_m unreachable_tol_m foot_err_max_m foot_fade_m"
-    " foot_hold_settle_s foot_hold_ref_m foot_hold_tol_m foot_hold_push_m foot_hold_max_n"
-    " observer_tau_s osqp_eps high_reach_ramp_s high_reach_replan_m high_reach_tilt_max_rad"
-).split()
-
-
-# Settings in metres are ANYmal C's sizes (the robot the controller was tuned on): on another robot
-# they are multiplied by its ``RobotSpec.length_scale`` (exactly 1.0 for ANYmal C, whose settings so
-# stay as written). ``unreachable_tol_m`` is an accuracy, like the benchmark's error metric: not scaled.
-LENGTH_SETTINGS = (
-    "reach_radius_m",
-    "swing_min_height_m",
-    "over_back_m",
-    "foot_err_max_m",
-    "foot_fade_m",
-    "com_hard_margin_m",
-    "high_reach_above_hip_m",
-    "high_reach_replan_m",
-    "high_reach_extra_margin_m",
-    "high_reach_max_error_m",
-)
-
-
-# The foot-load settings are forces sized for ANYmal C's payloads; the experiments scale payloads by the
-# robot's ``mass_scale`` (experiments/README.md, Robots), so these scale with it (exactly 1.0 for ANYmal C).
-FORCE_SETTINGS = ("foot_load_max_n", "foot_load_probe_n_s", "foot_load_contact_n")
-
-
-def for_robot(cfg: WbcConfig, robot: RobotModel) -> WbcConfig:
-    """``cfg`` with its ``LENGTH_SETTINGS`` and ``FORCE_SETTINGS`` scaled to ``robot`` (unchanged for ANYmal C)."""
-    length, mass = robot.spec.length_scale, robot.spec.mass_scale
-    if length == 1.0 and mass == 1.0:
-        return cfg
-    scaled = {k: getattr(cfg, k) * length for k in LENGTH_SETTINGS}
-    return replace(cfg, **scaled, **{k: getattr(cfg, k) * mass for k in FORCE_SETTINGS})
-
-
-def _check_ranges(cfg: WbcConfig) -> None:
-    for f in dataclasses.fields(cfg):
-        v = getattr(cfg, f.name)
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            continue
-        if not math.isfinite(v) or (f.name in _POSITIVE and v <= 0) or (f.name not in _POSITIVE and v < 0):
-            need = "> 0" if f.name in _POSITIVE else ">= 0"
-            raise PedibenchError(f"wbc_qp setting {f.name}={v!r}: must be finite and {need}")
-    if not 0 <= cfg.unload_start_s < cfg.shift_duration_s:
-        raise PedibenchError(f"wbc_qp setting unload_start_s={cfg.unload_start_s!r}: must be in [0, shift_duration_s)")
-    if cfg.friction_min_mu > cfg.mu:
-        raise PedibenchError(f"wbc_qp setting friction_min_mu={cfg.friction_min_mu!r}: must be <= mu={cfg.mu!r}")
-    if cfg.com_ref not in ("incenter", "centroid"):
-        raise UnknownNameError("wbc_qp com_ref", cfg.com_ref, ["incenter", "centroid"])
+# the settings live in wbc_config (read by the QP and the observer too); wbc_qp is where users find them
+__all__ = ["FORCE_SETTINGS", "LENGTH_SETTINGS", "WbcConfig", "WbcQPController", "for_robot", "make_wbc_qp", "parse_arg"]
 
 
 class WbcQPController:
@@ -283,7 +113,7 @@ class WbcQPController:
         self.n_qp_failures = 0
         self.last_failure: QPFailure | None = None
         self.solve_times_s: list[float] = []
-        self._stance_joint_pos = _stance_posture(robot)
+        self.stance_joint_pos = _stance_posture(robot)
         self.landing = Landing(robot)
         self.friction = friction_estimator(self.cfg, robot.spec.n_legs)  # renewed by reset
         self._begun = False
@@ -325,17 +155,17 @@ class WbcQPController:
         r = self.robot
         self.t0 = state.time_s
         self.t_prev = state.time_s
-        q = self._pin_q(state)
+        q = self.pin_q(state)
         data = r.pin_model.createData()
         self.com0_xy = pin.centerOfMass(r.pin_model, data, q)[:2].copy()
         stance = list(self.stance)
         self.triangle_xy = state.foot_pos_world[stance, :2].copy()
-        self.com_ref_xy = _incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
+        self.com_ref_xy = incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
         self.ground_z = float(state.foot_pos_world[stance, 2].mean())
         R = state.rotation_base_to_world
         yaw = float(np.arctan2(R[1, 0], R[0, 0]))
         posture = stance_on_feet(r, state.foot_pos_world, yaw, q_init=q)
-        self._stance_joint_pos = posture.joint_pos_rad.copy()
+        self.stance_joint_pos = posture.joint_pos_rad.copy()
         # base height relative to the stance feet: the posture's, reached during the shift
         self.base_z0 = float(state.base_pos_world[2])
         self.base_z_ref = float(posture.base_pos_world[2])
@@ -348,10 +178,29 @@ class WbcQPController:
         self.high_reach = HighReach(self) if self.cfg.high_reach else None
         self._begun = True
 
-    def _pin_q(self, s: RobotState) -> np.ndarray:
+    @property
+    def begun(self) -> bool:
+        """The reach has begun: the landing phase is over and the plan (``_begin``) is set."""
+        return self._begun
+
+    def aim_from(self, state: RobotState, data: pin.Data) -> None:
+        """Set the reach ball as a reach begun from ``state`` would (the control frame, RF's hip, the stance
+        feet's mean height) without beginning it, so that ``clamp_target`` gives the swing goal from there
+        (``mpc_wbc``'s walk-or-not test on a probe that never computes a command). ``data``: Pinocchio data
+        of ``robot.pin_model`` to compute the hip with."""
+        r = self.robot
+        pin.forwardKinematics(r.pin_model, data, self.pin_q(state))
+        self.frame = ControlFrame.lock(state)
+        self.hip_world = data.oMi[r.pin_model.getJointId(r.spec.hip_flexion_joint(r.spec.swing_leg))].translation.copy()
+        self.hip_in_control = self.frame.from_world(self.hip_world)
+        self.ground_z = float(state.foot_pos_world[list(r.spec.stance_indices), 2].mean())
+
+    def pin_q(self, s: RobotState) -> np.ndarray:
+        """Pinocchio's configuration of ``s``."""
         return self.robot.pin_q(s.base_pos_world, s.base_quat_wxyz, s.joint_pos_rad)
 
-    def _pin_v(self, s: RobotState) -> np.ndarray:
+    def pin_v(self, s: RobotState) -> np.ndarray:
+        """Pinocchio's velocity of ``s``."""
         return self.robot.pin_v(s.base_linvel_base, s.base_angvel_base, s.joint_vel_rad_s)
 
     def _track_support(self, state: RobotState) -> None:
@@ -359,7 +208,7 @@ class WbcQPController:
         ground a foot can slide a few cm on a steep facet, and the plan must move with it."""
         feet = np.asarray(state.foot_pos_world, float)
         self.triangle_xy = feet[list(self.stance), :2].copy()
-        self.com_ref_xy = _incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
+        self.com_ref_xy = incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
 
     def references(self, state: RobotState, target_world: np.ndarray) -> tuple[TaskRefs, tuple[int, ...], str]:
         """Task references and contact set at ``state`` (advances the swing filter)."""
@@ -374,7 +223,7 @@ class WbcQPController:
         com = self.com0_xy + s * (self.com_ref_xy - self.com0_xy)
         com_v = ds / (0.8 * T) * (self.com_ref_xy - self.com0_xy)
         sp, _, _ = min_jerk(t / T)
-        posture = self.posture0 + sp * (self._stance_joint_pos - self.posture0)
+        posture = self.posture0 + sp * (self.stance_joint_pos - self.posture0)
         posture_pin = joint_vector_pin(r, posture)
         w_ext = None
         if cfg.observer:
@@ -468,7 +317,7 @@ class WbcQPController:
             if not self.landing.done:
                 return replace(cmd, info={"qp_failed": False, "phase": "landing", "unreachable": False})
             self._begin(state)
-        q, v = self._pin_q(state), self._pin_v(state)
+        q, v = self.pin_q(state), self.pin_v(state)
         if self.cfg.observer:
             self.observer.update(v, state.time_s, state.joint_torque_nm, noisy=is_estimate(state))
         refs, contacts, phase = self.references(state, target_world)
@@ -621,13 +470,6 @@ def friction_estimator(cfg: WbcConfig, n_legs: int) -> FrictionEstimator | None:
     )
 
 
-def _incenter(triangle_xy: np.ndarray) -> np.ndarray:
-    """(2,) the point of a triangle (3, 2) farthest from its edges (margin = inradius)."""
-    a, b, c = triangle_xy
-    la, lb, lc = np.linalg.norm(b - c), np.linalg.norm(c - a), np.linalg.norm(a - b)
-    return (la * a + lb * b + lc * c) / (la + lb + lc)
-
-
 def _stance_posture(robot: RobotModel) -> np.ndarray:
     """(n_joints,) rad three-leg stance posture (swing foot lifted, CoM inside the stance triangle): the posture
     reference."""
@@ -672,7 +514,7 @@ def parse_arg(arg: str | None, cfg: WbcConfig | None = None) -> WbcConfig:
     if "mu" in changes and "friction_estimate" not in changes:
         changes["friction_estimate"] = False  # a given friction is the QP's, fixed
     out = replace(cfg, **changes)
-    _check_ranges(out)
+    check_ranges(out)
     return out
 
 

@@ -57,20 +57,9 @@ TOOL_MAX_FLOOR = FLOORS["harness"]
 # (importer, imported module): why it is allowed for now. The test fails when an entry is no longer needed.
 EXCEPTIONS: dict[tuple[str, str], str] = {}
 # Private names (``_x``) imported from another module, with the reason.
-PRIVATE_EXCEPTIONS = {
-    ("pedibench.baselines.mpc_wbc", "pedibench.baselines.wbc_qp._incenter"): "mpc_wbc also reads wbc_qp's "
-    "private state (_begun, _pin_q); both files are being reworked (tripod gait, friction estimate)",
-}
+PRIVATE_EXCEPTIONS: dict[tuple[str, str], str] = {}
 # Cycles left for now (sorted module lists), with the reason.
-CYCLE_EXCEPTIONS = {
-    (
-        "pedibench.baselines.wbc_high_reach",
-        "pedibench.baselines.wbc_observer",
-        "pedibench.baselines.wbc_problem",
-        "pedibench.baselines.wbc_qp",
-    ): "wbc_qp's split into problem/observer/high-reach is being reworked (friction estimate); "
-    "mpc_wbc also reads wbc_qp privates (_begun, _incenter, _pin_q) there",
-}
+CYCLE_EXCEPTIONS: dict[tuple[str, ...], str] = {}
 
 
 def _module_name(path: Path) -> str:

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from pedibench.baselines.convex_mpc import MpcFailure
 from pedibench.baselines.mpc_wbc import MpcWbcConfig, MpcWbcController, make_mpc_wbc
-from pedibench.baselines.wbc_qp import WbcQPController, _incenter, make_wbc_qp
+from pedibench.baselines.support_geometry import incenter
+from pedibench.baselines.wbc_qp import WbcQPController, make_wbc_qp
 
 from pedibench.control.stance import StanceSolveError, stance_on_feet, support_margin
 from pedibench.core.errors import PedibenchError, UnknownNameError
@@ -93,7 +94,7 @@ def test_walk_or_not_follows_wbc_qps_own_goal_clamp():
     sim = Simulator(WorldConfig())
     s = sim.reset()
     ref.reset(ROBOT, s)
-    while not ref._begun:
+    while not ref.begun:
         sim.apply(ref.compute(s, STANCE_REACHED))
         sim.step(1)
         s = sim.state()
@@ -139,7 +140,7 @@ def test_short_walk_moves_the_base_toward_the_goal_at_walking_speed():
     sim, states, cmds = _run(ctrl, np.array([2.6, -0.3, -0.2]), 2.5)  # a goal about 1.8 m away
     assert ctrl.n_walks == 1 and ctrl.mode == "walk"
     start, end = states[0].base_pos_world[:2], states[-1].base_pos_world[:2]
-    goal_dir = ctrl.goal_xy - start
+    goal_dir = ctrl.walk.goal_xy - start
     progress = (end - start) @ goal_dir / np.linalg.norm(goal_dir)
     assert progress > 0.6  # about 0.5 m/s after the first second
     v = np.array([s.base_linvel_world[:2] for s in states[-200:]]).mean(axis=0)
@@ -152,7 +153,7 @@ def test_short_walk_moves_the_base_toward_the_goal_at_walking_speed():
     assert ctrl.n_mpc_failures == 0 and ctrl.n_qp_failures == 0
     # the walking MPC's last plan is a solution that carries the robot: over its horizon the feet's vertical
     # forces average its weight (a level walk at steady speed)
-    sol = ctrl.mpc_sol
+    sol = ctrl.loco.mpc_sol
     assert sol is not None and sol.status == "solved" and np.all(np.isfinite(sol.forces_world_n))
     weight_n = ROBOT.total_mass_kg * 9.81
     assert sol.forces_world_n[:, :, 2].sum(axis=1).mean() == pytest.approx(weight_n, rel=0.1)
@@ -163,9 +164,9 @@ def test_mpc_forces_are_zero_on_swing_legs_while_walking():
     seen = []
 
     def check(state, cmd):
-        if ctrl.mode == "walk" and ctrl.mpc_sol is not None and ctrl.mpc_t == state.time_s:
+        if ctrl.mode == "walk" and ctrl.loco.mpc_sol is not None and ctrl.loco.mpc_t == state.time_s:
             table = ctrl.gait.contact_table(state.time_s, ctrl.cfg.mpc.dt_s, ctrl.cfg.mpc.horizon_steps + 1)[1:]
-            f = ctrl.mpc_sol.forces_world_n
+            f = ctrl.loco.mpc_sol.forces_world_n
             assert np.all(f[~table] == 0.0)
             assert np.all(f[table][:, 2] >= ctrl.cfg.mpc.f_min_n - 1e-6)
             seen.append((~table).sum())
@@ -241,7 +242,7 @@ def test_a_target_moved_during_a_reach_is_judged_from_where_the_base_stands_now(
     ctrl = make_mpc_wbc(ROBOT)
     _, states, _ = _run(ctrl, close, 2.0)
     state = states[-1]
-    assert ctrl.mode == "reach" and ctrl.reach._begun
+    assert ctrl.mode == "reach" and ctrl.reach.begun
     assert states[0].base_pos_world[0] - state.base_pos_world[0] > 0.1  # the shift moved the base back
     forward = ctrl.frame.to_world(np.array([1.0, 0.0, 0.0])) - ctrl.frame.to_world(np.zeros(3))
     edge = ctrl.reach.hip_world + 0.63 * forward
@@ -261,13 +262,17 @@ def test_mpc_failure_falls_back_safely_and_is_counted():
         calls.append(1)
         raise MpcFailure("daqp", "injected failure")
 
-    ctrl.reset = lambda robot, state: (MpcWbcController.reset(ctrl, robot, state), setattr(ctrl.mpc, "solve", broken))
+    def reset(robot, state):
+        MpcWbcController.reset(ctrl, robot, state)
+        ctrl.loco.mpc.solve = broken
+
+    ctrl.reset = reset
     flags = []
     _, states, _ = _run(ctrl, FAR, 1.0, sim=sim, on_step=lambda s, c: flags.append(c.info.get("mpc_failed")))
     assert ctrl.n_mpc_failures == len(calls) > 20
     assert sum(flags) == ctrl.n_mpc_failures
     assert states[-1].base_pos_world[2] > 0.45  # still standing (the even weight split carries it)
-    assert np.all(np.isfinite(ctrl.com_des_xy))
+    assert np.all(np.isfinite(ctrl.loco.com_des_xy))
 
 
 def test_a_moving_target_is_replanned():
@@ -295,7 +300,7 @@ def test_a_stop_footprint_without_a_three_leg_stance_is_replanted_not_raised():
     state = Simulator(WorldConfig()).reset()
     thin = _thin_footprint(state, 0.1)
     tri = thin.foot_pos_world[list(ROBOT.spec.stance_indices), :2]
-    assert support_margin(_incenter(tri), tri) < ROBOT.spec.stance_margin_m  # the footprint is too thin
+    assert support_margin(incenter(tri), tri) < ROBOT.spec.stance_margin_m  # the footprint is too thin
     with pytest.raises(PedibenchError):
         stance_on_feet(ROBOT, thin.foot_pos_world)
     target = np.array([0.6, -0.25, -0.25])  # reachable: no walk of its own
@@ -319,7 +324,7 @@ def test_after_a_replant_a_footprint_that_barely_admits_the_stance_is_stepped_ag
     ctrl.reset(ROBOT, state)
     stance = list(ROBOT.spec.stance_indices)
     feet = state.foot_pos_world.copy()
-    centre = _incenter(feet[stance, :2])
+    centre = incenter(feet[stance, :2])
     feet[stance, :2] = centre + 0.45 * (feet[stance, :2] - centre)
     shrunk = replace(state, foot_pos_world=feet)
     assert ctrl.stance_problem(shrunk) is None  # a first stop here reaches, as before

@@ -62,16 +62,16 @@ def test_walk3_orders_the_legs_around_the_body_a_third_of_a_period_apart():
 
 def test_three_leg_footprint_puts_the_triangle_incentre_under_the_com():
     import pinocchio as pin
-    from pedibench.baselines.wbc_qp import _incenter
+    from pedibench.baselines.support_geometry import incenter
 
     ctrl = make_mpc_wbc(ROBOT)
     feet = three_leg_footprint(ctrl.nominal_feet_xy, ctrl.reach_shift_xy)
     q0 = ROBOT.nominal_pin_q()
     com_xy = pin.centerOfMass(ROBOT.pin_model, ROBOT.pin_model.createData(), q0)[:2] - q0[:2]
     stance = list(ROBOT.spec.stance_indices)
-    np.testing.assert_allclose(_incenter(feet[stance]), com_xy, atol=1e-9)
+    np.testing.assert_allclose(incenter(feet[stance]), com_xy, atol=1e-9)
     # on four legs the nominal triangle's incentre is 0.1 m or more from the CoM (wbc_qp shifts that far)
-    assert np.linalg.norm(_incenter(ctrl.nominal_feet_xy[stance]) - com_xy) > 0.1
+    assert np.linalg.norm(incenter(ctrl.nominal_feet_xy[stance]) - com_xy) > 0.1
 
 
 def test_foot_reference_is_limited_and_settles_on_its_goal():
@@ -154,7 +154,7 @@ def test_a_three_legged_walk_keeps_the_foot_up_and_the_base_upright(robot_name):
     assert min(s.foot_pos_world[swing, 2] for s in walk) - ground > 0.03 * L
     tilt = [np.degrees(np.arccos(np.clip(s.rotation_base_to_world[2, 2], -1, 1))) for s in walk]
     assert max(tilt) < 12.0  # 8-9 deg measured (ANYmal C, walk3 and hop3)
-    heading = yaw_rotation(ctrl.goal_yaw)[:2, 0]
+    heading = yaw_rotation(ctrl.walk.goal_yaw)[:2, 0]
     assert (walk[-1].base_pos_world[:2] - walk[0].base_pos_world[:2]) @ heading > 0.4 * L
     # the stance legs stepped: each left the ground at least once
     for i in robot.spec.stance_indices:
@@ -221,7 +221,7 @@ def test_holding_on_three_feet_puts_the_com_reference_at_the_triangle_incentre()
     # hold3: the MPC's CoM reference heads for the stance triangle's incentre (at most com_lead_max_m ahead
     # of the CoM), not where the walk left the CoM
     import pinocchio as pin
-    from pedibench.baselines.wbc_qp import _incenter
+    from pedibench.baselines.support_geometry import incenter
 
     ctrl = make_mpc_wbc(ROBOT)
     state = Simulator(WorldConfig()).reset()
@@ -233,7 +233,7 @@ def test_holding_on_three_feet_puts_the_com_reference_at_the_triangle_incentre()
     ctrl._locomotion_step(state)
     q = ROBOT.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
     com = pin.centerOfMass(ROBOT.pin_model, ROBOT.pin_model.createData(), q)[:2]
-    centre = _incenter(state.foot_pos_world[list(ROBOT.spec.stance_indices), :2])
-    step = ctrl.com_des_xy - com
+    centre = incenter(state.foot_pos_world[list(ROBOT.spec.stance_indices), :2])
+    step = ctrl.loco.com_des_xy - com
     assert np.linalg.norm(step) == pytest.approx(ctrl.cfg.com_lead_max_m, abs=1e-9)  # the centre is farther
     np.testing.assert_allclose(step / np.linalg.norm(step), (centre - com) / np.linalg.norm(centre - com), atol=1e-9)
