@@ -40,8 +40,9 @@ def torque_limits(
     i.e. the drive must brake, with up to the effort limit. Braking torque is always available.
     """
     span = velocity_limit_rad_s - full_torque_speed_rad_s
-    up = np.clip((velocity_limit_rad_s - joint_vel_rad_s) / span, -1.0, 1.0) * effort_limit_nm
-    down = -np.clip((velocity_limit_rad_s + joint_vel_rad_s) / span, -1.0, 1.0) * effort_limit_nm
+    # minimum(maximum()) is np.clip's result at a fraction of its call cost (this runs at 400 Hz).
+    up = np.minimum(np.maximum((velocity_limit_rad_s - joint_vel_rad_s) / span, -1.0), 1.0) * effort_limit_nm
+    down = -np.minimum(np.maximum((velocity_limit_rad_s + joint_vel_rad_s) / span, -1.0), 1.0) * effort_limit_nm
     return down, up
 
 
@@ -142,10 +143,12 @@ class Drive:
         gain = np.zeros(n) if vel_per_nm is None else np.asarray(vel_per_nm, float)
         w_end = drift + gain * desired
         lo, hi = torque_limits(w_end, eff, vmax, knee)
-        applied = np.clip(desired, lo, hi)
-        for sign, over in ((1.0, desired > hi), (-1.0, desired < lo)):
-            if not np.any(over):
-                continue
+        above, below = desired > hi, desired < lo
+        over = above | below  # lo <= hi, so a joint is over at most one bound
+        applied = np.minimum(np.maximum(desired, lo), hi)  # np.clip(desired, lo, hi)
+        if over.any():
+            # Per joint, sign = +1 over the upper bound, -1 under the lower one (elsewhere unused).
+            sign = np.where(above, 1.0, -1.0)
             # On the falling line the torque is sign * k (vmax - sign * w_end): solve for w_end implicitly.
             tau_line = sign * k * (vmax - sign * drift) / (1.0 + k * gain)
             w_line = sign * (drift + gain * tau_line)
@@ -153,8 +156,7 @@ class Drive:
             flat = over & ~on_line
             pd_on &= ~over
             bound_flat = np.where(w_line < knee, sign * eff, -sign * eff)
-            torque = np.where(flat, bound_flat, torque)
-            torque = np.where(on_line, sign * k * vmax, torque)
+            torque = np.where(on_line, sign * k * vmax, np.where(flat, bound_flat, torque))
             extra = np.where(on_line, k, extra)
             applied = np.where(on_line, tau_line, np.where(flat, bound_flat, applied))
         return DrivePlan(pd_on, target, torque, extra, applied)

@@ -59,6 +59,13 @@ class Plant:
         self._w_prev: np.ndarray | None = None
         self._tau_prev = np.zeros(robot.n_joints)
         self._minv = np.zeros(0)
+        self._rows = np.arange(len(sim.joint_dof))
+        # The joints' dof indices as a slice where they are contiguous (they are for every shipped robot):
+        # a slice reads MuJoCo's arrays as a view, at a fraction of an index array's cost, 400 times a second.
+        dof = sim.joint_dof
+        contiguous = len(dof) > 0 and np.array_equal(dof, np.arange(dof[0], dof[0] + len(dof)))
+        self._dofs = slice(int(dof[0]), int(dof[0]) + len(dof)) if contiguous else dof
+        self._lined = True  # whether the model holds a step's line damping (then the next step rewrites it)
 
     # --------------------------------------------------------------- episode
     def reset(self, truth: RobotState) -> RobotState:
@@ -67,6 +74,7 @@ class Plant:
         self._step = 0
         self._sampled_step = -1
         self._w_prev = None
+        self._lined = True  # the first step writes the damping and force ranges, whatever a last episode left
         self._prev_linvel = np.asarray(truth.base_linvel_world, float).copy()
         initial = JointCommand(
             joint_pos_target_rad=d.ctrl[self.sim.pd_ids].copy(), torque_ff_nm=d.ctrl[self.sim.ff_ids].copy()
@@ -107,23 +115,25 @@ class Plant:
                 assert self.delay is not None, "reset() first"
                 cmd = self.delay.at(self._step)
                 q, qd = self._encoders()
-                d = sim.data
+                d, dofs = sim.data, self._dofs
                 drift, gain = self._velocity_response()
-                plan = self.drive.plan(cmd, q, qd, d.qpos[7 : sim.nq_robot], d.qvel[sim.joint_dof], drift, gain)
+                plan = self.drive.plan(cmd, q, qd, d.qpos[7 : sim.nq_robot], d.qvel[dofs], drift, gain)
                 m = sim.model
-                m.dof_damping[sim.joint_dof] = self._base_damping + plan.extra_damping_nm_s_per_rad
-                # On the falling line the constant k * w_max exceeds the effort limit (the implicit
-                # damping takes it back): widen those joints' actuator-force clip for this step.
-                wide = np.where(plan.extra_damping_nm_s_per_rad > 0, self._line_range, self._effort)
-                m.jnt_actfrcrange[self._jnt, 0] = -wide
-                m.jnt_actfrcrange[self._jnt, 1] = wide
+                extra = plan.extra_damping_nm_s_per_rad
+                lined = bool(extra.any())
+                if lined or self._lined:  # a step without line damping after one without leaves the model as is
+                    m.dof_damping[dofs] = self._base_damping + extra
+                    # On the falling line the constant k * w_max exceeds the effort limit (the implicit
+                    # damping takes it back): widen those joints' actuator-force clip for this step.
+                    wide = np.where(extra > 0, self._line_range, self._effort)
+                    m.jnt_actfrcrange[self._jnt, 0] = -wide
+                    m.jnt_actfrcrange[self._jnt, 1] = wide
+                self._lined = lined
                 sim.apply_drive(plan.pd_on, plan.pd_target_rad, plan.torque_nm)
-                self._w_prev = d.qvel[sim.joint_dof].copy()
+                self._w_prev = d.qvel[dofs].copy()
                 sim.step(1)
                 # The drive's effective torque over the step (the implicit line damping included).
-                self._tau_prev = (
-                    d.qfrc_actuator[sim.joint_dof] - plan.extra_damping_nm_s_per_rad * d.qvel[sim.joint_dof]
-                )
+                self._tau_prev = d.qfrc_actuator[dofs] - extra * d.qvel[dofs]
                 self._step += 1
                 continue
             sim.step(1)
@@ -145,7 +155,7 @@ class Plant:
             return self._fresh.joint_pos_rad, self._fresh.joint_vel_rad_s
         d, sim = self.sim.data, self.sim
         q_true = d.qpos[7 : sim.nq_robot]  # task-scene objects' coordinates follow the robot's
-        q, qd, _, _ = self.sensors.measure_joints(q_true, d.qvel[sim.joint_dof], d.qfrc_actuator[sim.joint_dof])
+        q, qd, _, _ = self.sensors.measure_joints(q_true, d.qvel[self._dofs], d.qfrc_actuator[self._dofs])
         return q, qd
 
     def _velocity_response(self) -> tuple[np.ndarray, np.ndarray]:
@@ -161,8 +171,8 @@ class Plant:
         if self._step == 0:
             mujoco.mj_forward(m, d)  # M of the start state
         mujoco.mj_solveM(m, d, self._minv, self._unit)
-        gain = dt * self._minv[np.arange(len(dofs)), dofs]
-        w = d.qvel[dofs]
+        gain = dt * self._minv[self._rows, dofs]
+        w = d.qvel[self._dofs]
         if self._w_prev is None:
             return w.copy(), gain
         return 2 * w - self._w_prev - gain * self._tau_prev, gain
@@ -179,17 +189,17 @@ class Plant:
         sim, d = self.sim, self.sim.data
         qpos, qvel = d.qpos, d.qvel
         quat = qpos[3:7].copy()
-        R = quat_to_rotation(quat)
+        R = quat_to_rotation(quat.tolist())  # on floats: a quarter of the cost on NumPy scalars, same values
         linvel = qvel[0:3].copy()
         acc_world = (linvel - self._prev_linvel) / self.dt if self._step > 0 else np.zeros(3)
         self._prev_linvel = linvel
         feet_now = sim.contacts()[0].copy()
-        dofs = sim.joint_dof
+        dofs = self._dofs
         sample = self.sensors.sample(
             float(d.time),
-            qpos[7 : sim.nq_robot].copy(),  # task-scene objects' coordinates follow the robot's
-            qvel[dofs].copy(),
-            d.qfrc_actuator[dofs].copy(),
+            qpos[7 : sim.nq_robot],  # task-scene objects' coordinates follow the robot's (the noisy copy is new)
+            qvel[dofs],
+            d.qfrc_actuator[dofs],
             qvel[3:6].copy(),
             R.T @ (acc_world - self._g),
             feet_now,
