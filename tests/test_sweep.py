@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pedibench.harness.experiment import load_experiment
@@ -144,15 +145,19 @@ def test_reworded_or_resized_quick_pass_keeps_the_full_table_resumable(tmp_path)
     base = EXP.replace("n = 12", "n = 1")
     exp_path.write_text(base + "[quick.targets]\nn = 1\n")
     run_experiment(load_experiment(str(exp_path)), ["stand"], tmp_path / "full", workers=1, progress=False)
-    run_experiment(load_experiment(str(exp_path), quick=True), ["stand"], tmp_path / "q", workers=1, progress=False,
-                   quick=True)
-    exp_path.write_text(base.replace('kind = "tracking"', 'kind = "tracking"\ndescription = "reworded"')
-                        + "[quick.episode]\nduration_s = 1.0\n")
+    run_experiment(
+        load_experiment(str(exp_path), quick=True), ["stand"], tmp_path / "q", workers=1, progress=False, quick=True
+    )
+    exp_path.write_text(
+        base.replace('kind = "tracking"', 'kind = "tracking"\ndescription = "reworded"')
+        + "[quick.episode]\nduration_s = 1.0\n"
+    )
     run_experiment(load_experiment(str(exp_path)), ["stand"], tmp_path / "full", workers=1, progress=False)
     assert len(_table(tmp_path / "full" / "kill_test" / "results.jsonl")) == 2  # resumed: nothing added
     with pytest.raises(PedibenchError, match="different definition"):
-        run_experiment(load_experiment(str(exp_path), quick=True), ["stand"], tmp_path / "q", workers=1,
-                       progress=False, quick=True)
+        run_experiment(
+            load_experiment(str(exp_path), quick=True), ["stand"], tmp_path / "q", workers=1, progress=False, quick=True
+        )
 
 
 def test_settling_time_counts_from_the_step():
@@ -196,3 +201,43 @@ def test_another_policy_file_under_the_same_name_needs_a_rerun(tmp_path):
     prov = json.loads((run_dir / "provenance.json").read_text())
     assert prov["controller_fingerprints"][name].startswith("sha256:")
     assert prov["controller_fingerprints"]["stand"] is None
+
+
+def test_series_step_bounds_a_stored_series():
+    from pedibench.harness.sweep import MAX_SERIES_SAMPLES, SERIES_DT_S, series_step
+
+    t = np.arange(0.0, 6.0 + 1e-9, 0.02)  # 6 s recorded every 20 ms: every 0.04 s, 151 samples
+    assert series_step(t) == 2 and len(t[:: series_step(t)]) == 151
+    for duration_s in (8.0, 31.0, 120.0):  # longer episodes: coarser, never more than the bound
+        t = np.arange(0.0, duration_s + 1e-9, 0.02)
+        step = series_step(t)
+        assert step >= round(SERIES_DT_S / 0.02) and len(t[::step]) <= MAX_SERIES_SAMPLES
+        assert len(t[:: step - 1]) > MAX_SERIES_SAMPLES or step == round(SERIES_DT_S / 0.02)  # the finest that fits
+    assert series_step(np.array([0.0])) == 1
+
+
+def test_a_moving_target_is_stored_once_and_the_series_is_bounded(tmp_path):
+    from pedibench.harness.experiment import parse_experiment
+    from pedibench.harness.sweep import MAX_SERIES_SAMPLES
+
+    d = {
+        "name": "long_path",
+        "kind": "loco",
+        "record_series": True,
+        "episode": {"duration_s": 9.0, "settle_s": 1.0},
+        "targets": {
+            "sampler": "path",
+            "waypoints": [[0.5, -0.2, -0.3], [0.6, -0.2, -0.3]],
+            "speeds_m_s": [0.05],
+            "holds_s": [0.0, 5.0],
+        },
+        "scenario": [{"name": "flat"}],
+    }
+    run_dir = run_experiment(parse_experiment(d, "long_path.toml"), ["stand"], tmp_path, workers=1, progress=False)
+    (row,) = ResultsTable(run_dir / "results.jsonl", read_only=True).rows()
+    s, tr = row["series"], row["trace"]
+    assert set(s) == {"t_s", "error_m", "target_m"}  # the base path is the trace's
+    assert len(s["t_s"]) == len(s["error_m"]) == len(s["target_m"]) <= MAX_SERIES_SAMPLES
+    assert len(s["t_s"]) >= MAX_SERIES_SAMPLES // 2  # as fine as the bound allows (9 s at 0.06 s: 151)
+    assert s["target_m"][0] == pytest.approx([0.5, -0.2, -0.3], abs=1e-3)
+    assert "target_m" not in tr and len(tr["base_xy_m"]) == len(tr["t_s"]) > 80  # the trace: 0.1 s, no target

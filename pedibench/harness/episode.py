@@ -275,14 +275,15 @@ def footholds(foot_contact: np.ndarray, feet_xy: np.ndarray) -> list[np.ndarray]
     return [np.asarray(feet_xy)[d, leg, :2] for leg, d in enumerate(down)]
 
 
-def episode_trace(record: EpisodeRecord, dt_s: float = TRACE_DT_S) -> dict:
+def episode_trace(record: EpisodeRecord, dt_s: float = TRACE_DT_S, with_target: bool = True) -> dict:
     """Compact trace of where the robot went, for the path and foothold figures (a row's ``trace``).
 
     In the control frame (origin: the base at the start, x: its heading, z up), where the targets are:
     ``t_s`` (n,) and ``base_xy_m`` (n, 2) every ``dt_s`` plus the last sample; per leg (robot leg order),
     ``touchdown`` [[t s, x m, y m], ...] at each contact rising edge and ``liftoff_t_s`` at each falling
     edge; ``feet_xy_start_m`` (n_legs, 2), the first sample's feet; ``swing_leg``, the pedipulating leg's
-    index. Positions to 1 mm; the record samples every 20 ms, so edges are timed to 20 ms.
+    index. Positions to 1 mm; the record samples every 20 ms, so edges are timed to 20 ms. A moving target's
+    path, ``target_m`` (n, 3), unless ``with_target`` is false (a row that stores it in its series).
     """
     t = record.t_s
     if not len(t):
@@ -306,7 +307,7 @@ def episode_trace(record: EpisodeRecord, dt_s: float = TRACE_DT_S) -> dict:
         "feet_xy_start_m": np.round(feet[0, :, :2], 3).tolist(),
         "swing_leg": record.swing_index,
     }
-    if record.moving_target:  # the moving target's path over time, (n, 3) m in the control frame
+    if record.moving_target and with_target:  # the moving target's path over time, (n, 3) m in the control frame
         out["target_m"] = np.round((record.target_world[idx] - origin) @ R, 3).tolist()
     return out
 

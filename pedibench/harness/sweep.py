@@ -35,6 +35,9 @@ from pedibench.robots.model import load_robot
 from pedibench.sim.world import Simulator, steps_per_period
 
 SERIES_DT_S = 0.04  # down-sampling of stored time series
+# The most samples one stored series has: a longer episode is sampled more coarsely (its step chosen from its
+# length), so that a row stays a few kB (a 30 s moving-target episode at 0.04 s was 28 kB a row).
+MAX_SERIES_SAMPLES = 200
 _CONTROLLERS: dict[str, object] = {}
 
 
@@ -83,7 +86,9 @@ def _run_one(job) -> tuple[RowKey, dict]:
             return key, timing.attach(diverged_values(rec, target, params), clock)
         stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
         values = {"metrics": episode_metrics(rec, spec, stance), "target": target, "params": params, "error": None}
-        values["trace"] = episode_trace(rec)  # base path and footholds (pedibench.harness.episode.episode_trace)
+        # Base path and footholds (pedibench.harness.episode.episode_trace); a moving target is stored once, in
+        # the series (with record_series) where the figures read it.
+        values["trace"] = episode_trace(rec, with_target=not record_series)
         if sim.scene is not None and spec.world.scene is not None:
             # success, time_to_success_s, peak_force_n (the per-physics-step peak), object pose
             t_s = [t for t, _ in samples]
@@ -98,14 +103,17 @@ def _run_one(job) -> tuple[RowKey, dict]:
                 )
             )
         if record_series:
-            step = max(1, int(round(SERIES_DT_S / max(np.diff(rec.t_s).mean(), 1e-9)))) if len(rec.t_s) > 1 else 1
+            step = series_step(rec.t_s)
+            # The base path is in the trace; the series keeps what is read over time: the error (and below the
+            # moving target and the scene's objects).
             values["series"] = {
                 "t_s": np.round(rec.t_s[::step], 4).tolist(),
                 "error_m": np.round(rec.error_m[::step], 5).tolist(),
-                "base_xy_m": np.round(rec.base_pos_world[::step, :2] - rec.base_pos_world[0, :2], 5).tolist(),
             }
-            if spec.world.scene is not None:
-                values["series"]["scene"] = scene_row_series(spec.world.scene, samples, SERIES_DT_S)
+            if spec.world.scene is not None:  # the objects at every control call, bounded the same way
+                t_scene = np.array([t for t, _ in samples])
+                dt_scene = series_step(t_scene) * float(np.diff(t_scene).mean()) if len(t_scene) > 1 else SERIES_DT_S
+                values["series"]["scene"] = scene_row_series(spec.world.scene, samples, dt_scene)
             if spec.path is not None and rec.control is not None:  # the moving target, (n, 3) m control frame
                 tgt = (rec.target_world[::step] - rec.control.origin_world) @ rec.control.rotation_control_to_world
                 values["series"]["target_m"] = np.round(tgt, 4).tolist()
@@ -118,6 +126,16 @@ def _run_one(job) -> tuple[RowKey, dict]:
             "traceback": traceback.format_exc(limit=5),
         }
     return key, timing.attach(values, clock)
+
+
+def series_step(t_s: np.ndarray, dt_s: float = SERIES_DT_S, max_samples: int = MAX_SERIES_SAMPLES) -> int:
+    """The record-sample step of a stored series: every ``dt_s``, or coarser where that would give more than
+    ``max_samples`` samples (``t_s[::step]`` has at most ``max_samples``)."""
+    n = len(t_s)
+    if n < 2:
+        return 1
+    step = max(1, int(round(dt_s / max(float(np.diff(t_s).mean()), 1e-9))))
+    return max(step, -(-n // max_samples))  # ceil(n / max_samples)
 
 
 def diverged_values(rec, target, params) -> dict:
