@@ -206,9 +206,10 @@ def test_another_policy_file_under_the_same_name_needs_a_rerun(tmp_path):
 def test_series_step_bounds_a_stored_series():
     from pedibench.harness.sweep import MAX_SERIES_SAMPLES, SERIES_DT_S, series_step
 
-    t = np.arange(0.0, 6.0 + 1e-9, 0.02)  # 6 s recorded every 20 ms: every 0.04 s, 151 samples
-    assert series_step(t) == 2 and len(t[:: series_step(t)]) == 151
-    for duration_s in (8.0, 31.0, 120.0):  # longer episodes: coarser, never more than the bound
+    for duration_s in (6.0, 8.0, 10.0):  # recorded every 20 ms: every 0.04 s up to 10 s (251 samples)
+        t = np.arange(0.0, duration_s + 1e-9, 0.02)
+        assert series_step(t) == 2 and len(t[::2]) <= MAX_SERIES_SAMPLES
+    for duration_s in (12.0, 31.0, 120.0):  # longer episodes: coarser, never more than the bound
         t = np.arange(0.0, duration_s + 1e-9, 0.02)
         step = series_step(t)
         assert step >= round(SERIES_DT_S / 0.02) and len(t[::step]) <= MAX_SERIES_SAMPLES
@@ -224,12 +225,12 @@ def test_a_moving_target_is_stored_once_and_the_series_is_bounded(tmp_path):
         "name": "long_path",
         "kind": "loco",
         "record_series": True,
-        "episode": {"duration_s": 9.0, "settle_s": 1.0},
+        "episode": {"duration_s": 12.0, "settle_s": 1.0},
         "targets": {
             "sampler": "path",
             "waypoints": [[0.5, -0.2, -0.3], [0.6, -0.2, -0.3]],
             "speeds_m_s": [0.05],
-            "holds_s": [0.0, 5.0],
+            "holds_s": [0.0, 8.0],
         },
         "scenario": [{"name": "flat"}],
     }
@@ -238,6 +239,6 @@ def test_a_moving_target_is_stored_once_and_the_series_is_bounded(tmp_path):
     s, tr = row["series"], row["trace"]
     assert set(s) == {"t_s", "error_m", "target_m"}  # the base path is the trace's
     assert len(s["t_s"]) == len(s["error_m"]) == len(s["target_m"]) <= MAX_SERIES_SAMPLES
-    assert len(s["t_s"]) >= MAX_SERIES_SAMPLES // 2  # as fine as the bound allows (9 s at 0.06 s: 151)
+    assert len(s["t_s"]) >= MAX_SERIES_SAMPLES // 2  # as fine as the bound allows (12 s at 0.06 s: 201)
     assert s["target_m"][0] == pytest.approx([0.5, -0.2, -0.3], abs=1e-3)
-    assert "target_m" not in tr and len(tr["base_xy_m"]) == len(tr["t_s"]) > 80  # the trace: 0.1 s, no target
+    assert "target_m" not in tr and len(tr["base_xy_m"]) == len(tr["t_s"]) > 110  # the trace: 0.1 s, no target

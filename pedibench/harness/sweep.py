@@ -36,8 +36,9 @@ from pedibench.sim.world import Simulator, steps_per_period
 
 SERIES_DT_S = 0.04  # down-sampling of stored time series
 # The most samples one stored series has: a longer episode is sampled more coarsely (its step chosen from its
-# length), so that a row stays a few kB (a 30 s moving-target episode at 0.04 s was 28 kB a row).
-MAX_SERIES_SAMPLES = 200
+# length), so that a row stays a few kB (a 30 s moving-target episode at 0.04 s was 28 kB a row). Episodes up
+# to 10 s (step response, base pushes: the series the settling times are read from) keep the 0.04 s.
+MAX_SERIES_SAMPLES = 256
 _CONTROLLERS: dict[str, object] = {}
 
 
