@@ -26,9 +26,17 @@ The rule:
   by the factor ``margin`` every ``drop_interval_s``: a foot that slides has lost static friction, so the
   ratio asked of it meanwhile says nothing about the ground (kinetic friction carries what the ground
   gives), and the time between drops lets the lower cone stop the slide;
-- once no foot has slipped for ``recover_delay_s``, the estimate rises back toward the nominal value,
-  slowly (``recover_tau_s``): a floor that became less slippery is found again, and one that did not
-  shows it by the next slip.
+- the slides bracket the coefficient: ``upper``, the lowest ratio known to slide (asked at an onset, or
+  the estimate a foot kept sliding at), and ``lower``, the highest estimate known to hold (no slip for
+  ``recover_delay_s`` at it). Both are ratios the QP asked, so the bracket includes what the model gets
+  wrong about the forces the feet really carry;
+- once no foot has slipped for ``recover_delay_s`` and the bracket is wider than ``bracket_tol``, the
+  estimate steps up to its geometric middle (a probe): a slide there lowers ``upper`` and sends the
+  estimate back to ``lower``, which held. So the estimate converges to within ``bracket_tol`` below the
+  ratio at which the ground gives way, instead of staying ``margin`` below it;
+- after ``forget_s`` without a slip the bracket is forgotten and the estimate rises back toward the
+  nominal value, slowly (``recover_tau_s``): a floor that became less slippery is found again, and one
+  that did not shows it by the next slip.
 
 While nothing slips the estimate is exactly ``nominal_mu``: on ground the controller's assumed friction
 holds, the controller does what it did without the estimator, to the bit.
@@ -57,11 +65,13 @@ class FrictionEstimateConfig:
     slip_steps: int = 8  # consecutive control steps above the speed before a foot counts as slipping (20 ms)
     margin: float = 0.8  # the estimate goes to this fraction of the force ratio asked at slip
     drop_interval_s: float = 0.1  # while a foot keeps slipping, the next drop comes this long after the last
-    recover_delay_s: float = 1.0  # no slip for this long before the estimate starts to rise
-    recover_tau_s: float = 10.0  # time constant of the rise toward nominal_mu
+    recover_delay_s: float = 1.0  # no slip for this long at an estimate: it holds (and the next probe may come)
+    bracket_tol: float = 0.1  # probes stop once the lowest ratio that slid is within this fraction above the estimate
+    forget_s: float = 5.0  # no slip for this long: the bracket is forgotten and the estimate rises toward nominal
+    recover_tau_s: float = 10.0  # time constant of that rise
 
     def __post_init__(self):
-        for name in ("nominal_mu", "min_mu", "slip_speed_m_s", "drop_interval_s", "recover_tau_s"):
+        for name in ("nominal_mu", "min_mu", "slip_speed_m_s", "drop_interval_s", "recover_tau_s", "bracket_tol"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise PedibenchError(f"friction estimate setting {name}={v!r}: must be finite and > 0")
@@ -73,13 +83,19 @@ class FrictionEstimateConfig:
             raise PedibenchError(f"friction estimate setting slip_steps={self.slip_steps!r}: must be an integer >= 1")
         if not (math.isfinite(self.recover_delay_s) and self.recover_delay_s >= 0):
             raise PedibenchError(f"friction estimate setting recover_delay_s={self.recover_delay_s!r}: must be >= 0")
+        if not (math.isfinite(self.forget_s) and self.forget_s >= self.recover_delay_s):
+            raise PedibenchError(
+                f"friction estimate setting forget_s={self.forget_s!r}: must be >= recover_delay_s"
+                f"={self.recover_delay_s!r}"
+            )
 
 
 class FrictionEstimator:
     """The ground's friction coefficient as the controller sees it (``mu``), updated once per control step.
 
     Feet are indexed by leg (``n_legs``); per step only the given stance feet take part. ``slip_events``
-    counts the drops, ``slipping`` (n_legs,) marks the feet that slipped at the last update.
+    counts the drops, ``slipping`` (n_legs,) marks the feet that slipped at the last update; ``lower`` and
+    ``upper`` are the bracket (None where unknown), ``probes`` counts the steps up.
     """
 
     def __init__(self, n_legs: int, cfg: FrictionEstimateConfig | None = None):
@@ -95,7 +111,17 @@ class FrictionEstimator:
         self._t_drop = -math.inf  # s, the last drop
         self._t_slip = -math.inf  # s, the last step any foot slipped
         self._t_prev: float | None = None
+        self._t_held = -math.inf  # s, since when the estimate has been what it is without a slip
         self.slip_events = 0
+        self.lower: float | None = None  # the highest estimate known to hold
+        self.upper: float | None = None  # the lowest asked ratio known to slide
+        self.probes = 0
+
+    def _lower_upper(self, slid_ratio: float) -> None:
+        """A slide at ``slid_ratio``: the lowest ratio known to slide; what held above it is not known to hold."""
+        self.upper = slid_ratio if self.upper is None else min(self.upper, slid_ratio)
+        if self.lower is not None and self.lower >= self.upper:
+            self.lower = None
 
     def update(
         self,
@@ -132,9 +158,14 @@ class FrictionEstimator:
             # a foot that has just begun to slip: the ratio asked at its onset bounds the ground's friction
             onset = [self._ratio_at_onset[leg] for leg in range(self.n_legs) if self._fast[leg] == cfg.slip_steps]
             if onset:
-                new = cfg.margin * min(onset)
+                r = min(onset)
+                self._lower_upper(r)
+                new = cfg.margin * r
+                if self.lower is not None:
+                    new = max(new, self.lower)  # back to what held (a failed probe)
             elif t_s - self._t_drop >= cfg.drop_interval_s - 1e-9:
-                new = cfg.margin * self.mu  # still slipping after the last drop
+                self._lower_upper(self.mu)  # it kept sliding at the estimate
+                new = cfg.margin * self.mu
             else:
                 new = self.mu
             new = max(cfg.min_mu, new)
@@ -142,8 +173,20 @@ class FrictionEstimator:
                 self.mu = new
                 self.slip_events += 1
                 self._t_drop = t_s
-        elif self.mu < cfg.nominal_mu and t_s - self._t_slip >= cfg.recover_delay_s:
-            self.mu = min(cfg.nominal_mu, self.mu + (cfg.nominal_mu - self.mu) * dt / cfg.recover_tau_s)
+            self._t_held = t_s
+        elif self.mu < cfg.nominal_mu:
+            quiet = t_s - self._t_slip
+            if self.upper is not None and quiet >= cfg.forget_s:
+                self.lower = self.upper = None  # the ground may have changed: search upward again
+            if self.upper is None:
+                if quiet >= cfg.recover_delay_s:
+                    self.mu = min(cfg.nominal_mu, self.mu + (cfg.nominal_mu - self.mu) * dt / cfg.recover_tau_s)
+            elif t_s - self._t_held >= cfg.recover_delay_s:
+                self.lower = self.mu if self.lower is None else max(self.lower, self.mu)
+                if self.upper > (1.0 + cfg.bracket_tol) * self.mu:
+                    self.mu = min(cfg.nominal_mu, math.sqrt(self.mu * self.upper))
+                    self.probes += 1
+                    self._t_held = t_s
         return self.mu
 
 

@@ -116,6 +116,13 @@ class WbcConfig:
     foot_hold_push_m: float = 0.015
     foot_hold_min_n: float = 8.0
     foot_hold_max_n: float = 40.0
+    # Brace (baselines/brace.py): while the held foot is pushed, the CoM reference moves to the nearest point
+    # at which the stance feet carry brace_safety x the push within the (estimated) friction, brace_margin_m
+    # inside the support triangle, at up to brace_speed_m_s. Where friction is ample it does not move at all.
+    brace: bool = True
+    brace_safety: float = 1.15
+    brace_margin_m: float = 0.05
+    brace_speed_m_s: float = 0.2
     com_ref: str = "incenter"  # CoM target in the LF-LH-RH triangle: "incenter" (largest margin) or "centroid"
     lean_gain: float = 0.5  # CoM shifts against the estimated push: this fraction of the CoP shift it causes
     contact_kd: float = 0.0  # optional damping of stance-foot velocity (0: exact zero acceleration)
@@ -138,6 +145,7 @@ _POSITIVE = (
     " shift_duration_s swing_ref_omega_rad_s reach_radius_m unreachable_tol_m foot_err_max_m foot_fade_m"
     " foot_hold_settle_s foot_hold_ref_m foot_hold_tol_m foot_hold_push_m foot_hold_max_n"
     " observer_tau_s osqp_eps high_reach_ramp_s high_reach_replan_m high_reach_tilt_max_rad"
+    " brace_safety brace_speed_m_s"
 ).split()
 
 
@@ -155,6 +163,7 @@ LENGTH_SETTINGS = (
     "high_reach_replan_m",
     "high_reach_extra_margin_m",
     "high_reach_max_error_m",
+    "brace_margin_m",
 )
 
 
@@ -185,5 +194,7 @@ def check_ranges(cfg: WbcConfig) -> None:
         raise PedibenchError(f"wbc_qp setting unload_start_s={cfg.unload_start_s!r}: must be in [0, shift_duration_s)")
     if cfg.friction_min_mu > cfg.mu:
         raise PedibenchError(f"wbc_qp setting friction_min_mu={cfg.friction_min_mu!r}: must be <= mu={cfg.mu!r}")
+    if cfg.brace_safety < 1.0:
+        raise PedibenchError(f"wbc_qp setting brace_safety={cfg.brace_safety!r}: must be >= 1")
     if cfg.com_ref not in ("incenter", "centroid"):
         raise UnknownNameError("wbc_qp com_ref", cfg.com_ref, ["incenter", "centroid"])

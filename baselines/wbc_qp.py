@@ -63,6 +63,7 @@ from dataclasses import replace
 import numpy as np
 import pinocchio as pin
 import qpsolvers
+from pedibench.baselines.brace import BraceConfig, CoMBrace
 from pedibench.baselines.friction_estimate import (
     FrictionEstimateConfig,
     FrictionEstimator,
@@ -116,6 +117,7 @@ class WbcQPController:
         self.stance_joint_pos = _stance_posture(robot)
         self.landing = Landing(robot)
         self.friction = friction_estimator(self.cfg, robot.spec.n_legs)  # renewed by reset
+        self.brace = com_brace(self.cfg)  # renewed by reset
         self._begun = False
         self._reset_done = False
 
@@ -139,6 +141,8 @@ class WbcQPController:
         self.solve_times_s = []  # per episode
         self.observer = BaseWrenchObserver(r, self.cfg)
         self.friction = friction_estimator(self.cfg, r.spec.n_legs)
+        self.brace = com_brace(self.cfg)
+        self._f_hold: np.ndarray | None = None  # N, world: the push the held foot was held against last step
         self._hold_goal: np.ndarray | None = None  # the goal the foot held (None: not holding)
         self._goal_since: tuple[np.ndarray, float] | None = None  # the goal and since when it is unchanged
         self.foot_pushed = False  # the held foot was pushed off: the hold force is on
@@ -266,6 +270,16 @@ class WbcQPController:
         n = np.linalg.norm(self.foot_int)
         if n > cfg.foot_int_max_m_s2:
             self.foot_int *= cfg.foot_int_max_m_s2 / n
+        if self.brace is not None:
+            # brace against the push the held foot felt: the CoM where the stance feet carry it within friction
+            mu = self.friction.mu if self.friction is not None else cfg.mu
+            feet = state.foot_pos_world[list(self.stance)]
+            shift, shift_v = self.brace.update(
+                state.time_s, dt, feet, common["com_xy"], state.foot_pos_world[r.spec.swing_index],
+                self._f_hold, self.mass_g, mu,
+            )  # fmt: skip
+            if shift.any() or shift_v.any():
+                common = dict(common, com_xy=common["com_xy"] + shift, com_vel_xy=common["com_vel_xy"] + shift_v)
         return (
             TaskRefs(
                 **common,
@@ -356,6 +370,7 @@ class WbcQPController:
                 if self.cfg.foot_load_inertia:
                     f_load = f_load - self.observer.foot_mass_kg * (J_swing @ sol.qdd + drift)
                 f_hold = self._foot_hold_force(state, touching)
+                self._f_hold = f_hold
                 if f_hold is not None:
                     f_load = f_load + f_hold
                 tau = tau - self.robot.joints_from_pin_v(J_swing.T @ f_load)
@@ -453,6 +468,20 @@ def safe_hold(ctrl, state: RobotState, q: np.ndarray, contacts: tuple[int, ...],
     feet = tuple(i for i in contacts if state.foot_contact[i]) or contacts
     tau = static_stance_torques(ctrl.robot, q, feet)
     return JointCommand(joint_pos_target_rad=ctrl.hold_joint_pos, torque_ff_nm=tau, info=info)
+
+
+def com_brace(cfg: WbcConfig) -> CoMBrace | None:
+    """The brace of ``cfg`` (its friction polygons the QP's octagons, its feet the QP's ``f_min_n``), or None."""
+    if not cfg.brace:
+        return None
+    return CoMBrace(
+        BraceConfig(
+            safety=cfg.brace_safety,
+            margin_m=cfg.brace_margin_m,
+            f_min_n=cfg.f_min_n,
+            speed_max_m_s=cfg.brace_speed_m_s,
+        )
+    )
 
 
 def friction_estimator(cfg: WbcConfig, n_legs: int) -> FrictionEstimator | None:

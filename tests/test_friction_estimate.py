@@ -41,31 +41,62 @@ def test_estimate_drops_to_the_ratio_asked_at_slip_after_the_debounce():
     assert est.slip_events == 1 and est.slipping.sum() == 3
 
 
-def test_estimate_keeps_dropping_while_a_foot_slips_and_then_recovers_slowly():
-    cfg = FrictionEstimateConfig(
-        nominal_mu=0.6, margin=0.8, drop_interval_s=0.02, recover_delay_s=1.0, recover_tau_s=10.0
-    )
-    est = FrictionEstimator(4, cfg)
-    # the QP asks what the cone allows (the estimate); the ground gives 0.1: slides until the estimate is below it
-    t, mu_seen = 0.0, []
-    for _ in range(200):
+def _on_ground(est, seconds, t, mu_ground):
+    """The QP asks what the cone allows (the estimate, the worst case); the ground slides beyond ``mu_ground``."""
+    for _ in range(int(round(seconds / DT))):
         t += DT
         ratio = est.mu
-        speed = 0.2 if ratio > 0.1 else 0.001
+        speed = 0.2 if ratio > mu_ground else 0.001
         est.update(t, (0, 2, 3), np.full(3, speed), np.full(3, ratio), np.ones(3, bool))
+    return t
+
+
+def test_estimate_keeps_dropping_while_a_foot_slips_then_probes_up_to_the_ratio_that_slid():
+    cfg = FrictionEstimateConfig(nominal_mu=0.6, margin=0.8, drop_interval_s=0.02, recover_delay_s=1.0)
+    est = FrictionEstimator(4, cfg)
+    mu_seen = []
+    t = 0.0
+    for _ in range(200):
+        t = _on_ground(est, DT, t, 0.1)
         mu_seen.append(est.mu)
-    assert 0.8 * 0.1 <= est.mu <= 0.1
-    # never up while it slips or within the delay
-    assert all(b <= a for a, b in zip(mu_seen, mu_seen[1:], strict=False))
+    # down by 0.8 per drop until the feet stick: 0.6 x 0.8^9 = 0.0805; it slid at 0.8^8 x 0.6 = 0.1007
+    assert est.mu == pytest.approx(0.6 * 0.8**9, rel=1e-12)
+    assert est.upper == pytest.approx(0.6 * 0.8**8, rel=1e-12) and est.lower is None
+    assert all(b <= a for a, b in zip(mu_seen, mu_seen[1:], strict=False))  # never up while it slips
     low = est.mu
-    t = _steps(est, int(0.5 / DT), t, speed=0.001, ratio=0.05)
-    assert est.mu == low  # the delay (the last slip was within the first 0.5 s)
-    t = _steps(est, int(0.5 / DT), t, speed=0.001, ratio=0.05)
-    low = est.mu
-    t = _steps(est, int(2.0 / DT), t, speed=0.001, ratio=0.05)
-    # about 2 s of the 10 s time constant: (0.6 - low) (1 - exp(-0.2)) up, to 1 %
-    assert est.mu - low == pytest.approx((0.6 - low) * (1 - math.exp(-0.2)), rel=0.02)
-    assert est.mu < 0.6
+    t = _on_ground(est, 0.5, t, 0.1)  # the last slide ended at 0.18 s: 0.82 s ago
+    assert est.mu == low and est.probes == 0  # within the delay: it holds, not yet known to
+    # each second without a slip: the estimate held, one step to the bracket's geometric middle
+    t = _on_ground(est, 0.3, t, 0.1)
+    assert est.lower == low and est.mu == pytest.approx(math.sqrt(low * est.upper), rel=1e-12)
+    t = _on_ground(est, 2.0, t, 0.1)
+    assert est.probes == 2 and est.mu <= 0.1  # 0.0900 then 0.0952; then within bracket_tol (10 %): it stops
+    assert est.upper <= (1 + cfg.bracket_tol) * est.mu
+    assert est.mu == pytest.approx(0.1, rel=0.06) and est.slip_events == 9
+    converged = est.mu
+    t = _on_ground(est, 1.5, t, 0.1)
+    assert est.mu == converged  # no more probes; the bracket is remembered for forget_s (5 s) without a slip
+    t = _on_ground(est, 0.45, t, 0.1)
+    # forgotten 5 s after the last slide (4.62 s before this wait): the slow rise toward nominal starts
+    assert est.upper is None and est.lower is None and converged < est.mu < 0.1
+    t = _on_ground(est, 0.5, t, 0.1)
+    # and the floor, as slippery as before, shows it by the next slide at 0.1: a new bracket
+    assert est.upper == pytest.approx(0.1, rel=0.01) and est.mu == pytest.approx(0.08, rel=0.01)
+
+
+def test_a_probe_that_slips_falls_back_to_what_held():
+    cfg = FrictionEstimateConfig(nominal_mu=0.6, margin=0.8, drop_interval_s=0.02, recover_delay_s=1.0)
+    est = FrictionEstimator(4, cfg)
+    t = _on_ground(est, 0.5, 0.0, 0.1)  # converges down to 0.0805, slid at 0.1007
+    t = _on_ground(est, 1.1, t, 0.1)  # the probe to 0.0900 holds on a 0.1 ground
+    held = est.mu
+    assert held == pytest.approx(math.sqrt(0.6 * 0.8**9 * 0.6 * 0.8**8), rel=1e-12)
+    # the ground becomes a little more slippery (0.092): the next probe (0.0952) slides and returns to 0.0900
+    t = _on_ground(est, 1.2, t, 0.092)
+    assert est.mu == held and est.lower == held
+    assert est.upper == pytest.approx(math.sqrt(held * 0.6 * 0.8**8), rel=1e-12)
+    t = _on_ground(est, 2.0, t, 0.092)
+    assert est.mu == held  # bracket within 10 %: no more probes
 
 
 def test_unloaded_feet_and_short_spikes_do_not_count():
@@ -82,7 +113,15 @@ def test_min_mu_bounds_the_estimate_and_configs_are_checked():
     est = FrictionEstimator(4, FrictionEstimateConfig(min_mu=0.05))
     _steps(est, 50, 0.0, speed=0.3, ratio=0.001)
     assert est.mu == 0.05
-    for bad in (dict(margin=0.0), dict(margin=1.5), dict(min_mu=0.9), dict(slip_steps=0), dict(slip_speed_m_s=-1.0)):
+    for bad in (
+        dict(margin=0.0),
+        dict(margin=1.5),
+        dict(min_mu=0.9),
+        dict(slip_steps=0),
+        dict(slip_speed_m_s=-1.0),
+        dict(bracket_tol=0.0),
+        dict(forget_s=0.5, recover_delay_s=1.0),
+    ):
         with pytest.raises(PedibenchError):
             FrictionEstimateConfig(**bad)
 
