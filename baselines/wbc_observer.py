@@ -3,6 +3,7 @@ swing foot, from measured motion."""
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -11,6 +12,14 @@ from pedibench.baselines.wbc_tasks import BASE_NV
 from pedibench.robots.model import RobotModel
 
 G = 9.81  # m/s^2
+_XYZ = np.arange(3)[None, :, None]  # _foot_forces' block gather: x, y, z of each foot's rows
+
+
+@functools.cache
+def _foot_rows(n: int) -> np.ndarray:
+    """(n, 1, 1) foot indices of _foot_forces' block gather, built once per foot count."""
+    return np.arange(n)[:, None, None]
+
 
 if TYPE_CHECKING:
     from pedibench.baselines.wbc_config import WbcConfig
@@ -116,8 +125,9 @@ class BaseWrenchObserver:
                     # swing foot's force (the load's inertia, a push) stays in the base wrench
                     f[-1] = self.foot_load_world_n
                 w = r[:BASE_NV] - J[:, :BASE_NV].T @ f.ravel()
-                w[:3] = np.clip(w[:3], -cfg.observer_max_force_n, cfg.observer_max_force_n)
-                w[3:] = np.clip(w[3:], -cfg.observer_max_moment_nm, cfg.observer_max_moment_nm)
+                # minimum(maximum()) is np.clip's result at a fraction of its call cost (400 calls a second)
+                w[:3] = np.minimum(np.maximum(w[:3], -cfg.observer_max_force_n), cfg.observer_max_force_n)
+                w[3:] = np.minimum(np.maximum(w[3:], -cfg.observer_max_moment_nm), cfg.observer_max_moment_nm)
                 self.estimate = self.estimate + a * (w - self.estimate)
         return self.estimate
 
@@ -132,7 +142,8 @@ class BaseWrenchObserver:
         return self._qdd_f, self._tau_f
 
     def _set_mass(self, mass_kg: float) -> None:
-        self.foot_load_world_n = np.array([0.0, 0.0, -np.clip(mass_kg * G, 0.0, self.cfg.foot_load_max_n)])
+        weight_n = min(max(mass_kg * G, 0.0), self.cfg.foot_load_max_n)  # np.clip's value on a float, faster
+        self.foot_load_world_n = np.array([0.0, 0.0, -weight_n])
         self.foot_mass_kg = -self.foot_load_world_n[2] / G
 
     def probe_load(self, dt_s: float) -> None:
@@ -147,7 +158,7 @@ class BaseWrenchObserver:
         """(n, 3) foot forces from the leg rows ``r[cols] = J_leg' f`` of the residual, one batched 3x3 solve."""
         n = len(cols)
         # blocks[k] = J[3k:3k+3, cols[k]]: the (3, 3) Jacobian of foot k in its own leg's joints
-        blocks = J.reshape(n, 3, -1)[np.arange(n)[:, None, None], np.arange(3)[None, :, None], cols[:, None, :]]
+        blocks = J.reshape(n, 3, -1)[_foot_rows(n), _XYZ, cols[:, None, :]]
         rhs = r[cols][..., None]
         try:
             return np.linalg.solve(blocks.transpose(0, 2, 1), rhs)[..., 0]
