@@ -23,6 +23,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 from pedibench.baselines.convex_mpc import ConvexMpc, MpcFailure, MpcSolution, rpy_from_rotation, srb_state
+from pedibench.baselines.drive_model import drive_for
 from pedibench.baselines.gait import Gait, SwingRef
 from pedibench.baselines.mpc_wbc_config import THREE_LEG_MODES, MpcWbcConfig
 from pedibench.baselines.support_geometry import incenter
@@ -94,9 +95,15 @@ class Locomotion:
         self, robot: RobotModel, cfg: MpcWbcConfig, inertia_body: np.ndarray, com_height_m: float, state: RobotState
     ):
         self.robot, self.cfg, self.com_height_m = robot, cfg, com_height_m
+        q0 = robot.nominal_pin_q()
+        # (2,) m, heading frame: the CoM's offset from the base in the nominal pose (three-legged footholds)
+        self.com_offset_xy = (pin.centerOfMass(robot.pin_model, robot.pin_model.createData(), q0) - q0[:3])[:2]
         self.mpc = ConvexMpc(robot.total_mass_kg, inertia_body, cfg.mpc)
         self.wbc4 = LocomotionQP(robot, cfg.wbc_walk, cfg.w_swing, cfg.swing_kp, cfg.swing_kd, cfg.w_force_track)
         self.wbc3 = LocomotionQP(robot, cfg.wbc_walk3, cfg.w_swing, cfg.swing_kp, cfg.swing_kd, cfg.w_force_track)
+        # the joints' damping and friction in the model (baselines/drive_model.py)
+        self.wbc4.drive = drive_for(cfg.wbc_walk.drive_model, robot, state)
+        self.wbc3.drive = drive_for(cfg.wbc_walk3.drive_model, robot, state)
         self.wbc = self.wbc4  # the one in use: wbc3 once the planner walks on three legs (use_three_legs)
         self.com_des_xy: np.ndarray | None = None  # integrated command: the MPC's position reference
         self.com_des_t = state.time_s
@@ -156,7 +163,7 @@ class Locomotion:
         v = r.pin_v(state.base_linvel_base, state.base_angvel_base, state.joint_vel_rad_s)
         yaw = _yaw(state)
         self.gait.plan_footholds(
-            t, state.base_pos_world[:2], yaw, state.base_linvel_world[:2], self.v_cmd, self.yaw_rate_cmd
+            t, self._foothold_origin(state, yaw), yaw, state.base_linvel_world[:2], self.v_cmd, self.yaw_rate_cmd
         )
         swinging = np.flatnonzero(self.gait.swinging)
         for i in swinging:  # blind: a foothold is as high as the ground where the legs stand
@@ -214,6 +221,16 @@ class Locomotion:
         tau = np.clip(tau, -lim, lim)
         self.last_tau = tau
         return JointCommand(torque_ff_nm=tau, info=info)
+
+    def _foothold_origin(self, state: RobotState, yaw: float) -> np.ndarray:
+        """(2,) m, world: where the footprint is laid around. The base on four legs; on three legs the base as the
+        CoM places it (the CoM less its nominal offset), so that a lifted foot held high or far out, which moves
+        the CoM off the nominal footprint's incentre, moves the footholds with it (the last whole-body solve's
+        CoM, one physics step old). Around the base, walk3 ran the hind joints at the torque limit while the front
+        leg swung with RF held high, and fell (teleop_tracking flat episode 36, RF 0.15 m above its hip)."""
+        if not self.gait.lifted.any() or not self.wbc.built:
+            return state.base_pos_world[:2]
+        return self.wbc.data.com[0][:2] - yaw_rotation(yaw)[:2, :2] @ self.com_offset_xy
 
     def _carried_load_force(self) -> np.ndarray | None:
         """(3,) N, world: the load at the lifted foot (the mass ``wbc_qp``'s observer fitted before the walk,

@@ -10,6 +10,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, replace
 
+from pedibench.baselines.drive_model import DRIVE_MODELS
+
 from pedibench.core.errors import PedibenchError, UnknownNameError
 from pedibench.robots.model import RobotModel
 
@@ -124,6 +126,9 @@ class WbcConfig:
     brace_margin_m: float = 0.05
     brace_speed_m_s: float = 0.2
     com_ref: str = "incenter"  # CoM target in the LF-LH-RH triangle: "incenter" (largest margin) or "centroid"
+    # The joints' damping and friction in the model (baselines/drive_model.py): "auto" (identified values on an
+    # estimated state, ideal joints on an exact one), "identified" or "off"
+    drive_model: str = "auto"
     lean_gain: float = 0.5  # CoM shifts against the estimated push: this fraction of the CoP shift it causes
     contact_kd: float = 0.0  # optional damping of stance-foot velocity (0: exact zero acceleration)
     # task weights
@@ -198,3 +203,5 @@ def check_ranges(cfg: WbcConfig) -> None:
         raise PedibenchError(f"wbc_qp setting brace_safety={cfg.brace_safety!r}: must be >= 1")
     if cfg.com_ref not in ("incenter", "centroid"):
         raise UnknownNameError("wbc_qp com_ref", cfg.com_ref, ["incenter", "centroid"])
+    if cfg.drive_model not in DRIVE_MODELS:
+        raise UnknownNameError("wbc_qp drive_model", cfg.drive_model, list(DRIVE_MODELS))

@@ -30,6 +30,7 @@ try:  # DAQP is called directly when installed (qpsolvers lists it then too)
     import daqp
 except ImportError:  # pragma: no cover - a missing solver is reported by installed_solvers()
     daqp = None
+from pedibench.baselines.drive_model import JointDriveModel
 from pedibench.baselines.wbc_tasks import (
     BASE_NQ,
     BASE_NV,
@@ -202,6 +203,8 @@ class WholeBodyQP:
         self._layouts: dict[int, VariableLayout] = {}
         self._hessian_starts: dict[tuple, tuple[list, np.ndarray]] = {}
         self.built = False  # True once a QP was built: ``data`` holds a state's CoM and frames
+        # The joints' passive torques the model includes (``drive_model``), None: ideal joints; set by the controller
+        self.drive: JointDriveModel | None = None
         # Views into ``data``, which every build refreshes in place (each Pinocchio attribute read or
         # index costs 0.3-0.8 us): the (2,) CoM position, velocity and drift acceleration ground
         # projections, the base position, the free-flyer rotation (base to world), M, rnea's
@@ -225,6 +228,8 @@ class WholeBodyQP:
         pin.crba(m, d, q, pin.Convention.WORLD)
         pin.rnea(m, d, q, v, self._a0)  # nonlinear effects: the torques at qdd = 0
         self.nle = self._tau.copy()
+        if self.drive is not None:  # what the drives lose to damping and friction: the joints must add it
+            self.nle[BASE_NV:] += self.drive.passive_torque_nm(v[BASE_NV:])
         pin.forwardKinematics(m, d, q, v, self._a0)  # drift accelerations (qdd = 0)
         pin.updateFramePlacements(m, d)
         pin.centerOfMass(m, d, pin.KinematicLevel.ACCELERATION, True)  # com, vcom, acom (drift) from the above

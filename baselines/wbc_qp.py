@@ -64,6 +64,7 @@ import numpy as np
 import pinocchio as pin
 import qpsolvers
 from pedibench.baselines.brace import BraceConfig, CoMBrace
+from pedibench.baselines.drive_model import drive_for
 from pedibench.baselines.friction_estimate import (
     FrictionEstimateConfig,
     FrictionEstimator,
@@ -124,6 +125,7 @@ class WbcQPController:
     def reset(self, robot: RobotModel, state: RobotState) -> None:
         r = self.robot
         self.qp = WholeBodyQP(r, self.cfg)
+        self.qp.drive = drive_for(self.cfg.drive_model, r, state)  # the joints' damping and friction in the model
         self.frame = ControlFrame.lock(state)
         self.landing.reset(state)
         self.t0 = state.time_s
