@@ -72,7 +72,13 @@ from pedibench.baselines.mpc_wbc_config import (
 from pedibench.baselines.mpc_wbc_locomotion import Locomotion, LocomotionQP
 from pedibench.baselines.mpc_wbc_walk import WalkCommand
 from pedibench.baselines.support_geometry import distance_to_hull, incenter
-from pedibench.baselines.tripod import FootReference, three_leg_footprint, walk_on_three_legs
+from pedibench.baselines.tripod import (
+    FootReference,
+    three_leg_footprint,
+    walk_on_three_legs,
+    walk_on_three_legs_after_weighing,
+    weigh_first,
+)
 from pedibench.baselines.wbc_qp import WbcQPController
 
 from pedibench.control.stance import stance_on_feet, support_margin
@@ -152,6 +158,10 @@ class MpcWbcController:
         self.gait = self.gait4  # the one in use: gait3 while walking on three legs
         self.foot_ref = FootReference(cfg.foot3)
         self.walk3_pending = False  # three_legs="always": walk on three legs once wbc_qp's swing has begun
+        self.weigh_pending = False  # a far target while a reach starts: the foot is weighed first (weigh_first)
+        self.weigh_xyz = np.zeros(3)  # world, m: where the foot is held while it is weighed
+        self.weigh_at_t: float | None = None  # when the foot got there
+        self.n_weighed = 0
         self.n_walks3 = 0
         self.time_in_three_leg_modes_s = 0.0
         self.rough_seen = False
@@ -301,7 +311,15 @@ class MpcWbcController:
                 ahead[:2] += cfg.target_lead_s * self.target_vel[:2]
                 walk = self.needs_walk(state, ahead)
             three = walk and self._three_legs(state)
-            if three and self.mode == "init":  # a standing start ("always"): lift the foot first (wbc_qp)
+            weigh = walk and not three and self._weigh_first(state)
+            if weigh and not self.weigh_pending:  # the foot rises above where it stands, to be weighed there
+                foot = state.foot_pos_world[self.robot.spec.swing_index]
+                self.weigh_xyz = foot + np.array([0.0, 0.0, cfg.weigh_lift_m])
+                self.weigh_at_t = None
+            self.weigh_pending = weigh
+            if weigh:
+                pass  # the reach goes on, to the weighing point, until the foot has been weighed there
+            elif three and self.mode == "init":  # a standing start ("always"): lift the foot first (wbc_qp)
                 self._enter_reach(state)
                 self.walk3_pending = True
             elif three:
@@ -314,15 +332,7 @@ class MpcWbcController:
                 if self.mode == "walk3":  # reachable now: walk on to the re-planned goal, then hold
                     self.walk.plan(state, target_world, three_legs=True)
             elif walk:
-                self.walk.plan(state, target_world)
-                if self.mode != "walk":
-                    if self.mode == "reach" and self.reach.begun:
-                        # the load wbc_qp's observer fitted at the foot: carried along on the walk
-                        self.carried_kg = float(self.reach.observer.foot_mass_kg)
-                    self._enter("walk", t)
-                    self.n_walks += 1
-                    self.loco.restart_com_reference()
-                    self.gait.start(t, first_leg=self._first_swing_leg(state))
+                self._start_walk(state, target_world)
             elif self.mode == "init":
                 self._enter_reach(state)
             elif self.mode == "walk":  # a close target while walking: stop here, then reach
@@ -333,10 +343,21 @@ class MpcWbcController:
             if self.needs_walk(state, target_world):
                 self.walk.plan(state, target_world, three_legs=True)
                 self._enter_walk3(state)
+        if self.mode == "reach" and self.weigh_pending and self._weighed(state):
+            self.weigh_pending = False
+            self.n_weighed += 1
+            if self.needs_walk(state, target_world):
+                moving = float(np.linalg.norm(self.target_vel[:2])) >= cfg.target_still_m_s
+                if walk_on_three_legs_after_weighing(self.carrying(), moving):
+                    self.walk.plan(state, target_world, three_legs=True)
+                    self._enter_walk3(state)
+                else:
+                    self._start_walk(state, target_world)
         if self.mode == "reach":
             begun = self.reach.begun
+            goal = self.weigh_xyz if self.weigh_pending else self._lift_first(state, target_world)
             try:
-                cmd = self.reach.compute(state, self.reach.frame.from_world(self._lift_first(state, target_world)))
+                cmd = self.reach.compute(state, self.reach.frame.from_world(goal))
             except PedibenchError as exc:
                 # only wbc_qp's _begin (stance_on_feet on the landed feet) raises: the feet moved after
                 # the footprint check in settle, or the reach began without a walk
@@ -394,6 +415,37 @@ class MpcWbcController:
                 self.gait.stop()
                 self._enter("stopping", t)
         return self._locomotion_step(state)
+
+    def _start_walk(self, state: RobotState, target_world: np.ndarray) -> None:
+        """Walk on four legs toward ``target_world``: the foot is put down (RF is a swing foot of the trot)."""
+        t = state.time_s
+        self.walk.plan(state, target_world)
+        if self.mode != "walk":
+            if self.mode == "reach" and self.reach.begun:
+                # the load wbc_qp's observer fitted at the foot: carried along on the walk
+                self.carried_kg = float(self.reach.observer.foot_mass_kg)
+            self._enter("walk", t)
+            self.n_walks += 1
+            self.loco.restart_com_reference()
+            self.gait.start(t, first_leg=self._first_swing_leg(state))
+
+    def _weighed(self, state: RobotState) -> bool:
+        """True once the foot has stood ``weigh_s`` within ``weigh_tol_m`` of its weighing point, or has been
+        up ``weigh_max_s`` (a load slows the lift: a 2 kg foot force took 0.4 s to rise 8 cm, its fit held at
+        0.42 kg while it rose)."""
+        up_s = self._foot_up_for(state)
+        if up_s < 0.0:
+            return False
+        foot = state.foot_pos_world[self.robot.spec.swing_index]
+        if self.weigh_at_t is None and np.linalg.norm(foot - self.weigh_xyz) < self.cfg.weigh_tol_m:
+            self.weigh_at_t = state.time_s
+        there = self.weigh_at_t is not None and state.time_s - self.weigh_at_t >= self.cfg.weigh_s
+        return there or up_s >= self.cfg.weigh_max_s
+
+    def _weigh_first(self, state: RobotState) -> bool:
+        """``tripod.weigh_first`` for a walk needed now: a reach under way, its foot not up yet."""
+        begun = self.mode == "reach" and self.reach.begun
+        return weigh_first(self.cfg.three_legs, begun, self.foot_up(state), rough=self.rough_seen)
 
     def _track_target_velocity(self, target_world: np.ndarray, dt: float) -> None:
         """Low-passed target velocity (m/s, world); a step faster than target_speed_max_m_s is a jump and ignored."""
@@ -526,8 +578,13 @@ class MpcWbcController:
         return dataclasses.replace(cmd, info={**(cmd.info or {}), "replanted": True})
 
     def _first_swing_leg(self, state: RobotState) -> int:
-        """A leg of the gait group whose lift-off leaves the CoM closest to the remaining support."""
+        """A leg of the gait group whose lift-off leaves the CoM closest to the remaining support; a foot that
+        is off the ground goes first, with its group (RF in wbc_qp's swing when a walk on four legs starts:
+        lifting the other diagonal instead left one foot down, and rough_s1 teleop episodes fell at once)."""
         r = self.robot
+        off_ground = ~state.foot_contact & ~self.gait.lifted
+        if off_ground.any():
+            return r.spec.swing_index if off_ground[r.spec.swing_index] else int(np.flatnonzero(off_ground)[0])
         m, d = r.pin_model, self.loco.wbc.data
         q = r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
         com = pin.centerOfMass(m, d, q)[:2]

@@ -77,9 +77,20 @@ class MpcWbcConfig:
     target_lead_s: float = 0.5
     target_still_m_s: float = 0.05  # a walk on three legs stops at its goal only once the target is this slow
     lift_wait_s: float = 0.3  # "always": the foot is this long into wbc_qp's swing before the walk starts
+    # weighing the foot (tripod.weigh_first): it rises this far above where it stood and stays there weigh_s
+    # (within weigh_tol_m) while wbc_qp's observer fits the load, at most weigh_max_s into wbc_qp's swing.
+    # The fit holds while the foot moves (backpack_transport: 0.44 kg of a 2 kg bag swinging on a moving foot;
+    # still, 1.65 kg 0.45 s into the swing)
+    weigh_lift_m: float = 0.15
+    weigh_tol_m: float = 0.04
+    weigh_s: float = 0.3
+    weigh_max_s: float = 1.2
     # with a load, from wbc_qp's reach (the base raised and tilted by its pose) the three feet first stand this
     # long under the locomotion QP, the base back to its walking height and level, before the first lift-off
     walk3_settle_s: float = 0.3
+    # on three legs the footholds follow the CoM's offset from its nominal place, low-passed this long (0: at
+    # once; Locomotion._foothold_origin)
+    foothold_com_tau_s: float = 1.0
     wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
     wbc_walk3: WbcConfig = field(default_factory=_walk3_wbc)  # the whole-body QP on three legs
     wbc_reach: WbcConfig = field(default_factory=WbcConfig)
@@ -183,6 +194,8 @@ LENGTH_SETTINGS = (
     "reachable_margin_m",
     "walk_min_m",
     "probe_depth_m",
+    "weigh_lift_m",
+    "weigh_tol_m",
 )
 
 

@@ -279,8 +279,10 @@ def test_a_moving_target_is_replanned():
     close, far = np.array([0.6, -0.25, -0.25]), FAR
     ctrl = make_mpc_wbc(ROBOT)
     modes = []
-    _run(ctrl, lambda t: close if t < 0.5 else far, 0.8, on_step=lambda s, c: modes.append(c.info["mode"]))
-    assert modes[0] == "reach" and modes[-1] == "walk" and ctrl.n_walks == 1
+    _run(ctrl, lambda t: close if t < 0.5 else far, 2.5, on_step=lambda s, c: modes.append(c.info["mode"]))
+    # the target moved while the reach was starting: the foot is lifted and weighed first (tripod.weigh_first),
+    # then, unloaded and still, it is put down to trot
+    assert modes[0] == "reach" and modes[-1] == "walk" and ctrl.n_walks == 1 and ctrl.n_weighed == 1
 
 
 def _thin_footprint(state, gap_m: float):

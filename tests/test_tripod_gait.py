@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from pedibench.baselines.gait import Gait, GaitConfig, schedule_table
 from pedibench.baselines.mpc_wbc import THREE_LEG_MODES, make_mpc_wbc
-from pedibench.baselines.tripod import FootFilterConfig, FootReference, three_leg_footprint, walk_on_three_legs
+from pedibench.baselines.tripod import (
+    FootFilterConfig,
+    FootReference,
+    three_leg_footprint,
+    walk_on_three_legs,
+    walk_on_three_legs_after_weighing,
+    weigh_first,
+)
 
 from pedibench.core.frames import yaw_rotation
 from pedibench.robots.model import load_robot
@@ -99,6 +106,59 @@ def test_the_mode_rule():
     assert not walk_on_three_legs("off", foot_up=True, carrying=True, standing_start=False)
     with pytest.raises(ValueError):
         walk_on_three_legs("sometimes", True, False, False)
+
+
+def test_a_far_target_during_a_reach_start_waits_for_the_weight():
+    # "auto": a reach under way whose foot is not up yet is weighed first (not from a standing start, not
+    # once the foot is up, not on rough ground, not with "always"/"off")
+    assert weigh_first("auto", reach_begun=True, foot_up=False)
+    assert not weigh_first("auto", reach_begun=False, foot_up=False)
+    assert not weigh_first("auto", reach_begun=True, foot_up=True)
+    assert not weigh_first("auto", reach_begun=True, foot_up=False, rough=True)
+    assert not weigh_first("always", reach_begun=True, foot_up=False)
+    assert not weigh_first("off", reach_begun=True, foot_up=False)
+    with pytest.raises(ValueError):
+        weigh_first("sometimes", True, False)
+    # weighed: three legs with a load or for a moving target, four for a still target without a load
+    assert walk_on_three_legs_after_weighing(carrying=True, target_moving=False)
+    assert walk_on_three_legs_after_weighing(carrying=False, target_moving=True)
+    assert not walk_on_three_legs_after_weighing(carrying=False, target_moving=False)
+
+
+@pytest.mark.parametrize("load_kg", [0.0, 2.0])
+def test_a_far_target_while_the_reach_starts_is_walked_after_weighing_the_foot(load_kg):
+    # the target jumps far (step_response's far target) while wbc_qp's reach is starting, before its swing:
+    # the foot rises, is weighed, then a 2 kg load at the foot walks on three legs (hop3) without touching
+    # down, and an empty foot is put down to trot (as from a standing start)
+    from pedibench.sim.world import ForceDisturbance
+
+    load = (ForceDisturbance(ROBOT.spec.swing_leg, (0.0, 0.0, -9.81 * load_kg)),) if load_kg else ()
+    sim = Simulator(WorldConfig(), load)
+    ctrl = make_mpc_wbc(ROBOT)
+    state = sim.reset()
+    ctrl.reset(ROBOT, state)
+    swing = ROBOT.spec.swing_index
+    modes, rf_contact = [], []
+    for _ in range(int(round(3.0 / sim.cfg.physics_dt_s))):
+        state = sim.state()
+        target = np.array([0.6, -0.25, -0.25]) if state.time_s < 0.8 else np.array([1.6, -0.4, -0.1])
+        cmd = ctrl.compute(state, target)
+        modes.append(cmd.info["mode"])
+        rf_contact.append(bool(state.foot_contact[swing]))
+        sim.apply(cmd)
+        sim.step(1)
+        assert not sim.fallen(), f"fell at t = {state.time_s:.2f} s"
+    assert ctrl.n_weighed == 1
+    i_walk = next(i for i, m in enumerate(modes) if m != "reach")
+    assert i_walk * sim.cfg.physics_dt_s > 0.8 + ctrl.cfg.weigh_s  # the decision waited for the weight
+    assert not any(rf_contact[i_walk - 10 : i_walk])  # the foot was up while it was weighed
+    if load_kg:
+        assert modes[i_walk] == "walk3" and ctrl.gait.cfg.kind == "hop3"
+        assert ctrl.carried_kg > 1.0  # the fitted load (2 kg at the foot)
+        assert not any(rf_contact[i_walk:])
+    else:
+        assert modes[i_walk] == "walk" and ctrl.carried_kg < 0.5
+        assert any(rf_contact[i_walk:])  # put down: RF is a swing foot of the trot
 
 
 def _run(ctrl, target, duration_s, robot=ROBOT):
@@ -237,3 +297,37 @@ def test_holding_on_three_feet_puts_the_com_reference_at_the_triangle_incentre()
     step = ctrl.loco.com_des_xy - com
     assert np.linalg.norm(step) == pytest.approx(ctrl.cfg.com_lead_max_m, abs=1e-9)  # the centre is farther
     np.testing.assert_allclose(step / np.linalg.norm(step), (centre - com) / np.linalg.norm(centre - com), atol=1e-9)
+
+
+def test_three_legged_footholds_follow_the_com_off_its_nominal_place():
+    # on three legs the footprint is laid around the base moved by the CoM's offset from its nominal place
+    # (low-passed over foothold_com_tau_s); on four legs around the base
+    import dataclasses
+
+    ctrl = make_mpc_wbc(ROBOT)
+    state = Simulator(WorldConfig()).reset()
+    ctrl.reset(ROBOT, state)
+    loco = ctrl.loco
+    base = state.base_pos_world[:2]
+    loco.gait = ctrl.gait4
+    np.testing.assert_allclose(loco._foothold_origin(state, 0.3), base, atol=1e-12)  # four legs
+    ctrl.compute(state, np.array([0.6, -0.25, -0.25]))
+    ctrl._enter_walk3(state)
+    ctrl._locomotion_step(state)  # builds the three-legged QP (its CoM)
+    com = loco.wbc.data.com[0][:2].copy()
+    yaw = 1.5  # a heading the CoM does not have: its offset from the base is 1.3 cm off the nominal one
+    R = yaw_rotation(yaw)[:2, :2]
+    goal = com - R @ loco.com_offset_xy  # where the origin settles for this CoM
+    assert np.linalg.norm(goal - base) > 0.01
+    tau = ctrl.cfg.foothold_com_tau_s
+    assert tau > 0
+    t0 = state.time_s
+    loco.shift_t = t0
+    first = loco._foothold_origin(state, yaw)
+    np.testing.assert_allclose(first, base, atol=1e-12)  # no time passed: the filter has not moved
+    for k in range(1, 3001):
+        origin = loco._foothold_origin(dataclasses.replace(state, time_s=t0 + k * 0.0025), yaw)
+        if k == int(round(tau / 0.0025)):  # one time constant: 1 - 1/e of the way (first-order, small steps)
+            frac = np.linalg.norm(origin - base) / np.linalg.norm(goal - base)
+            assert frac == pytest.approx(1 - np.exp(-1), abs=0.01)
+    np.testing.assert_allclose(origin, goal, atol=1e-3 * np.linalg.norm(goal - base))  # 7.5 time constants
