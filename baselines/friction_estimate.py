@@ -180,7 +180,8 @@ class FrictionEstimator:
                 self.lower = self.upper = None  # the ground may have changed: search upward again
             if self.upper is None:
                 if quiet >= cfg.recover_delay_s:
-                    self.mu = min(cfg.nominal_mu, self.mu + (cfg.nominal_mu - self.mu) * dt / cfg.recover_tau_s)
+                    # exact for any step (a controller that updates it only now and then, mpc_wbc between reaches)
+                    self.mu += (cfg.nominal_mu - self.mu) * -math.expm1(-dt / cfg.recover_tau_s)
             elif t_s - self._t_held >= cfg.recover_delay_s:
                 self.lower = self.mu if self.lower is None else max(self.lower, self.mu)
                 if self.upper > (1.0 + cfg.bracket_tol) * self.mu:

@@ -603,7 +603,10 @@ class MpcWbcController:
         self.best_dist, self.best_t = np.inf, t
 
     def _enter_reach(self, state: RobotState, after_walk: bool = False) -> None:
+        friction = self.reach.friction  # the ground's friction estimate outlives a reach: the ground stays
         self.reach.reset(self.robot, state)
+        if friction is not None:
+            self.reach.friction = friction
         if after_walk:
             # wbc_qp's blind landing phase holds the nominal joint angles by default; after a walk the
             # feet stand elsewhere, so it holds the posture the robot stands in instead
@@ -629,6 +632,8 @@ class MpcWbcController:
         if self.mode in THREE_LEG_MODES:
             self.time_in_three_leg_modes_s += self.dt_last
         w = self.walk
+        if self.reach.friction is not None:  # the estimate the reaches found (walking itself does not update it)
+            self.loco.set_friction(self.reach.friction.mu)
         return self.loco.step(
             state, self.mode, self.gait, w.v_cmd, w.yaw_rate_cmd, self.carried_kg, lambda: self._lifted_foot_ref(state)
         )

@@ -129,6 +129,21 @@ class Locomotion:
         self.yaw_rate_cmd = 0.0
         self.carried_kg = 0.0
 
+    def set_friction(self, mu: float) -> None:
+        """The ground's friction coefficient as ``wbc_qp``'s estimate has it (``friction_estimate``): the walking
+        QPs' cones below their own ``mu`` (octagons there, as in ``wbc_qp``) and the MPC's pyramids below its
+        ``mu``. At or above the nominal values nothing changes."""
+        for qp in (self.wbc4, self.wbc3):
+            qp.mu = min(mu, qp.cfg.mu)
+            qp.friction_sides = 8 if qp.mu < qp.cfg.mu else 4
+        mpc_mu = min(mu, self.cfg.mpc.mu)
+        if mpc_mu != self.mpc.cfg.mu:  # the MPC builds its friction rows once per contact count: a new one
+            n = self.mpc.n_solves
+            self.mpc = ConvexMpc(
+                self.robot.total_mass_kg, self.mpc.inertia_body, dataclasses.replace(self.cfg.mpc, mu=mpc_mu)
+            )
+            self.mpc.n_solves = n
+
     def use_three_legs(self) -> None:
         """Walk with the three-legged QP from now on (its heavier orientation task)."""
         self.wbc = self.wbc3

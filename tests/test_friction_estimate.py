@@ -248,3 +248,27 @@ def test_only_feet_sliding_against_the_asked_force_count():
         t += DT
         est.update(t, (0, 2, 3), np.full(3, 0.2), np.full(3, 0.2), np.ones(3, bool), np.zeros(3, bool))
     assert est.mu == 0.6 and est.slip_events == 0
+
+
+def test_mpc_wbc_keeps_the_estimate_across_reaches_and_walks_on_it():
+    from pedibench.baselines.mpc_wbc import make_mpc_wbc
+
+    exp = load_experiment("slippery")
+    robot = load_robot(exp.robot)
+    spec = next(s for _, _, s, _ in exp.episodes(robot, 0))
+    state = Simulator(spec.world, spec.disturbances).reset()
+    ctrl = make_mpc_wbc(robot)
+    ctrl.reset(robot, state)
+    est = ctrl.reach.friction
+    est.mu = 0.12  # as a reach on slippery ground leaves it
+    ctrl._enter_reach(state)
+    assert ctrl.reach.friction is est and ctrl.reach.friction.mu == 0.12
+    mpc0 = ctrl.loco.mpc
+    ctrl.loco.set_friction(0.6)  # nominal: nothing changes
+    assert ctrl.loco.mpc is mpc0 and ctrl.loco.wbc4.mu == 0.6 and ctrl.loco.wbc4.friction_sides == 4
+    ctrl.loco.set_friction(0.12)
+    for qp in (ctrl.loco.wbc4, ctrl.loco.wbc3):
+        assert qp.mu == 0.12 and qp.friction_sides == 8
+    assert ctrl.loco.mpc.cfg.mu == 0.12 and ctrl.loco.mpc is not mpc0
+    G = ctrl.loco.mpc._constraints(3)[0]  # the MPC's friction rows use the estimate
+    np.testing.assert_allclose(np.unique(np.abs(G)), [0.0, 0.12, 1.0], atol=1e-15)
