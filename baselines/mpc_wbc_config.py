@@ -88,9 +88,6 @@ class MpcWbcConfig:
     # with a load, from wbc_qp's reach (the base raised and tilted by its pose) the three feet first stand this
     # long under the locomotion QP, the base back to its walking height and level, before the first lift-off
     walk3_settle_s: float = 0.3
-    # on three legs the footholds follow the CoM's offset from its nominal place, low-passed this long (0: at
-    # once; Locomotion._foothold_origin)
-    foothold_com_tau_s: float = 1.0
     wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
     wbc_walk3: WbcConfig = field(default_factory=_walk3_wbc)  # the whole-body QP on three legs
     wbc_reach: WbcConfig = field(default_factory=WbcConfig)

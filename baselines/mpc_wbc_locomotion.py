@@ -95,12 +95,6 @@ class Locomotion:
         self, robot: RobotModel, cfg: MpcWbcConfig, inertia_body: np.ndarray, com_height_m: float, state: RobotState
     ):
         self.robot, self.cfg, self.com_height_m = robot, cfg, com_height_m
-        # (2,) m, heading frame: the CoM's offset from the base in the nominal pose, and how far the CoM stands
-        # off it (low-passed) while walking on three legs (_foothold_origin)
-        q0 = robot.nominal_pin_q()
-        self.com_offset_xy = (pin.centerOfMass(robot.pin_model, robot.pin_model.createData(), q0) - q0[:3])[:2]
-        self.com_shift_xy = np.zeros(2)
-        self.shift_t = state.time_s
         self.mpc = ConvexMpc(robot.total_mass_kg, inertia_body, cfg.mpc)
         self.wbc4 = LocomotionQP(robot, cfg.wbc_walk, cfg.w_swing, cfg.swing_kp, cfg.swing_kd, cfg.w_force_track)
         self.wbc3 = LocomotionQP(robot, cfg.wbc_walk3, cfg.w_swing, cfg.swing_kp, cfg.swing_kd, cfg.w_force_track)
@@ -181,7 +175,7 @@ class Locomotion:
         v = r.pin_v(state.base_linvel_base, state.base_angvel_base, state.joint_vel_rad_s)
         yaw = _yaw(state)
         self.gait.plan_footholds(
-            t, self._foothold_origin(state, yaw), yaw, state.base_linvel_world[:2], self.v_cmd, self.yaw_rate_cmd
+            t, state.base_pos_world[:2], yaw, state.base_linvel_world[:2], self.v_cmd, self.yaw_rate_cmd
         )
         swinging = np.flatnonzero(self.gait.swinging)
         for i in swinging:  # blind: a foothold is as high as the ground where the legs stand
@@ -239,24 +233,6 @@ class Locomotion:
         tau = np.clip(tau, -lim, lim)
         self.last_tau = tau
         return JointCommand(torque_ff_nm=tau, info=info)
-
-    def _foothold_origin(self, state: RobotState, yaw: float) -> np.ndarray:
-        """(2,) m, world: where the footprint is laid around. The base on four legs; on three legs the base moved
-        by how far the CoM stands off its nominal offset from the base (the last whole-body solve's CoM, one
-        physics step old), low-passed over ``foothold_com_tau_s``: a lifted foot held high or far out, or a
-        base that runs ahead of its feet, moves the CoM off the footprint's incentre, and the footholds follow.
-        Around the base alone, walk3 ran the hind joints at the torque limit while the front leg swung with RF
-        held high, and fell (teleop_tracking flat episode 36, RF 0.15 m above its hip)."""
-        base = state.base_pos_world[:2]
-        dt, self.shift_t = max(0.0, state.time_s - self.shift_t), state.time_s
-        if not self.gait.lifted.any() or not self.wbc.built:
-            self.com_shift_xy = np.zeros(2)
-            return base
-        R = yaw_rotation(yaw)[:2, :2]
-        off = R.T @ (self.wbc.data.com[0][:2] - base) - self.com_offset_xy
-        tau = self.cfg.foothold_com_tau_s
-        self.com_shift_xy = self.com_shift_xy + (min(1.0, dt / tau) if tau > 0 else 1.0) * (off - self.com_shift_xy)
-        return base + R @ self.com_shift_xy
 
     def _carried_load_force(self) -> np.ndarray | None:
         """(3,) N, world: the load at the lifted foot (the mass ``wbc_qp``'s observer fitted before the walk,

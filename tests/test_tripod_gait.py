@@ -297,37 +297,3 @@ def test_holding_on_three_feet_puts_the_com_reference_at_the_triangle_incentre()
     step = ctrl.loco.com_des_xy - com
     assert np.linalg.norm(step) == pytest.approx(ctrl.cfg.com_lead_max_m, abs=1e-9)  # the centre is farther
     np.testing.assert_allclose(step / np.linalg.norm(step), (centre - com) / np.linalg.norm(centre - com), atol=1e-9)
-
-
-def test_three_legged_footholds_follow_the_com_off_its_nominal_place():
-    # on three legs the footprint is laid around the base moved by the CoM's offset from its nominal place
-    # (low-passed over foothold_com_tau_s); on four legs around the base
-    import dataclasses
-
-    ctrl = make_mpc_wbc(ROBOT)
-    state = Simulator(WorldConfig()).reset()
-    ctrl.reset(ROBOT, state)
-    loco = ctrl.loco
-    base = state.base_pos_world[:2]
-    loco.gait = ctrl.gait4
-    np.testing.assert_allclose(loco._foothold_origin(state, 0.3), base, atol=1e-12)  # four legs
-    ctrl.compute(state, np.array([0.6, -0.25, -0.25]))
-    ctrl._enter_walk3(state)
-    ctrl._locomotion_step(state)  # builds the three-legged QP (its CoM)
-    com = loco.wbc.data.com[0][:2].copy()
-    yaw = 1.5  # a heading the CoM does not have: its offset from the base is 1.3 cm off the nominal one
-    R = yaw_rotation(yaw)[:2, :2]
-    goal = com - R @ loco.com_offset_xy  # where the origin settles for this CoM
-    assert np.linalg.norm(goal - base) > 0.01
-    tau = ctrl.cfg.foothold_com_tau_s
-    assert tau > 0
-    t0 = state.time_s
-    loco.shift_t = t0
-    first = loco._foothold_origin(state, yaw)
-    np.testing.assert_allclose(first, base, atol=1e-12)  # no time passed: the filter has not moved
-    for k in range(1, 3001):
-        origin = loco._foothold_origin(dataclasses.replace(state, time_s=t0 + k * 0.0025), yaw)
-        if k == int(round(tau / 0.0025)):  # one time constant: 1 - 1/e of the way (first-order, small steps)
-            frac = np.linalg.norm(origin - base) / np.linalg.norm(goal - base)
-            assert frac == pytest.approx(1 - np.exp(-1), abs=0.01)
-    np.testing.assert_allclose(origin, goal, atol=1e-3 * np.linalg.norm(goal - base))  # 7.5 time constants
