@@ -43,7 +43,9 @@ swing foot of the trot) or walks on the other three legs is the mode rule of ``b
 (``three_legs``): with RF up or loaded, on ground that has not been rough, it walks on three legs
 (``walk3``; ``stopping3`` and ``hold3`` at its goal), RF a world-frame foot task of the locomotion QP
 following the target, the gait ``gait3`` (a three-beat walk), or ``gait3_load`` (a tripod hop) with
-a load at the foot.
+a load at the foot. A walk needed while the reach is starting (RF still down) first lifts RF to a
+weighing point and lets ``wbc_qp``'s observer fit its load (``tripod.weigh_first``): then three legs
+with a load or a moving target, else the trot (``n_weighed``).
 
 Failures: an MPC solve that fails (``MpcFailure``) is counted (``n_mpc_failures``,
 ``info["mpc_failed"]``) and the stance forces fall back to the previous solution's next step, or
