@@ -75,7 +75,7 @@ def _rows(name: str, d: dict, rng) -> list[dict]:
     kind = d["kind"]
     ctrls = ["stand"] if name == "stand_still" else CONTROLLERS
     rows = []
-    tg = d.get("targets", {})  # task scenes (issue 14) script their targets
+    tg = d.get("targets", {})  # task scenes script their targets
     if tg.get("sampler") == "box":
         n = {"workspace": 18}.get(kind, 6)
         targets = rng.uniform(tg["low"], tg["high"], (n, 3)).tolist()
