@@ -507,3 +507,35 @@ def test_the_restructured_update_matches_the_dense_form():
         err = np.abs(got - ref) / np.maximum(1.0, np.abs(ref))
         assert err.max() < 1e-12, (name, float(err.max()))  # measured <= 4e-14
     assert gated > 0  # the gate's branch was taken (and agreed)
+
+
+def test_latency_prediction_matches_its_formula():
+    # predict_state on floats against the same constant-rate prediction written with arrays
+    from pedibench.core.state import EstimatedState, quat_to_rotation
+    from pedibench.fidelity.estimator import _quat_exp, _quat_mul, predict_state
+
+    rng = np.random.default_rng(4)
+    for h in (0.0, 0.0025, 0.005, 0.02):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        s = EstimatedState(
+            time_s=1.0,
+            base_pos_world=rng.normal(size=3),
+            base_quat_wxyz=q,
+            base_linvel_world=rng.normal(size=3),
+            base_angvel_base=rng.normal(size=3) * 3.0,
+            joint_pos_rad=rng.normal(size=12),
+            joint_vel_rad_s=rng.normal(size=12),
+            joint_torque_nm=rng.normal(size=12),
+            foot_pos_world=rng.normal(size=(4, 3)),
+            foot_contact=np.ones(4, bool),
+        )
+        acc, foot_vel = rng.normal(size=3), rng.normal(size=(4, 3))
+        got = predict_state(s, h, acc, foot_vel, 1.0 + h)
+        quat = _quat_mul(q, _quat_exp(s.base_angvel_base * h))
+        quat /= np.linalg.norm(quat)
+        np.testing.assert_allclose(got.base_quat_wxyz, quat, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(got.rotation_base_to_world, quat_to_rotation(quat), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(got.base_pos_world, s.base_pos_world + h * s.base_linvel_world + 0.5 * h * h * acc)
+        np.testing.assert_allclose(got.foot_pos_world, s.foot_pos_world + h * foot_vel)
+        assert got.time_s == 1.0 + h and got.base_angvel_base is s.base_angvel_base

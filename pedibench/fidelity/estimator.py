@@ -89,7 +89,8 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _skew(w: np.ndarray) -> np.ndarray:
     """(3, 3) matrix S with S @ x = w x x."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    x, y, z = np.asarray(w, float).tolist()  # floats: NumPy scalars would cost several times more
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
@@ -183,9 +184,8 @@ def predict_state(
     says how they change.
     """
     h = float(horizon_s)
-    R0 = state.rotation_base_to_world
-    quat = _quat_mul(state.base_quat_wxyz, _quat_exp(state.base_angvel_base * h))
-    quat /= np.linalg.norm(quat)
+    wx, wy, wz = (state.base_angvel_base * h).tolist()  # the attitude step on floats (see _rotation)
+    quat = np.array(_rotate_quat(*np.asarray(state.base_quat_wxyz, float).tolist(), wx, wy, wz))
     return EstimatedState(
         time_s=time_s,
         base_pos_world=state.base_pos_world + h * state.base_linvel_world + (0.5 * h * h) * acc_world_m_s2,
@@ -197,7 +197,7 @@ def predict_state(
         joint_torque_nm=state.joint_torque_nm,
         foot_pos_world=state.foot_pos_world + h * foot_vel_world_m_s,
         foot_contact=state.foot_contact,
-        base_rotation=quat_to_rotation(quat) if h != 0.0 else R0,
+        base_rotation=_rotation(*quat.tolist()) if h != 0.0 else state.rotation_base_to_world,
     )
 
 
