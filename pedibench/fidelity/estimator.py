@@ -185,7 +185,8 @@ def predict_state(
     """
     h = float(horizon_s)
     wx, wy, wz = (state.base_angvel_base * h).tolist()  # the attitude step on floats (see _rotation)
-    quat = np.array(_rotate_quat(*np.asarray(state.base_quat_wxyz, float).tolist(), wx, wy, wz))
+    qw, qx, qy, qz = np.asarray(state.base_quat_wxyz, float).tolist()
+    quat = np.array(_rotate_quat(qw, qx, qy, qz, wx, wy, wz), dtype=float)
     return EstimatedState(
         time_s=time_s,
         base_pos_world=state.base_pos_world + h * state.base_linvel_world + (0.5 * h * h) * acc_world_m_s2,
