@@ -169,7 +169,8 @@ def test_a_short_loco_run_stores_metrics_series_summary_and_figures(tmp_path):
         assert 0 <= m["lag_s"] <= 1.0 and m["moving_end_s"] == pytest.approx(2.0)
         assert len(r["series"]["target_m"]) == len(r["series"]["t_s"])
         assert r["series"]["target_m"][-1] == pytest.approx([0.8, -0.2, -0.3], abs=1e-3)
-        assert r["trace"]["target_m"][0] == pytest.approx([0.5, -0.2, -0.3], abs=1e-3)
+        assert r["series"]["target_m"][0] == pytest.approx([0.5, -0.2, -0.3], abs=1e-3)
+        assert "target_m" not in r["trace"]  # stored once
     s = write_summary(run_dir)
     fb = s["controllers"]["fixed_base_ik"]
     assert set(fb["by_terrain"]) == {"flat", "rough"}
