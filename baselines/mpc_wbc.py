@@ -585,7 +585,8 @@ class MpcWbcController:
         lifting the other diagonal instead left one foot down, and rough_s1 teleop episodes fell at once)."""
         r = self.robot
         off_ground = ~state.foot_contact & ~self.gait.lifted
-        if off_ground.any():
+        # (not at the very start, when the robot dropped at reset has no foot on the ground yet)
+        if off_ground.any() and int(state.foot_contact.sum()) >= 2:
             return r.spec.swing_index if off_ground[r.spec.swing_index] else int(np.flatnonzero(off_ground)[0])
         m, d = r.pin_model, self.loco.wbc.data
         q = r.pin_q(state.base_pos_world, state.base_quat_wxyz, state.joint_pos_rad)
