@@ -176,6 +176,24 @@ def test_detector_reads_nonfinite_and_out_of_envelope_states(robot):
     assert set(REASONS) == {"simulator_warning", "nonfinite_state", "base_out_of_envelope", "controller_output"}
 
 
+def test_detector_sees_a_warning_raised_after_it_was_built(robot):
+    """check_sim reads MuJoCo's warning counters through a view: a warning counted after the detector
+    was built is reported, with its name and index; one counted before is not."""
+    import mujoco
+
+    sim = Simulator(EpisodeSpec().world)
+    qvel = int(mujoco.mjtWarning.mjWARN_BADQVEL)
+    sim.data.warning[qvel].number += 1  # before the detector: its baseline
+    det = DivergenceDetector(sim.data, sim.state(), robot.spec.length_scale)
+    assert det.check_sim(0.1) is None
+    sim.data.warning[int(mujoco.mjtWarning.mjWARN_BADCTRL)].number += 1
+    sim.data.warning[qvel].number += 1
+    sim.data.warning[qvel].lastinfo = 7
+    d = det.check_sim(0.2)
+    # the first new one in MuJoCo's numbering (qpos, qvel, qacc, ctrl): qvel before ctrl
+    assert d.reason == "simulator_warning" and d.time_s == 0.2 and "bad qvel" in d.detail and "(index 7)" in d.detail
+
+
 def test_check_command_accepts_what_the_simulator_takes(robot):
     st = standing_state(robot)
     cmd = make_stand(robot).compute(st, np.zeros(3))

@@ -83,6 +83,47 @@ def test_state_fields_describe_one_instant():
     np.testing.assert_allclose(st.rotation_base_to_world, quat_to_rotation(st.base_quat_wxyz), atol=1e-12)
 
 
+def test_state_owns_its_arrays_and_matches_the_simulation_buffers():
+    """The state is read through views cached at build time: each field equals MuJoCo's buffer at that
+    instant, and none of them changes when the simulation steps on (nor after a reset)."""
+    sim = Simulator(WorldConfig())
+    for _ in range(2):  # the cached views must survive mj_resetData
+        sim.reset()
+        ctrl = make_stand(sim.robot)
+        ctrl.reset(sim.robot, sim.state())
+        sim.apply(ctrl.compute(sim.state(), np.zeros(3)))
+        sim.step(40)
+        st = sim.state()
+        d, nq, nv = sim.data, sim.nq_robot, sim.nv_robot
+        np.testing.assert_array_equal(np.r_[st.base_pos_world, st.base_quat_wxyz, st.joint_pos_rad], d.qpos[:nq])
+        np.testing.assert_array_equal(np.r_[st.base_linvel_world, st.base_angvel_base, st.joint_vel_rad_s], d.qvel[:nv])
+        np.testing.assert_array_equal(st.joint_torque_nm, d.qfrc_actuator[6:nv])
+        np.testing.assert_array_equal(st.foot_pos_world, d.site_xpos[sim.foot_sites])
+        np.testing.assert_array_equal(st.base_rotation, d.xmat[sim.base_body].reshape(3, 3))
+        np.testing.assert_array_equal(d.ctrl[sim.pd_ids], ctrl.compute(st, np.zeros(3)).joint_pos_target_rad)
+        frozen = {f: np.copy(getattr(st, f)) for f in ("base_pos_world", "joint_torque_nm", "foot_pos_world")}
+        frozen["base_rotation"] = st.base_rotation.copy()
+        frozen["foot_contact"] = st.foot_contact.copy()
+        d.qvel[6:nv] = 2.0
+        sim.step(8)
+        sim.state()
+        for f, v in frozen.items():
+            np.testing.assert_array_equal(getattr(st, f), v, err_msg=f)
+        assert not np.array_equal(sim.state().joint_torque_nm, st.joint_torque_nm)
+
+
+def test_index_lists_become_slices_only_when_consecutive():
+    from pedibench.sim.world import _as_slice
+
+    assert _as_slice(np.array([1, 2, 3, 4])) == slice(1, 5)
+    gaps = _as_slice(np.array([1, 3, 4]))
+    assert isinstance(gaps, np.ndarray) and gaps.tolist() == [1, 3, 4]
+    assert isinstance(_as_slice(np.array([4, 3])), np.ndarray)
+    x = np.arange(10.0)
+    for ids in ([1, 2, 3, 4], [1, 3, 4], [4, 3]):
+        np.testing.assert_array_equal(x[_as_slice(np.array(ids))], x[ids])
+
+
 def test_friction_and_payload_reach_the_model():
     sim = Simulator(WorldConfig(friction=0.1, payload_kg=2.0))
     g = sim.model.geom("ground")

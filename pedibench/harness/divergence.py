@@ -39,6 +39,14 @@ _WARNINGS = {
 }
 _WARNING_IDS = np.array(sorted(_WARNINGS))
 _COMMAND_FIELDS = ("joint_pos_target_rad", "joint_vel_target_rad_s", "torque_ff_nm")
+# check_state's envelope messages, in the order of DivergenceDetector._limits.
+_ENVELOPE_TEXT = (
+    "base moved {:.4g} m horizontally from its start",
+    "base rose {:.4g} m above its start",
+    "base dropped {:.4g} m below its start",
+    "base speed {:.4g} m/s",
+    "base angular speed {:.4g} rad/s",
+)
 
 
 @dataclass(frozen=True)
@@ -113,7 +121,7 @@ def _finite_fast(state: RobotState) -> bool:
         + sum(state.base_angvel_base.tolist())
         + sum(state.joint_pos_rad.tolist())
         + sum(state.joint_vel_rad_s.tolist())
-        + float(state.foot_pos_world.sum())
+        + sum(state.foot_pos_world.ravel().tolist())  # ndarray.sum costs ~1 us more on (4, 3)
     )
     return math.isfinite(total)
 
@@ -138,21 +146,30 @@ class DivergenceDetector:
 
     def __init__(self, data: mujoco.MjData, start: RobotState, length_scale: float = 1.0, envelope=Envelope()):
         self._data = data
-        self._ids = _WARNING_IDS.tolist()
-        self._warned0 = [int(n) for n in np.asarray(data.warning.number)[_WARNING_IDS]]  # 0 after a reset
+        self._warning_count = data.warning.number  # a view into data, read at every check_sim
+        warned0 = [int(n) for n in np.asarray(self._warning_count)[_WARNING_IDS]]  # 0 after a reset
+        self._watch = tuple(zip(_WARNING_IDS.tolist(), warned0, strict=True))
         self._start_pos = tuple(float(v) for v in start.base_pos_world)
         self._env = envelope
         self._scale = float(length_scale)
+        k = self._scale
+        # The envelope's limits as plain floats, in check_state's order.
+        self._limits = (
+            envelope.max_horizontal_m * k,
+            envelope.max_rise_m * k,
+            envelope.max_drop_m * k,
+            envelope.max_lin_speed_m_s,
+            envelope.max_ang_speed_rad_s,
+        )
 
     def check_sim(self, period_start_s: float) -> Divergence | None:
         """MuJoCo's warnings raised since the episode started (checked after each period's steps)."""
-        count = self._data.warning.number.tolist()
-        new = [w for w, n0 in zip(self._ids, self._warned0, strict=True) if count[w] > n0]
-        if not new:
-            return None
-        w = new[0]
-        dof = int(self._data.warning[w].lastinfo)
-        return Divergence(period_start_s, "simulator_warning", f"MuJoCo warning: {_WARNINGS[w]} (index {dof})")
+        count = self._warning_count.tolist()
+        for w, n0 in self._watch:  # the first new warning, in _WARNING_IDS order
+            if count[w] > n0:
+                dof = int(self._data.warning[w].lastinfo)
+                return Divergence(period_start_s, "simulator_warning", f"MuJoCo warning: {_WARNINGS[w]} (index {dof})")
+        return None
 
     def check_state(self, state: RobotState, seen: RobotState | None = None) -> Divergence | None:
         """NaN/inf in the true state or in the controller's view of it; the base outside the ``Envelope``."""
@@ -166,19 +183,19 @@ class DivergenceDetector:
             if bad is not None:
                 return Divergence(t, "nonfinite_state", f"state the controller sees (profile): {bad}")
         # plain floats: numpy's per-call overhead would dominate on (3,) vectors
-        env, k = self._env, self._scale
         x, y, z = state.base_pos_world.tolist()
         x0, y0, z0 = self._start_pos
         vx, vy, vz = state.base_linvel_world.tolist()
         wx, wy, wz = state.base_angvel_base.tolist()
-        for value, limit, what in (
-            (math.hypot(x - x0, y - y0), env.max_horizontal_m * k, "base moved {:.4g} m horizontally from its start"),
-            (z - z0, env.max_rise_m * k, "base rose {:.4g} m above its start"),
-            (z0 - z, env.max_drop_m * k, "base dropped {:.4g} m below its start"),
-            (math.sqrt(vx * vx + vy * vy + vz * vz), env.max_lin_speed_m_s, "base speed {:.4g} m/s"),
-            (math.sqrt(wx * wx + wy * wy + wz * wz), env.max_ang_speed_rad_s, "base angular speed {:.4g} rad/s"),
-        ):
-            if value > limit:
+        values = (
+            math.hypot(x - x0, y - y0),
+            z - z0,
+            z0 - z,
+            math.sqrt(vx * vx + vy * vy + vz * vz),
+            math.sqrt(wx * wx + wy * wy + wz * wz),
+        )
+        for value, limit, what in zip(values, self._limits, _ENVELOPE_TEXT, strict=True):
+            if value > limit:  # False for NaN, as before: a NaN here was reported above
                 return Divergence(t, "base_out_of_envelope", f"{what.format(value)} (limit {limit:.4g})")
         return None
 

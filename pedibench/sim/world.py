@@ -117,6 +117,7 @@ class Simulator:
         self.data = mujoco.MjData(self.model)
         self.disturbances = tuple(disturbances)
         self._index()
+        self._cache_views()
         # Task-scene object logic (latch, release, contact force), run after every physics step.
         self.scene: SceneRuntime | None = None
         if cfg.scene is not None:
@@ -173,6 +174,18 @@ class Simulator:
         self._geom_category_list = cat.tolist()
         self._contacts_time = -1.0
         self._contacts: tuple[np.ndarray, bool, int] = (np.zeros(len(self.foot_sites), dtype=bool), False, 0)
+
+    def _cache_views(self) -> None:
+        """Views into ``self.data``'s buffers, made once: each attribute read of an ``MjData`` field builds a
+        new NumPy wrapper, which costs as much as the copy itself at 400 Hz. MjData never reallocates them."""
+        d = self.data
+        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._joint_torque = d.qfrc_actuator[6 : self.nv_robot]  # joint dofs follow the 6 free-joint dofs
+        self._base_xmat = d.xmat[self.base_body].reshape(3, 3)
+        self._site_xpos = d.site_xpos
+        self._foot_index = _as_slice(self.foot_sites)
+        self._pd_index, self._ff_index = _as_slice(self.pd_ids), _as_slice(self.ff_ids)
+        self._n_act = len(self.pd_ids)
 
     # ------------------------------------------------------------------ joint properties (fidelity's hook)
     def set_joint_properties(self, damping_nm_s_per_rad, friction_nm) -> None:
@@ -252,20 +265,21 @@ class Simulator:
 
     def apply(self, cmd: JointCommand) -> None:
         """Hold ``cmd`` until the next call."""
-        d = self.data
-        ff = np.zeros(len(self.pd_ids)) if cmd.torque_ff_nm is None else np.asarray(cmd.torque_ff_nm, float)
+        ctrl = self._ctrl
+        ff = np.zeros(self._n_act) if cmd.torque_ff_nm is None else np.asarray(cmd.torque_ff_nm, float)
         if cmd.joint_pos_target_rad is None:
             self._set_pd(False)
         else:
             self._set_pd(True)
-            d.ctrl[self.pd_ids] = cmd.joint_pos_target_rad
+            ctrl[self._pd_index] = cmd.joint_pos_target_rad
             if cmd.joint_vel_target_rad_s is not None:
                 ff = ff + self.kd * np.asarray(cmd.joint_vel_target_rad_s, float)
-        d.ctrl[self.ff_ids] = ff
+        ctrl[self._ff_index] = ff
 
     def step(self, n_steps: int = 1) -> None:
         """Advance ``n_steps`` physics steps; disturbances update once per call."""
-        self._apply_disturbances(self.data.time)
+        if self.disturbances:
+            self._apply_disturbances(self.data.time)
         if self.scene is None:
             mujoco.mj_step(self.model, self.data, nstep=n_steps)
             return
@@ -307,19 +321,20 @@ class Simulator:
         # last step's collision pass.
         mujoco.mj_kinematics(self.model, d)
         # One copy per MuJoCo buffer; the state's fields are views into these copies.
-        qpos, qvel = d.qpos.copy(), d.qvel.copy()
+        qpos, qvel = self._qpos.copy(), self._qvel.copy()
+        nq, nv = self.nq_robot, self.nv_robot
         return RobotState(
-            time_s=float(d.time),
-            base_pos_world=qpos[:3],
-            base_quat_wxyz=qpos[3:7],
-            base_linvel_world=qvel[:3],
-            base_angvel_base=qvel[3:6],
-            joint_pos_rad=qpos[7 : self.nq_robot],
-            joint_vel_rad_s=qvel[6 : self.nv_robot],
-            joint_torque_nm=d.qfrc_actuator[6 : self.nv_robot].copy(),  # joint dofs follow the 6 free-joint dofs
-            foot_pos_world=d.site_xpos[self.foot_sites],
-            foot_contact=self.contacts()[0].copy(),
-            base_rotation=d.xmat[self.base_body].reshape(3, 3).copy(),
+            float(d.time),  # time_s
+            qpos[:3],  # base_pos_world
+            qpos[3:7],  # base_quat_wxyz
+            qvel[:3],  # base_linvel_world
+            qvel[3:6],  # base_angvel_base
+            qpos[7:nq],  # joint_pos_rad
+            qvel[6:nv],  # joint_vel_rad_s
+            self._joint_torque.copy(),  # joint_torque_nm
+            self._site_xpos[self._foot_index].copy(),  # foot_pos_world (a slice is a view: copy it)
+            self.contacts()[0].copy(),  # foot_contact
+            self._base_xmat.copy(),  # base_rotation
         )
 
     def contacts(self) -> tuple[np.ndarray, bool, int]:
@@ -348,6 +363,14 @@ class Simulator:
         _, base_hit, _ = self.contacts()
         zz = self.data.xmat[self.base_body][8]  # world z of the base z axis
         return base_hit or zz < 0.5
+
+
+def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
+    """``ids`` as a slice when they are consecutive (indexing with it is a view, and cheaper), else ``ids``."""
+    ids = np.asarray(ids)
+    if ids.size and np.array_equal(ids, np.arange(ids[0], ids[0] + ids.size)):
+        return slice(int(ids[0]), int(ids[0]) + ids.size)
+    return ids
 
 
 _PROBE_DIRECTIONS = np.vstack(
