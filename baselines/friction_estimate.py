@@ -139,21 +139,31 @@ class FrictionEstimator:
         dt = 0.0 if self._t_prev is None else max(0.0, t_s - self._t_prev)
         self._t_prev = t_s
         self.slipping[:] = False
-        active = np.zeros(self.n_legs, bool)
+        # per foot on Python scalars (a few legs: numpy's per-element indexing costs more than the logic)
+        fast = self._fast.tolist()
+        active = [False] * self.n_legs
+        loaded_k = _as_list(loaded)
+        speed_k = _as_list(speed_m_s)
+        against_k = None if against_force is None else _as_list(against_force)
+        any_slip = False
         for k, leg in enumerate(legs):
-            if not loaded[k]:
+            if not loaded_k[k]:
                 continue
             active[leg] = True
-            if speed_m_s[k] > cfg.slip_speed_m_s and (against_force is None or against_force[k]):
-                if self._fast[leg] == 0:
+            if speed_k[k] > cfg.slip_speed_m_s and (against_k is None or against_k[k]):
+                if fast[leg] == 0:
                     self._ratio_at_onset[leg] = force_ratio[k]
-                self._fast[leg] += 1
-                if self._fast[leg] >= cfg.slip_steps:
+                fast[leg] += 1
+                if fast[leg] >= cfg.slip_steps:
                     self.slipping[leg] = True
+                    any_slip = True
             else:
-                self._fast[leg] = 0
-        self._fast[~active] = 0  # a foot that is lifted or unloaded starts again
-        if self.slipping.any():
+                fast[leg] = 0
+        for leg in range(self.n_legs):
+            if not active[leg]:
+                fast[leg] = 0  # a foot that is lifted or unloaded starts again
+        self._fast[:] = fast
+        if any_slip:
             self._t_slip = t_s
             # a foot that has just begun to slip: the ratio asked at its onset bounds the ground's friction
             onset = [self._ratio_at_onset[leg] for leg in range(self.n_legs) if self._fast[leg] == cfg.slip_steps]
@@ -191,13 +201,25 @@ class FrictionEstimator:
         return self.mu
 
 
+def _as_list(x) -> list:
+    return x.tolist() if isinstance(x, np.ndarray) else list(x)
+
+
+def slide_against(vx: float, vy: float, fx: float, fy: float, cos_min: float = 0.5) -> bool:
+    """``slides_against`` of one foot on floats, to the bit: velocity ``(vx, vy)`` m/s, asked force ``(fx, fy)`` N."""
+    nv, nf = math.sqrt(vx * vx + vy * vy), math.sqrt(fx * fx + fy * fy)
+    return nv > 0 and nf > 0 and -(vx * fx + vy * fy) >= cos_min * nv * nf
+
+
 def slides_against(vel_xy_m_s: np.ndarray, force_t_xy_n: np.ndarray, cos_min: float = 0.5) -> np.ndarray:
     """(n,) whether each foot's horizontal velocity (n, 2) points against the tangential force (n, 2) the QP asked
     the ground to give it, within ``acos(cos_min)`` (60 deg). A foot the ground cannot hold is pushed by its leg
     the other way than the force it was to get, so it slides that way; a foot that rolls or tips moves anyhow."""
     v = np.asarray(vel_xy_m_s, float)
     f = np.asarray(force_t_xy_n, float)
-    nv, nf = np.linalg.norm(v, axis=1), np.linalg.norm(f, axis=1)
+    # the row norms as np.linalg.norm(axis=1) computes them (sqrt of the summed squares), without its overhead
+    vv, ff = v * v, f * f
+    nv, nf = np.sqrt(vv[:, 0] + vv[:, 1]), np.sqrt(ff[:, 0] + ff[:, 1])
     dot = -(v * f).sum(axis=1)
     return (nv > 0) & (nf > 0) & (dot >= cos_min * nv * nf)
 
@@ -209,4 +231,4 @@ def foot_force_ratios(forces_world_n: np.ndarray, eps_n: float = 1e-6) -> np.nda
     return np.where(fz > eps_n, np.hypot(f[:, 0], f[:, 1]) / np.maximum(fz, eps_n), 0.0)
 
 
-__all__ = ["FrictionEstimateConfig", "FrictionEstimator", "foot_force_ratios", "slides_against"]
+__all__ = ["FrictionEstimateConfig", "FrictionEstimator", "foot_force_ratios", "slide_against", "slides_against"]

@@ -57,6 +57,7 @@ gravity feed-forward) and reports ``info["qp_failed"] = True``.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import replace
 
@@ -69,7 +70,7 @@ from pedibench.baselines.friction_estimate import (
     FrictionEstimateConfig,
     FrictionEstimator,
     foot_force_ratios,
-    slides_against,
+    slide_against,
 )
 from pedibench.baselines.gait import min_jerk
 from pedibench.baselines.support_geometry import incenter
@@ -94,6 +95,12 @@ from pedibench.robots.spec import DEFAULT_ROBOT
 
 # the settings live in wbc_config (read by the QP and the observer too); wbc_qp is where users find them
 __all__ = ["FORCE_SETTINGS", "LENGTH_SETTINGS", "WbcConfig", "WbcQPController", "for_robot", "make_wbc_qp", "parse_arg"]
+
+
+def _norm(x: np.ndarray) -> float:
+    """``np.linalg.norm`` of a contiguous 1-D float array, bit for bit (the same BLAS dot, then sqrt) without
+    its argument handling (a few us per call, some ten calls per step)."""
+    return math.sqrt(x.dot(x))
 
 
 class WbcQPController:
@@ -131,6 +138,8 @@ class WbcQPController:
         self.t0 = state.time_s
         self.t_prev = state.time_s
         self.stance = r.spec.stance_indices
+        self._stance_idx = np.array(self.stance)  # fancy index of the stance feet (the list's rows, cached)
+        self._leg_idx: dict[tuple[int, ...], np.ndarray] = {}  # the same per contact set
         self.swing_p: np.ndarray | None = None
         self.swing_v: np.ndarray = np.zeros(3)
         self.goal_world: np.ndarray | None = None
@@ -213,8 +222,9 @@ class WbcQPController:
         """The support triangle and CoM target follow the stance feet where they are now: on rough
         ground a foot can slide a few cm on a steep facet, and the plan must move with it."""
         feet = np.asarray(state.foot_pos_world, float)
-        self.triangle_xy = feet[list(self.stance), :2].copy()
-        self.com_ref_xy = incenter(self.triangle_xy) if self.cfg.com_ref == "incenter" else self.triangle_xy.mean(0)
+        self.triangle_xy = feet[self._stance_idx, :2]  # fancy indexing: already a copy
+        tri = self.triangle_xy
+        self.com_ref_xy = triangle_incenter(tri) if self.cfg.com_ref == "incenter" else tri.mean(0)
 
     def references(self, state: RobotState, target_world: np.ndarray) -> tuple[TaskRefs, tuple[int, ...], str]:
         """Task references and contact set at ``state`` (advances the swing filter)."""
@@ -229,8 +239,7 @@ class WbcQPController:
         com = self.com0_xy + s * (self.com_ref_xy - self.com0_xy)
         com_v = ds / (0.8 * T) * (self.com_ref_xy - self.com0_xy)
         sp, _, _ = min_jerk(t / T)
-        posture = self.posture0 + sp * (self.stance_joint_pos - self.posture0)
-        posture_pin = joint_vector_pin(r, posture)
+        posture_pin = self._posture_pin(sp)
         w_ext = None
         if cfg.observer:
             # the base's unexplained wrench plus the load's share of the base rows (the observer keeps them apart)
@@ -266,16 +275,16 @@ class WbcQPController:
         self.swing_v = self.swing_v + dt * acc
         self.swing_p = self.swing_p + dt * self.swing_v
         e = self.swing_p - state.foot_pos_world[r.spec.swing_index]
-        if np.linalg.norm(e) < cfg.foot_fade_m:  # no wind-up while the foot cannot follow
+        if _norm(e) < cfg.foot_fade_m:  # no wind-up while the foot cannot follow
             ki = cfg.high_reach_foot_ki if self.high_reach is not None and self.high_reach.engaged else cfg.foot_ki
             self.foot_int = self.foot_int + dt * ki * e
-        n = np.linalg.norm(self.foot_int)
+        n = _norm(self.foot_int)
         if n > cfg.foot_int_max_m_s2:
             self.foot_int *= cfg.foot_int_max_m_s2 / n
         if self.brace is not None:
             # brace against the push the held foot felt: the CoM where the stance feet carry it within friction
             mu = self.friction.mu if self.friction is not None else cfg.mu
-            feet = state.foot_pos_world[list(self.stance)]
+            feet = state.foot_pos_world[self._stance_idx]
             shift, shift_v = self.brace.update(
                 state.time_s, dt, feet, common["com_xy"], state.foot_pos_world[r.spec.swing_index],
                 self._f_hold, self.mass_g, mu,
@@ -294,6 +303,18 @@ class WbcQPController:
             "swing",
         )
 
+    def _posture_pin(self, sp: float) -> np.ndarray:
+        """The posture reference at shift progress ``sp`` in Pinocchio's joint order (read-only: the same array is
+        handed out while ``sp`` stays, as it does at 1 for the whole swing)."""
+        key = (self.posture0, self.stance_joint_pos, sp)
+        cached = getattr(self, "_posture_cache", None)
+        if cached is not None and cached[0] is key[0] and cached[1] is key[1] and cached[2] == sp:
+            return cached[3]
+        out = joint_vector_pin(self.robot, self.posture0 + sp * (self.stance_joint_pos - self.posture0))
+        out.setflags(write=False)
+        self._posture_cache = (*key, out)
+        return out
+
     def clamp_target(
         self, target_world: np.ndarray, hip_world: np.ndarray | None = None, radius_m: float | None = None
     ) -> np.ndarray:
@@ -309,7 +330,7 @@ class WbcQPController:
         p[2] = max(p[2], self.ground_z + cfg.swing_min_height_m)
         # Over the back (inward past the hip, or behind it, and high) the leg would swing over
         # the top and roll the base: such goals are lowered to the hip height + a little.
-        p_c = self.frame.from_world(p) - self.hip_in_control
+        p_c = self._frame_rotation().T @ (p - self.frame.origin_world) - self.hip_in_control  # frame.from_world
         side = np.sign(self.hip_in_control[1]) or -1.0
         inward, behind = -side * p_c[1], -p_c[0]
         if (inward > cfg.over_back_m or behind > cfg.over_back_m) and p_c[2] > cfg.over_back_m:
@@ -317,7 +338,7 @@ class WbcQPController:
         hip = self.hip_world if hip_world is None else hip_world
         radius = self.cfg.reach_radius_m if radius_m is None else radius_m
         d = p - hip
-        n = np.linalg.norm(d)
+        n = _norm(d)
         if n > radius:
             p = hip + d * (radius / n)
         return p
@@ -327,7 +348,7 @@ class WbcQPController:
 
         if not self._reset_done:
             raise PedibenchError("wbc_qp: compute() called before reset()")
-        target_world = self.frame.to_world(check_target(target))
+        target_world = self._target_world(check_target(target))
         if not self._begun:
             cmd = self.landing.command(state)
             if not self.landing.done:
@@ -378,7 +399,7 @@ class WbcQPController:
                 tau = tau - self.robot.joints_from_pin_v(J_swing.T @ f_load)
         self.fail_streak = 0
         self.hold_joint_pos = None
-        tau = np.clip(tau, -self.cfg.torque_limit_nm, self.cfg.torque_limit_nm)
+        tau = tau.clip(-self.cfg.torque_limit_nm, self.cfg.torque_limit_nm)  # np.clip's ufunc, no wrapper
         self.last_tau = tau
         info = {"qp_failed": False, "phase": phase, "com_margin_m": self._com_margin(), "unreachable": False}
         if self.friction is not None:
@@ -388,11 +409,29 @@ class WbcQPController:
             info["foot_pushed"] = True
         if phase == "swing":
             # unreachable: the goal had to be clamped, or the settled reference is not met
-            clamped = np.linalg.norm(self.goal_world - target_world) > 1e-3
-            settled = np.linalg.norm(self.swing_p - target_world) < 1e-3 and np.linalg.norm(self.swing_v) < 1e-3
-            err = np.linalg.norm(state.foot_pos_world[self.robot.spec.swing_index] - target_world)
+            clamped = _norm(self.goal_world - target_world) > 1e-3
+            settled = _norm(self.swing_p - target_world) < 1e-3 and _norm(self.swing_v) < 1e-3
+            err = _norm(state.foot_pos_world[self.robot.spec.swing_index] - target_world)
             info["unreachable"] = bool(clamped or (settled and err > self.cfg.unreachable_tol_m))
         return JointCommand(torque_ff_nm=tau, info=info)
+
+    def _frame_rotation(self) -> np.ndarray:
+        """(3, 3) ``self.frame.rotation_control_to_world``, computed once per frame (the frame is frozen)."""
+        cached = getattr(self, "_rotation_cache", None)
+        if cached is None or cached[0] is not self.frame:
+            cached = self._rotation_cache = (self.frame, self.frame.rotation_control_to_world)
+        return cached[1]
+
+    def _target_world(self, target_control: np.ndarray) -> np.ndarray:
+        """``self.frame.to_world(target_control)``, the same arithmetic; the last result is reused while the
+        frame and the target are the same (a target is held for many steps)."""
+        key = target_control.tobytes() + self.frame.origin_world.tobytes()
+        cached = getattr(self, "_target_cache", None)
+        if cached is not None and cached[0] is self.frame and cached[1] == key:
+            return cached[2].copy()
+        out = self.frame.origin_world + self._frame_rotation() @ target_control
+        self._target_cache = (self.frame, key, out.copy())
+        return out
 
     def _foot_hold_force(self, state: RobotState, touching: bool) -> np.ndarray | None:
         """(3,) N world, the external force at the swing foot the joints hold against (see ``foot_hold``), or None."""
@@ -400,21 +439,21 @@ class WbcQPController:
         if not cfg.foot_hold or self.goal_world is None:
             return None
         t, goal = state.time_s, self.goal_world
-        if self._goal_since is None or np.linalg.norm(goal - self._goal_since[0]) > 1e-3:
+        if self._goal_since is None or _norm(goal - self._goal_since[0]) > 1e-3:
             self._goal_since = (goal.copy(), t)
-        if self._hold_goal is not None and np.linalg.norm(goal - self._hold_goal) > cfg.foot_hold_tol_m:
+        if self._hold_goal is not None and _norm(goal - self._hold_goal) > cfg.foot_hold_tol_m:
             self._hold_goal, self.foot_pushed = None, False  # a new goal: the hold is released
-        e_ref = np.linalg.norm(self.swing_p - state.foot_pos_world[self.robot.spec.swing_index])
+        e_ref = _norm(self.swing_p - state.foot_pos_world[self.robot.spec.swing_index])
         if self._hold_goal is None:
             steady = t - self._goal_since[1] >= cfg.foot_hold_settle_s
-            if steady and np.linalg.norm(self.swing_p - goal) < cfg.foot_hold_ref_m and e_ref < cfg.foot_hold_tol_m:
+            if steady and _norm(self.swing_p - goal) < cfg.foot_hold_ref_m and e_ref < cfg.foot_hold_tol_m:
                 self._hold_goal = goal.copy()
             return None
         f = self.observer.foot_force_world_n - self.observer.foot_load_world_n
-        n = float(np.linalg.norm(f))
+        n = _norm(f)
         if not self.foot_pushed:
             # a hard push on the body (beyond friction_trust_force_n) carries the foot with it: not held against
-            hard = cfg.observer and np.linalg.norm(self.observer.estimate[:3]) > cfg.friction_trust_force_n
+            hard = cfg.observer and _norm(self.observer.estimate[:3]) > cfg.friction_trust_force_n
             if touching or e_ref < cfg.foot_hold_push_m or n < cfg.foot_hold_min_n or hard:
                 return None
             self.foot_pushed = True
@@ -428,16 +467,24 @@ class WbcQPController:
         legs = sol.contacts
         foot_vel = (sol.problem["Jc"] @ v).reshape(len(legs), 3)
         speed = np.hypot(foot_vel[:, 0], foot_vel[:, 1])
-        idx = list(legs)
-        loaded = self._asked_loaded[idx] & np.asarray(state.foot_contact, bool)[idx]
-        if self.cfg.observer and np.linalg.norm(self.observer.estimate[:3]) > self.cfg.friction_trust_force_n:
-            loaded = np.zeros(len(idx), bool)
-        # against the asked force, and level: a foot that slides down a facet of rough ground (its path tilted
-        # beyond friction_level_slope) says nothing about the friction of a level contact
-        level = np.abs(foot_vel[:, 2]) <= self.cfg.friction_level_slope * speed
-        against = slides_against(foot_vel[:, :2], self._asked_t_xy[idx]) & level
+        idx = self._leg_idx.get(legs)
+        if idx is None:
+            idx = self._leg_idx[legs] = np.array(legs)
+        cfg = self.cfg
+        trusted = not (cfg.observer and _norm(self.observer.estimate[:3]) > cfg.friction_trust_force_n)
+        # per foot on Python floats (slides_against's arithmetic, to the bit: slide_against)
+        vel, spd = foot_vel.tolist(), speed.tolist()
+        asked_loaded, asked_t = self._asked_loaded.tolist(), self._asked_t_xy.tolist()
+        loaded, against = [], []
+        for k, leg in enumerate(legs):
+            vx, vy, vz = vel[k]
+            loaded.append(trusted and asked_loaded[leg] and bool(state.foot_contact[leg]))
+            # against the asked force, and level: a foot that slides down a facet of rough ground (its path
+            # tilted beyond friction_level_slope) says nothing about the friction of a level contact
+            level = abs(vz) <= cfg.friction_level_slope * spd[k]
+            against.append(slide_against(vx, vy, *asked_t[leg]) and level)
         assert self.friction is not None  # called only with an estimate (compute's guard)
-        self.friction.update(state.time_s, legs, speed, self._asked_ratio[idx], loaded, against)
+        self.friction.update(state.time_s, legs, spd, self._asked_ratio[idx], loaded, against)
         self._asked_ratio[:] = 0.0
         self._asked_loaded[:] = False
         self._asked_t_xy[:] = 0.0
@@ -448,8 +495,7 @@ class WbcQPController:
         self._asked_t_xy[idx] = sol.forces_world_n[:, :2]
 
     def _com_margin(self) -> float:
-        d = self.qp.data
-        return float(support_margin(d.com[0][:2], self.triangle_xy))
+        return triangle_margin(self.qp.com_xy, self.triangle_xy)
 
     def _safe_hold(self, state, q, contacts, phase, exc: QPFailure) -> JointCommand:
         """Last torques for up to 3 steps, then PD at the held posture plus static gravity torques."""
@@ -457,6 +503,39 @@ class WbcQPController:
         self.fail_streak += 1
         self.last_failure = exc
         return safe_hold(self, state, q, contacts, {"qp_failed": True, "qp_status": exc.status, "phase": phase})
+
+
+def triangle_incenter(triangle_xy: np.ndarray) -> np.ndarray:
+    """``support_geometry.incenter`` to the bit, on Python floats (the same operations in the same order; a
+    norm of a 2-vector is sqrt(x0 x0 + x1 x1); tests/test_wbc_qp.py pins it): called at every step."""
+    (ax, ay), (bx, by), (cx, cy) = np.asarray(triangle_xy, float).tolist()
+    la = math.sqrt((bx - cx) * (bx - cx) + (by - cy) * (by - cy))
+    lb = math.sqrt((cx - ax) * (cx - ax) + (cy - ay) * (cy - ay))
+    lc = math.sqrt((ax - bx) * (ax - bx) + (ay - by) * (ay - by))
+    s = la + lb + lc
+    return np.array([(la * ax + lb * bx + lc * cx) / s, (la * ay + lb * by + lc * cy) / s])
+
+
+def triangle_margin(point_xy: np.ndarray, triangle_xy: np.ndarray) -> float:
+    """``support_margin(point_xy, triangle_xy)`` to the bit, its inside case on Python floats (in numpy's order:
+    the mean sums the rows in order, a dot of 2-vectors is x0 y0 + x1 y1; tests/test_wbc_qp.py pins it): the CoM
+    margin is reported at every step. Outside the triangle it is ``support_margin``'s own."""
+    px, py = point_xy.tolist()
+    tri = np.asarray(triangle_xy, float).tolist()
+    (x0, y0), (x1, y1), (x2, y2) = tri
+    cx, cy = (x0 + x1 + x2) / 3, (y0 + y1 + y2) / 3
+    d_in = math.inf
+    for i in range(3):
+        (ax, ay), (bx, by) = tri[i], tri[(i + 1) % 3]
+        ex, ey = bx - ax, by - ay
+        length = math.sqrt(ex * ex + ey * ey)
+        nx, ny = -ey / length, ex / length
+        if nx * (cx - ax) + ny * (cy - ay) < 0:  # orient the normal inward, whatever the vertex order
+            nx, ny = -nx, -ny
+        d_in = min(d_in, nx * (px - ax) + ny * (py - ay))
+    if d_in >= 0:
+        return d_in
+    return support_margin(point_xy, triangle_xy)
 
 
 def safe_hold(ctrl, state: RobotState, q: np.ndarray, contacts: tuple[int, ...], info: dict) -> JointCommand:

@@ -400,20 +400,30 @@ def com_support(
     (``g_i``: the CoM's distance inside edge i), the demand capped at ``acc_max_m_s2``.
     """
     T = horizon_s
-    centre = polygon_xy.mean(axis=0)
-    k = len(polygon_xy)
+    # The 2-vector arithmetic on Python floats, in the order numpy's does it: the mean sums the rows in
+    # order, and BLAS's dot of two 2-vectors is x0 y0 + x1 y1 (tests/test_wbc_tasks.py pins both to the bit).
+    pts = np.asarray(polygon_xy, float).tolist()
+    k = len(pts)
+    sx, sy = pts[0]
+    for x, y in pts[1:]:
+        sx, sy = sx + x, sy + y
+    cx, cy = sx / k, sy / k
+    px, py = com_xy.tolist()
+    vx, vy = vcom_xy.tolist()
+    gx, gy = drift_xy.tolist()
     C = np.zeros((k, lay.nx))
     d = np.zeros(k)
-    for i in range(k):  # one small dot per edge: BLAS's dot rounds differently from a vectorised sum
-        a, b = polygon_xy[i], polygon_xy[(i + 1) % k]
-        n = np.array([a[1] - b[1], b[0] - a[0]])
-        n /= math.sqrt(n @ n)
-        if n @ (centre - a) < 0:
-            n = -n  # inward
-        need = 2.0 / T**2 * (margin_m - n @ (com_xy - a) - (n @ vcom_xy) * T)
+    for i in range(k):
+        (ax, ay), (bx, by) = pts[i], pts[(i + 1) % k]
+        nx, ny = ay - by, bx - ax
+        length = math.sqrt(nx * nx + ny * ny)
+        nx, ny = nx / length, ny / length
+        if nx * (cx - ax) + ny * (cy - ay) < 0:
+            nx, ny = -nx, -ny  # inward
+        need = 2.0 / T**2 * (margin_m - (nx * (px - ax) + ny * (py - ay)) - (nx * vx + ny * vy) * T)
         need = min(need, acc_max_m_s2)  # far outside already: ask a bounded recovery
-        C[i, : lay.nv] = -(n @ J_xy)
-        d[i] = n @ drift_xy - need
+        C[i, : lay.nv] = -(np.array([nx, ny]) @ J_xy)
+        d[i] = (nx * gx + ny * gy) - need
     return Block("com_support", C, d)
 
 
