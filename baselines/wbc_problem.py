@@ -215,6 +215,8 @@ class WholeBodyQP:
         self._base_rotation = d.oMi[1].rotation
         self._M, self._tau, self._Ag_linear, self._mass = d.M, d.tau, d.Ag[:3], d.mass
         self._regularisation: dict[int, CostTerm] = {}  # per layout: the term depends on nothing else
+        # (3, nv) Jacobian and (3,) drift of the swing foot that the last build's foot task used (None before)
+        self.swing_kinematics: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ kinematics
     def _terms(self, q: np.ndarray, v: np.ndarray) -> None:
@@ -260,13 +262,16 @@ class WholeBodyQP:
         if reg is None:
             reg = self._regularisation[lay.nx] = regularisation_task(lay, cfg.w_qdd, cfg.w_force)
         terms = [reg]
+        self.swing_kinematics = None
         if refs.swing_pos is not None:
+            J, drift = self.foot_jacobian(self.swing), self.foot_drift(self.swing)
+            self.swing_kinematics = (J, drift)
             terms.append(
                 foot_position_task(
                     "swing_foot",
-                    self.foot_jacobian(self.swing),
+                    J,
                     self.foot_position(self.swing),
-                    self.foot_drift(self.swing),
+                    drift,
                     v,
                     refs.swing_pos,
                     refs.swing_vel,

@@ -87,7 +87,7 @@ from pedibench.baselines.wbc_problem import (
 from pedibench.control.landing import Landing
 from pedibench.control.stance import stance_on_feet, support_margin, three_leg_stance
 from pedibench.control.stand import static_stance_torques
-from pedibench.core.errors import PedibenchError, QPFailure, UnknownNameError
+from pedibench.core.errors import PedibenchError, QPFailure, UnknownNameError, check_target
 from pedibench.core.frames import ControlFrame, Frame, yaw_rotation
 from pedibench.core.state import JointCommand, RobotState, is_estimate
 from pedibench.robots.model import RobotModel
@@ -138,6 +138,7 @@ class WbcQPController:
         self.t0 = state.time_s
         self.t_prev = state.time_s
         self.stance = r.spec.stance_indices
+        self._swing = r.spec.swing_index  # the spec computes it on each read
         self._stance_idx = np.array(self.stance)  # fancy index of the stance feet (the list's rows, cached)
         self._leg_idx: dict[tuple[int, ...], np.ndarray] = {}  # the same per contact set
         self.swing_p: np.ndarray | None = None
@@ -236,8 +237,12 @@ class WbcQPController:
         self._track_support(state)
         T = cfg.shift_duration_s
         s, ds, _ = min_jerk(t / (0.8 * T))
-        com = self.com0_xy + s * (self.com_ref_xy - self.com0_xy)
-        com_v = ds / (0.8 * T) * (self.com_ref_xy - self.com0_xy)
+        # the 2- and 3-vector arithmetic below on Python floats, each component as numpy computes it
+        (c0x, c0y), (rx, ry) = self.com0_xy.tolist(), self.com_ref_xy.tolist()
+        dx, dy = rx - c0x, ry - c0y
+        cx, cy = c0x + s * dx, c0y + s * dy
+        k = ds / (0.8 * T)
+        com_v = np.array([k * dx, k * dy])
         sp, _, _ = min_jerk(t / T)
         posture_pin = self._posture_pin(sp)
         w_ext = None
@@ -247,9 +252,11 @@ class WbcQPController:
             # Lean against a sustained push: a horizontal force F at the base height z moves the
             # centre of pressure by F z / (m g); shifting the CoM back by a part of that keeps
             # both the CoM and the centre of pressure inside the triangle.
-            f_world = state.rotation_base_to_world @ w_ext[:3]
-            z = state.base_pos_world[2] - self.ground_z
-            com = com - cfg.lean_gain * f_world[:2] * z / self.mass_g
+            fx, fy, _ = (state.rotation_base_to_world @ w_ext[:3]).tolist()
+            z = float(state.base_pos_world[2]) - self.ground_z
+            lean, m = cfg.lean_gain, self.mass_g
+            cx, cy = cx - lean * fx * z / m, cy - lean * fy * z / m
+        com = np.array([cx, cy])
         common = dict(
             ext_wrench_base=w_ext,
             com_xy=com,
@@ -263,7 +270,7 @@ class WbcQPController:
             fz = {r.spec.swing_index: max(0.0, (1.0 - u) * self.mass_g)}
             return TaskRefs(**common, fz_max_n=fz), tuple(range(r.spec.n_legs)), "shift"
         if self.swing_p is None:
-            self.swing_p = state.foot_pos_world[r.spec.swing_index].copy()
+            self.swing_p = state.foot_pos_world[self._swing].copy()
             self.swing_v = np.zeros(3)
         w = cfg.swing_ref_omega_rad_s
         hip, radius = self.hip_world, cfg.reach_radius_m
@@ -271,22 +278,33 @@ class WbcQPController:
             common, hip, radius = self.high_reach.update(state, target_world, common)
         goal = self.clamp_target(target_world, hip, radius)
         self.goal_world = goal
-        acc = w * w * (goal - self.swing_p) - 2 * w * self.swing_v
-        self.swing_v = self.swing_v + dt * acc
-        self.swing_p = self.swing_p + dt * self.swing_v
-        e = self.swing_p - state.foot_pos_world[r.spec.swing_index]
-        if _norm(e) < cfg.foot_fade_m:  # no wind-up while the foot cannot follow
+        # the swing reference's critically damped filter and the foot task's integral, per component on floats
+        ww, w2 = w * w, 2 * w
+        (gx, gy, gz), (px, py, pz), (vx, vy, vz) = goal.tolist(), self.swing_p.tolist(), self.swing_v.tolist()
+        ax, ay, az = ww * (gx - px) - w2 * vx, ww * (gy - py) - w2 * vy, ww * (gz - pz) - w2 * vz
+        vx, vy, vz = vx + dt * ax, vy + dt * ay, vz + dt * az
+        px, py, pz = px + dt * vx, py + dt * vy, pz + dt * vz
+        self.swing_v, self.swing_p = np.array([vx, vy, vz]), np.array([px, py, pz])
+        fx, fy, fz = state.foot_pos_world[self._swing].tolist()
+        ex, ey, ez = px - fx, py - fy, pz - fz
+        ix, iy, iz = self.foot_int.tolist()
+        # the norms as np.linalg.norm sums them: a 3-vector dot is (x0 y0 + x1 y1) + x2 y2 (tests pin it)
+        if math.sqrt(ex * ex + ey * ey + ez * ez) < cfg.foot_fade_m:  # no wind-up while the foot cannot follow
             ki = cfg.high_reach_foot_ki if self.high_reach is not None and self.high_reach.engaged else cfg.foot_ki
-            self.foot_int = self.foot_int + dt * ki * e
-        n = _norm(self.foot_int)
+            dk = dt * ki
+            ix, iy, iz = ix + dk * ex, iy + dk * ey, iz + dk * ez
+        n = math.sqrt(ix * ix + iy * iy + iz * iz)
         if n > cfg.foot_int_max_m_s2:
-            self.foot_int *= cfg.foot_int_max_m_s2 / n
+            scale = cfg.foot_int_max_m_s2 / n
+            ix, iy, iz = ix * scale, iy * scale, iz * scale
+        self.foot_int = np.array([ix, iy, iz])
+        swing_acc = np.array([ax + ix, ay + iy, az + iz])
         if self.brace is not None:
             # brace against the push the held foot felt: the CoM where the stance feet carry it within friction
             mu = self.friction.mu if self.friction is not None else cfg.mu
             feet = state.foot_pos_world[self._stance_idx]
             shift, shift_v = self.brace.update(
-                state.time_s, dt, feet, common["com_xy"], state.foot_pos_world[r.spec.swing_index],
+                state.time_s, dt, feet, common["com_xy"], state.foot_pos_world[self._swing],
                 self._f_hold, self.mass_g, mu,
             )  # fmt: skip
             if shift.any() or shift_v.any():
@@ -296,7 +314,7 @@ class WbcQPController:
                 **common,
                 swing_pos=self.swing_p.copy(),
                 swing_vel=self.swing_v.copy(),
-                swing_acc=acc + self.foot_int,
+                swing_acc=swing_acc,
                 support_xy=self.triangle_xy if cfg.com_hard_margin_m is not None else None,
             ),
             self.stance,
@@ -344,8 +362,6 @@ class WbcQPController:
         return p
 
     def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
-        from pedibench.core.errors import check_target
-
         if not self._reset_done:
             raise PedibenchError("wbc_qp: compute() called before reset()")
         target_world = self._target_world(check_target(target))
@@ -358,7 +374,7 @@ class WbcQPController:
         if self.cfg.observer:
             self.observer.update(v, state.time_s, state.joint_torque_nm, noisy=is_estimate(state))
         refs, contacts, phase = self.references(state, target_world)
-        touching = bool(state.foot_contact[self.robot.spec.swing_index])
+        touching = bool(state.foot_contact[self._swing])
         if phase == "swing" and self.cfg.observer and not self.lifted_off:
             if touching:
                 self.observer.probe_load(self.dt_last)
@@ -380,8 +396,8 @@ class WbcQPController:
         tau = sol.tau_nm
         if self.cfg.observer:
             prob = sol.problem
-            sw = self.robot.spec.swing_index
-            J_swing, drift = (self.qp.foot_jacobian(sw), self.qp.foot_drift(sw)) if phase == "swing" else (None, None)
+            # the swing foot's Jacobian and drift as the foot task of this build read them (the same values)
+            J_swing, drift = self.qp.swing_kinematics if phase == "swing" else (None, None)
             self.observer.remember(
                 v, state.time_s, prob["M"], prob["nle"], prob["Jc"], contacts, J_swing, drift, touching
             )
@@ -411,7 +427,7 @@ class WbcQPController:
             # unreachable: the goal had to be clamped, or the settled reference is not met
             clamped = _norm(self.goal_world - target_world) > 1e-3
             settled = _norm(self.swing_p - target_world) < 1e-3 and _norm(self.swing_v) < 1e-3
-            err = _norm(state.foot_pos_world[self.robot.spec.swing_index] - target_world)
+            err = _norm(state.foot_pos_world[self._swing] - target_world)
             info["unreachable"] = bool(clamped or (settled and err > self.cfg.unreachable_tol_m))
         return JointCommand(torque_ff_nm=tau, info=info)
 
@@ -443,7 +459,7 @@ class WbcQPController:
             self._goal_since = (goal.copy(), t)
         if self._hold_goal is not None and _norm(goal - self._hold_goal) > cfg.foot_hold_tol_m:
             self._hold_goal, self.foot_pushed = None, False  # a new goal: the hold is released
-        e_ref = _norm(self.swing_p - state.foot_pos_world[self.robot.spec.swing_index])
+        e_ref = _norm(self.swing_p - state.foot_pos_world[self._swing])
         if self._hold_goal is None:
             steady = t - self._goal_since[1] >= cfg.foot_hold_settle_s
             if steady and _norm(self.swing_p - goal) < cfg.foot_hold_ref_m and e_ref < cfg.foot_hold_tol_m:
