@@ -1,8 +1,10 @@
 """``pedibench bench``'s goal column, the controller-call figures and the reproduce wall times it reads."""
 
 import json
+import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -45,3 +47,53 @@ def test_reproduce_wall_times_come_from_a_timing_file(tmp_path):
         text=True,
     )
     assert r.returncode == 2 and r.stderr.startswith("pedibench: error: --timing-file")
+
+
+def _burn_cpu(n: int) -> int:
+    """About 20 ms of CPU, returning ``n`` squared."""
+    t0 = time.process_time()
+    while time.process_time() - t0 < 0.02:
+        pass
+    return n * n
+
+
+def test_the_sweep_figures_account_each_workers_episode_cpu():
+    from pedibench.harness.executors import LocalExecutor
+    from pedibench.harness.sweep_bench import _CpuAccounting
+
+    for workers in (1, 2):
+        ex = _CpuAccounting(LocalExecutor(workers))
+        c0 = time.process_time()
+        assert sorted(ex.map_unordered(_burn_cpu, list(range(8)))) == [n * n for n in range(8)]
+        assert ex.n_episodes == 8 and 1 <= len(ex.episode_cpu_s_by_pid) <= workers
+        assert 0.16 <= sum(ex.episode_cpu_s_by_pid.values()) < 1.0  # 8 x 20 ms, measured where they ran
+        if workers == 1:  # in process: the driver's CPU while mapping includes the episodes
+            assert set(ex.episode_cpu_s_by_pid) == {os.getpid()}
+            assert ex.driver_cpu_s_in_map >= sum(ex.episode_cpu_s_by_pid.values())
+        else:
+            assert os.getpid() not in ex.episode_cpu_s_by_pid
+            assert ex.driver_cpu_s_in_map < time.process_time() - c0 + 1e-9
+
+
+def test_the_cpu_scaling_efficiency_counts_serial_work_and_an_uneven_split():
+    from pedibench.harness.sweep_bench import cpu_scaling_efficiency
+
+    one = {"driver_cpu_s": 4.0}
+    even = {
+        "driver_cpu_s": 0.0,
+        "driver_cpu_s_in_map": 0.0,
+        "workers_used": 2.0,
+        "busiest_worker_episode_cpu_s": 2.0,
+        "episode_cpu_s": 4.0,
+        "pool_cpu_s": 4.0,
+    }
+    assert cpu_scaling_efficiency(one, even) == pytest.approx(1.0, abs=1e-12)
+    serial = {**even, "driver_cpu_s": 0.2}  # 0.2 s before or after the episodes
+    assert cpu_scaling_efficiency(one, serial) == pytest.approx(4.0 / 2.2 / 2, abs=1e-12)
+    uneven = {**even, "busiest_worker_episode_cpu_s": 3.0}
+    assert cpu_scaling_efficiency(one, uneven) == pytest.approx(4.0 / 3.0 / 2, abs=1e-12)
+    # the driver's row writing runs beside the workers and shares the 2 cores with them
+    busy_driver = {**even, "driver_cpu_s": 0.4, "driver_cpu_s_in_map": 0.4}
+    assert cpu_scaling_efficiency(one, busy_driver) == pytest.approx(4.0 / 2.2 / 2, abs=1e-12)
+    pool_cost = {**even, "pool_cpu_s": 4.2}  # the pool's own CPU, shared between its workers
+    assert cpu_scaling_efficiency(one, pool_cost) == pytest.approx(4.0 / 2.1 / 2, abs=1e-12)
