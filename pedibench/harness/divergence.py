@@ -194,6 +194,10 @@ class DivergenceDetector:
             math.sqrt(vx * vx + vy * vy + vz * vz),
             math.sqrt(wx * wx + wy * wy + wz * wz),
         )
+        h, rise, drop, speed, spin = values
+        l_h, l_rise, l_drop, l_speed, l_spin = self._limits
+        if h <= l_h and rise <= l_rise and drop <= l_drop and speed <= l_speed and spin <= l_spin:
+            return None  # the common case, without building the loop below
         for value, limit, what in zip(values, self._limits, _ENVELOPE_TEXT, strict=True):
             if value > limit:  # False for NaN, as before: a NaN here was reported above
                 return Divergence(t, "base_out_of_envelope", f"{what.format(value)} (limit {limit:.4g})")
