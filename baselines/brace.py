@@ -218,6 +218,8 @@ class CoMBrace:
         self._t_plan = -math.inf
         self.last: Brace | None = None
         self.plans = 0
+        # the shift, its velocity and its goal are all exactly zero (the common case: nothing to do per step)
+        self.at_rest = True
 
     def update(
         self,
@@ -233,8 +235,10 @@ class CoMBrace:
         """(shift (2,) m, its velocity (2,) m/s) of the CoM reference, world xy, at ``t_s``."""
         cfg = self.cfg
         if push_force_world_n is None:
-            self._want_xy = np.zeros(2)
             self._t_plan = -math.inf
+            if self.at_rest:  # the goal is zero already, and so are the shift and its velocity
+                return self.offset_xy, self.vel_xy
+            self._want_xy = np.zeros(2)
         elif t_s - self._t_plan >= cfg.replan_s - 1e-9:
             b = brace_com(feet_world, com_nominal_xy, push_point_world, push_force_world_n, weight_n, mu, cfg)
             shift = b.com_xy - np.asarray(com_nominal_xy, float)
@@ -243,7 +247,9 @@ class CoMBrace:
             self.last = b
             self.plans += 1
         if not (self._want_xy.any() or self.offset_xy.any() or self.vel_xy.any()):
+            self.at_rest = True
             return self.offset_xy, self.vel_xy  # exactly zero: nothing to do
+        self.at_rest = False
         w = cfg.omega_rad_s
         acc = w * w * (self._want_xy - self.offset_xy) - 2.0 * w * self.vel_xy
         self.vel_xy = self.vel_xy + dt_s * acc

@@ -140,7 +140,6 @@ class WbcQPController:
         self.stance = r.spec.stance_indices
         self._swing = r.spec.swing_index  # the spec computes it on each read
         self._stance_idx = np.array(self.stance)  # fancy index of the stance feet (the list's rows, cached)
-        self._leg_idx: dict[tuple[int, ...], np.ndarray] = {}  # the same per contact set
         self.swing_p: np.ndarray | None = None
         self.swing_v: np.ndarray = np.zeros(3)
         self.goal_world: np.ndarray | None = None
@@ -158,9 +157,11 @@ class WbcQPController:
         self._hold_goal: np.ndarray | None = None  # the goal the foot held (None: not holding)
         self._goal_since: tuple[np.ndarray, float] | None = None  # the goal and since when it is unchanged
         self.foot_pushed = False  # the held foot was pushed off: the hold force is on
-        self._asked_ratio = np.zeros(r.spec.n_legs)  # |f_t| / f_z the last QP asked of each foot
-        self._asked_loaded = np.zeros(r.spec.n_legs, bool)  # and whether it asked at least f_min_n
-        self._asked_t_xy = np.zeros((r.spec.n_legs, 2))  # N, world: the tangential force it asked
+        # per leg, as Python scalars (read per foot): |f_t| / f_z the last QP asked of each foot, whether it asked
+        # at least f_min_n, and the tangential force (N, world) it asked
+        self._asked_ratio = [0.0] * r.spec.n_legs
+        self._asked_loaded = [False] * r.spec.n_legs
+        self._asked_t_xy = [(0.0, 0.0)] * r.spec.n_legs
         self.lifted_off = False  # the swing foot has left the ground since the swing began
         self.dt_last = 0.0
         self._begun = False
@@ -307,7 +308,7 @@ class WbcQPController:
                 state.time_s, dt, feet, common["com_xy"], state.foot_pos_world[self._swing],
                 self._f_hold, self.mass_g, mu,
             )  # fmt: skip
-            if shift.any() or shift_v.any():
+            if not self.brace.at_rest and (shift.any() or shift_v.any()):
                 common = dict(common, com_xy=common["com_xy"] + shift, com_vel_xy=common["com_vel_xy"] + shift_v)
         return (
             TaskRefs(
@@ -483,32 +484,31 @@ class WbcQPController:
         legs = sol.contacts
         foot_vel = (sol.problem["Jc"] @ v).reshape(len(legs), 3)
         speed = np.hypot(foot_vel[:, 0], foot_vel[:, 1])
-        idx = self._leg_idx.get(legs)
-        if idx is None:
-            idx = self._leg_idx[legs] = np.array(legs)
         cfg = self.cfg
         trusted = not (cfg.observer and _norm(self.observer.estimate[:3]) > cfg.friction_trust_force_n)
         # per foot on Python floats (slides_against's arithmetic, to the bit: slide_against)
         vel, spd = foot_vel.tolist(), speed.tolist()
-        asked_loaded, asked_t = self._asked_loaded.tolist(), self._asked_t_xy.tolist()
-        loaded, against = [], []
+        loaded, against, ratio = [], [], []
         for k, leg in enumerate(legs):
             vx, vy, vz = vel[k]
-            loaded.append(trusted and asked_loaded[leg] and bool(state.foot_contact[leg]))
+            loaded.append(trusted and self._asked_loaded[leg] and bool(state.foot_contact[leg]))
             # against the asked force, and level: a foot that slides down a facet of rough ground (its path
             # tilted beyond friction_level_slope) says nothing about the friction of a level contact
             level = abs(vz) <= cfg.friction_level_slope * spd[k]
-            against.append(slide_against(vx, vy, *asked_t[leg]) and level)
+            against.append(slide_against(vx, vy, *self._asked_t_xy[leg]) and level)
+            ratio.append(self._asked_ratio[leg])
         assert self.friction is not None  # called only with an estimate (compute's guard)
-        self.friction.update(state.time_s, legs, spd, self._asked_ratio[idx], loaded, against)
-        self._asked_ratio[:] = 0.0
-        self._asked_loaded[:] = False
-        self._asked_t_xy[:] = 0.0
-        self._asked_ratio[idx] = foot_force_ratios(sol.forces_world_n)
-        self._asked_loaded[idx] = sol.forces_world_n[:, 2] >= self.cfg.f_min_n - 1e-6
+        self.friction.update(state.time_s, legs, spd, ratio, loaded, against)
+        # what this QP asks, for the next step (legs out of contact: nothing)
+        n_legs = len(self._asked_ratio)
+        asked_ratio, asked_loaded, asked_t = [0.0] * n_legs, [False] * n_legs, [(0.0, 0.0)] * n_legs
+        f_loaded = cfg.f_min_n - 1e-6
+        ratios, forces = foot_force_ratios(sol.forces_world_n).tolist(), sol.forces_world_n.tolist()
+        for leg, r, (fx, fy, fz) in zip(legs, ratios, forces, strict=True):
+            asked_ratio[leg], asked_loaded[leg], asked_t[leg] = r, fz >= f_loaded, (fx, fy)
         for leg in unloading or ():
-            self._asked_loaded[leg] = False
-        self._asked_t_xy[idx] = sol.forces_world_n[:, :2]
+            asked_loaded[leg] = False
+        self._asked_ratio, self._asked_loaded, self._asked_t_xy = asked_ratio, asked_loaded, asked_t
 
     def _com_margin(self) -> float:
         return triangle_margin(self.qp.com_xy, self.triangle_xy)

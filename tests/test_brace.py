@@ -120,3 +120,24 @@ def test_com_brace_moves_the_reference_at_limited_speed_and_returns_exactly_to_z
         off, vel = br.update(t, dt, ANYMAL_FEET, INCENTER, ANYMAL_FOOT, push, ANYMAL_W, 0.6)
         assert not off.any() and not vel.any()
     assert br.last is not None and br.last.holds
+
+
+def test_the_rest_shortcut_changes_nothing():
+    """``at_rest`` (all zero: ``update`` returns at once) gives what the full update gives, step for step, through
+    pushes that come and go; it is set only while the shift is exactly zero."""
+    cfg = BraceConfig(safety=1.0, margin_m=0.05, speed_max_m_s=0.2)
+    fast, full = CoMBrace(cfg), CoMBrace(cfg)
+    push = np.array([0.0, 20.0, 0.0])
+    dt, n_rest = 0.0025, 0
+    for i in range(int(6.0 / dt)):
+        t = (i + 1) * dt
+        f = push if 0.5 <= t < 1.5 or 3.0 <= t < 3.3 else None  # two pushes, the second too short to settle
+        full.at_rest = False  # the full update every step
+        a = fast.update(t, dt, ANYMAL_FEET, INCENTER, ANYMAL_FOOT, f, ANYMAL_W, 0.078)
+        b = full.update(t, dt, ANYMAL_FEET, INCENTER, ANYMAL_FOOT, f, ANYMAL_W, 0.078)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+        if fast.at_rest:
+            n_rest += 1
+            assert not a[0].any() and not a[1].any()
+    assert fast.plans == full.plans > 0
+    assert 0 < n_rest < int(6.0 / dt)
