@@ -97,3 +97,21 @@ def test_the_cpu_scaling_efficiency_counts_serial_work_and_an_uneven_split():
     assert cpu_scaling_efficiency(one, busy_driver) == pytest.approx(4.0 / 2.2 / 2, abs=1e-12)
     pool_cost = {**even, "pool_cpu_s": 4.2}  # the pool's own CPU, shared between its workers
     assert cpu_scaling_efficiency(one, pool_cost) == pytest.approx(4.0 / 2.1 / 2, abs=1e-12)
+
+
+def test_a_local_sweep_measures_its_driver_and_its_reaped_pool(tmp_path):
+    from pedibench.harness.experiment import load_experiment
+    from pedibench.harness.sweep_bench import SWEEP_CONTROLLER, SWEEP_EXPERIMENT, _local_sweep, cpu_scaling_efficiency
+
+    exp = load_experiment(SWEEP_EXPERIMENT, quick=True)
+    one = _local_sweep(exp, 1, tmp_path / "w1", seeds=(0,))
+    two = _local_sweep(exp, 2, tmp_path / "w2", seeds=(0,))
+    rows = (tmp_path / "w2" / SWEEP_EXPERIMENT / "results.jsonl").read_text().splitlines()
+    assert one["episodes"] == two["episodes"] == len(rows) > 2
+    assert all(json.loads(r)["key"]["controller"] == SWEEP_CONTROLLER for r in rows)
+    assert one["pool_cpu_s"] < 0.05 and one["driver_cpu_s"] >= one["driver_cpu_s_in_map"] >= one["episode_cpu_s"] > 0
+    # two workers: the episodes ran in the pool, whose processes were reaped (their CPU counted) by the end
+    assert two["workers_used"] == 2 and two["pool_cpu_s"] >= 0.95 * two["episode_cpu_s"] > 0
+    assert two["driver_cpu_s"] < 0.5 * one["driver_cpu_s"]
+    assert 0.5 * two["episode_cpu_s"] <= two["busiest_worker_episode_cpu_s"] < two["episode_cpu_s"]
+    assert 0.2 < cpu_scaling_efficiency(one, two) <= 1.05

@@ -72,13 +72,13 @@ def _timed_sweep(exp, executor: Executor, out, seeds: Sequence[int] = SWEEP_SEED
     return time.perf_counter() - t0
 
 
-def _local_sweep(exp, workers: int, out) -> dict[str, float]:
+def _local_sweep(exp, workers: int, out, seeds: Sequence[int] = SWEEP_SEEDS) -> dict[str, float]:
     """One local sweep: its wall time, the driver's CPU time (all of it, and the part while the episodes ran),
     the pool processes' CPU time, and the CPU time of each worker's episodes (the driver's own for one worker,
     which runs them in process)."""
     ex = _CpuAccounting(LocalExecutor(workers))
     c0, k0 = time.process_time(), _children_cpu_s()
-    wall = _timed_sweep(exp, ex, out)
+    wall = _timed_sweep(exp, ex, out, seeds)
     driver, pool = time.process_time() - c0, _children_cpu_s() - k0  # the pool's workers are reaped on exit
     by_pid = ex.episode_cpu_s_by_pid
     return {
