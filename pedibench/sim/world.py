@@ -361,7 +361,7 @@ class Simulator:
     def fallen(self) -> bool:
         """Base touches the ground, or the base is tilted more than 60 degrees."""
         _, base_hit, _ = self.contacts()
-        zz = self.data.xmat[self.base_body][8]  # world z of the base z axis
+        zz = self._base_xmat[2, 2]  # world z of the base z axis
         return base_hit or zz < 0.5
 
 
