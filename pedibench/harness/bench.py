@@ -174,6 +174,7 @@ GOALS = {
     "mpc_wbc_mpc_solve_ms_median": ("<=", 0.3),  # convex MPC build + solve
     "train_env_vs_raw_ratio": (">=", 0.6),
     "sweep_scaling_efficiency_2_workers": (">=", 0.95),
+    "sweep_scaling_efficiency_2_workers_cpu": (">=", 0.95),
     "mpc_wbc_realtime_factor": (">=", 1.0),  # fast enough to run on a robot
     "mpc_wbc_tripod_realtime_factor": (">=", 1.0),  # the same, walking on three legs
     "video_wall_per_sim_s": ("<=", 3.0),
