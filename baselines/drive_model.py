@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pedibench.core.errors import UnknownNameError
+from pedibench.core.errors import OptionRangeError, UnknownNameError
 from pedibench.core.state import RobotState, is_estimate
 from pedibench.robots.model import RobotModel
 
@@ -43,8 +43,9 @@ class JointDriveModel:
     def __post_init__(self):
         for name in ("damping_nm_s_per_rad", "friction_nm", "friction_smoothing_rad_s"):
             v = getattr(self, name)
-            if not np.isfinite(v) or v < 0 or (name == "friction_smoothing_rad_s" and v == 0):
-                raise ValueError(f"{name}={v!r}: expected a finite value >= 0 (smoothing > 0)")
+            smoothing = name == "friction_smoothing_rad_s"
+            if not np.isfinite(v) or v < 0 or (smoothing and v == 0):
+                raise OptionRangeError(f"joint drive {name}", v, "finite and > 0" if smoothing else "finite and >= 0")
 
     @property
     def is_ideal(self) -> bool:
@@ -78,8 +79,11 @@ def check_drive_model(setting: str, controller: str) -> None:
 
 def drive_for(setting: str, robot: RobotModel, state: RobotState) -> JointDriveModel | None:
     """The drive a controller with ``drive_model=setting`` assumes for an episode that starts at ``state``
-    (None: ideal joints). ``"auto"``: identified on an estimated state, ideal on an exact one."""
-    check_drive_model(setting, "controller")
+    (None: ideal joints). ``"auto"``: identified on an estimated state, ideal on an exact one.
+
+    The setting is a ``WbcConfig``'s, checked when the config was built (``wbc_config.check_ranges``, the
+    one check); an unknown one here would otherwise read as "identified", so it still raises, as that does."""
+    check_drive_model(setting, "wbc_qp")
     if setting == "off" or (setting == "auto" and not is_estimate(state)):
         return None
     return identified_drive(robot)

@@ -159,8 +159,10 @@ class MpcWbcConfig:
                 raise ValueError(f"{f.name}={v}: expected a finite value >= 0")
         if not self.replant_inradius_frac <= 1.0:
             raise ValueError(f"replant_inradius_frac={self.replant_inradius_frac}: expected a share in [0, 1]")
-        if self.mpc_period_s <= 0 or self.v_max_m_s <= 0 or self.goal_tol_m <= 0:
-            raise ValueError("mpc_period_s, v_max_m_s and goal_tol_m must be > 0")
+        # divisors (rough_spread_m: mpc_wbc_walk's slow-down on rough ground) and periods
+        for name in ("mpc_period_s", "v_max_m_s", "goal_tol_m", "rough_spread_m"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name}={getattr(self, name)}: expected a value > 0")
         if self.three_legs not in THREE_LEG_POLICIES:
             raise ValueError(f"three_legs={self.three_legs!r}: expected one of {', '.join(THREE_LEG_POLICIES)}")
         if self.gait.kind not in FOUR_LEG_KINDS or {self.gait3.kind, self.gait3_load.kind} - set(THREE_LEG_KINDS):
@@ -226,7 +228,8 @@ def for_robot(cfg: MpcWbcConfig, robot: RobotModel) -> MpcWbcConfig:
 _NESTED = ("gait", "gait3", "gait3_load", "foot3", "wbc_walk", "wbc_walk3", "wbc_reach")
 
 
-_WBC_GROUPS = ("wbc_walk", "wbc_reach")  # whole-body QP configs whose scalars ``GROUP.FIELD=value`` sets
+# whole-body QP configs whose scalars ``GROUP.FIELD=value`` sets: walking on four legs, on three, reaching
+_WBC_GROUPS = ("wbc_walk", "wbc_walk3", "wbc_reach")
 
 
 def parse_arg(arg: str | None) -> MpcWbcConfig:
@@ -265,9 +268,13 @@ def parse_arg(arg: str | None) -> MpcWbcConfig:
                 raise UnknownNameError(f"mpc_wbc {group} setting", sub, sorted(scalars))
             default = getattr(wbc, sub)
             try:
-                changes[group] = replace(wbc, **{sub: type(default)(val)})
+                value = type(default)(val)
             except ValueError:
                 raise PedibenchError(f"mpc_wbc setting {key}={val!r}: expected {type(default).__name__}") from None
+            try:
+                changes[group] = replace(wbc, **{sub: value})  # WbcConfig checks its ranges
+            except PedibenchError as exc:
+                raise PedibenchError(f"mpc_wbc {group}: {exc}") from None
             continue
         if not sep or key not in fields or key in _NESTED:
             valid = ["gait", *(k for k in fields if k not in _NESTED), *(f"{g}.FIELD" for g in _WBC_GROUPS)]

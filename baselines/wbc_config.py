@@ -10,7 +10,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, replace
 
-from pedibench.baselines.drive_model import DRIVE_MODELS
+from pedibench.baselines.drive_model import check_drive_model
 
 from pedibench.core.errors import PedibenchError, UnknownNameError
 from pedibench.robots.model import RobotModel
@@ -121,6 +121,7 @@ class WbcConfig:
     # Brace (baselines/brace.py): while the held foot is pushed, the CoM reference moves to the nearest point
     # at which the stance feet carry brace_safety x the push within the (estimated) friction, brace_margin_m
     # inside the support triangle, at up to brace_speed_m_s. Where friction is ample it does not move at all.
+    # The push it braces against is the foot hold's estimate, so it needs foot_hold (brace without it is refused).
     brace: bool = True
     brace_safety: float = 1.15
     brace_margin_m: float = 0.05
@@ -140,6 +141,9 @@ class WbcConfig:
     w_qdd: float = 1e-4
     w_force: float = 1e-5
     osqp_eps: float = 1e-6
+
+    def __post_init__(self):
+        check_ranges(self)  # every construction (presets, for_robot, replace, overrides) is in range
 
 
 # Lower bounds of the numeric settings (a user may set any field as ``wbc_qp:field=value``):
@@ -187,7 +191,8 @@ def for_robot(cfg: WbcConfig, robot: RobotModel) -> WbcConfig:
 
 
 def check_ranges(cfg: WbcConfig) -> None:
-    """Raise ``PedibenchError`` naming the first setting out of its range (``_POSITIVE``: > 0, others >= 0)."""
+    """Raise ``PedibenchError`` naming the first setting out of its range (``_POSITIVE``: > 0, others >= 0) or
+    the first inconsistent choice; ``WbcConfig`` runs it at construction."""
     for f in dataclasses.fields(cfg):
         v = getattr(cfg, f.name)
         if isinstance(v, bool) or not isinstance(v, int | float):
@@ -203,5 +208,6 @@ def check_ranges(cfg: WbcConfig) -> None:
         raise PedibenchError(f"wbc_qp setting brace_safety={cfg.brace_safety!r}: must be >= 1")
     if cfg.com_ref not in ("incenter", "centroid"):
         raise UnknownNameError("wbc_qp com_ref", cfg.com_ref, ["incenter", "centroid"])
-    if cfg.drive_model not in DRIVE_MODELS:
-        raise UnknownNameError("wbc_qp drive_model", cfg.drive_model, list(DRIVE_MODELS))
+    check_drive_model(cfg.drive_model, "wbc_qp")
+    if cfg.brace and not cfg.foot_hold:
+        raise PedibenchError("wbc_qp setting brace=true needs foot_hold=true (the push it braces); set brace=false too")
