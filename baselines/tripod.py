@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from pedibench.baselines.gait import SwingRef
 
+from pedibench.core.errors import UnknownNameError
+
 # MpcWbcConfig.three_legs: "off" (four-legged stop-walk-reach only), "auto" (walk on three legs when
 # the foot is already up or carries a load; a standing start walks on four), "always" (a standing
 # start lifts the foot first, then walks on three)
@@ -114,7 +116,7 @@ def weigh_first(policy: str, reach_begun: bool, foot_up: bool, rough: bool = Fal
     four anyway.
     """
     if policy not in THREE_LEG_POLICIES:
-        raise ValueError(f"three_legs={policy!r}: expected one of {', '.join(THREE_LEG_POLICIES)}")
+        raise UnknownNameError("three_legs policy", policy, THREE_LEG_POLICIES)
     return policy == "auto" and reach_begun and not foot_up and not rough
 
 

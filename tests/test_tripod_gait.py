@@ -15,6 +15,7 @@ from pedibench.baselines.tripod import (
     weigh_first,
 )
 
+from pedibench.core.errors import UnknownNameError
 from pedibench.core.frames import yaw_rotation
 from pedibench.robots.model import load_robot
 from pedibench.sim.world import Simulator, WorldConfig
@@ -117,7 +118,7 @@ def test_a_far_target_during_a_reach_start_waits_for_the_weight():
     assert not weigh_first("auto", reach_begun=True, foot_up=False, rough=True)
     assert not weigh_first("always", reach_begun=True, foot_up=False)
     assert not weigh_first("off", reach_begun=True, foot_up=False)
-    with pytest.raises(ValueError):
+    with pytest.raises(UnknownNameError, match="three_legs policy 'sometimes'"):
         weigh_first("sometimes", True, False)
     # weighed: three legs with a load or for a moving target, four for a still target without a load
     assert walk_on_three_legs_after_weighing(carrying=True, target_moving=False)
