@@ -80,11 +80,11 @@ class Brace:
         return self.capacity >= 1.0
 
 
-def support_halfplanes(feet_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Outward unit normals (k, 2) and offsets (k,) of the convex hull of the feet (n, 2): inside is ``N c <= d``."""
+def _hull(feet_xy: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull (k, 2) of the feet (n, 2); k < 3 where they are coincident or collinear."""
     pts = sorted({(float(x), float(y)) for x, y in np.asarray(feet_xy, float)})
     if len(pts) < 3:
-        raise PedibenchError(f"brace: the support polygon needs at least 3 distinct feet, got {len(pts)}")
+        return np.array(pts).reshape(-1, 2)
 
     def turn(o, a, b):
         return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
@@ -97,7 +97,14 @@ def support_halfplanes(feet_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                 part.pop()
             part.append(p)
         hull += part[:-1]
-    h = np.array(hull)
+    return np.array(hull).reshape(-1, 2)
+
+
+def support_halfplanes(feet_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals (k, 2) and offsets (k,) of the convex hull of the feet (n, 2): inside is ``N c <= d``."""
+    h = _hull(feet_xy)
+    if len({(float(x), float(y)) for x, y in np.asarray(feet_xy, float)}) < 3:
+        raise PedibenchError(f"brace: the support polygon needs at least 3 distinct feet, got {len(h)}")
     if len(h) < 3:
         raise PedibenchError("brace: the stance feet are on one line (no support polygon)")
     edge = np.roll(h, -1, axis=0) - h
@@ -184,6 +191,8 @@ def brace_com(
     if res.status == 0:
         x = res.x
         return Brace(com_xy=x[nf : nf + 2].copy(), capacity=cfg.safety, forces_world_n=x[:nf].reshape(n, 3))
+    if not F.any():  # nothing pushes, and the weight alone is not carried with margin: no multiple to find
+        return Brace(com_xy=c0.copy(), capacity=0.0, forces_world_n=np.zeros((n, 3)))
     # none: the CoM that carries the largest multiple of the push
     nv = nf + 3
     a_eq, b_eq, a_ub, b_ub = rows(nv, nf + 2, 0.0)
@@ -239,6 +248,11 @@ class CoMBrace:
             if self.at_rest:  # the goal is zero already, and so are the shift and its velocity
                 return self.offset_xy, self.vel_xy
             self._want_xy = np.zeros(2)
+        elif t_s - self._t_plan >= cfg.replan_s - 1e-9 and len(_hull(np.asarray(feet_world, float)[:, :2])) < 3:
+            # stance feet coincident or on one line (a degenerate state): no support polygon to plan in, no shift
+            self._want_xy = np.zeros(2)
+            self._t_plan = t_s
+            self.last = None
         elif t_s - self._t_plan >= cfg.replan_s - 1e-9:
             b = brace_com(feet_world, com_nominal_xy, push_point_world, push_force_world_n, weight_n, mu, cfg)
             shift = b.com_xy - np.asarray(com_nominal_xy, float)

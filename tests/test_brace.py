@@ -141,3 +141,32 @@ def test_the_rest_shortcut_changes_nothing():
             assert not a[0].any() and not a[1].any()
     assert fast.plans == full.plans > 0
     assert 0 < n_rest < int(6.0 / dt)
+
+
+def test_stance_feet_on_one_line_plan_no_shift_instead_of_raising():
+    line = np.array([[0.3, 0.0, 0.0], [0.0, 0.0, 0.0], [-0.3, 0.0, 0.0]])
+    for feet in (line, np.zeros((3, 3))):  # collinear, coincident
+        br = CoMBrace(BraceConfig())
+        for k in range(10):
+            off, vel = br.update(0.01 * k, 0.01, feet, np.zeros(2), ANYMAL_FOOT, np.array([0.0, 30.0, 0.0]), W, 0.1)
+            assert not off.any() and not vel.any()
+        assert br.last is None
+    # a shift under way returns to zero when the support degenerates
+    br = CoMBrace(BraceConfig(safety=1.0))
+    push = np.array([0.0, 20.0, 0.0])
+    for k in range(200):
+        br.update(0.0025 * k, 0.0025, ANYMAL_FEET, INCENTER, ANYMAL_FOOT, push, ANYMAL_W, 0.078)
+    assert np.linalg.norm(br.offset_xy) > 1e-3
+    for k in range(200, 2000):
+        off, vel = br.update(0.0025 * k, 0.0025, line, INCENTER, ANYMAL_FOOT, push, ANYMAL_W, 0.078)
+    assert not off.any() and not vel.any()
+
+
+def test_a_zero_push_is_the_weight_alone():
+    carried = brace_com(ANYMAL_FEET, INCENTER, ANYMAL_FOOT, np.zeros(3), ANYMAL_W, 0.6)
+    assert carried.holds and carried.capacity == BraceConfig().safety
+    np.testing.assert_allclose(carried.com_xy, INCENTER, atol=1e-9)
+    # a support too small for the margin carries not even the weight: capacity 0, the nominal CoM
+    tiny = ANYMAL_FEET * 0.01
+    none = brace_com(tiny, np.zeros(2), ANYMAL_FOOT, np.zeros(3), ANYMAL_W, 0.6)
+    assert none.capacity == 0.0 and not none.com_xy.any()
