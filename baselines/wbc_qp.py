@@ -98,8 +98,9 @@ __all__ = ["FORCE_SETTINGS", "LENGTH_SETTINGS", "WbcConfig", "WbcQPController", 
 
 
 def _norm(x: np.ndarray) -> float:
-    """``np.linalg.norm`` of a contiguous 1-D float array, bit for bit (the same BLAS dot, then sqrt) without
-    its argument handling (a few us per call, some ten calls per step)."""
+    """``np.linalg.norm`` of a contiguous 1-D float array (a dot, then sqrt) without its argument handling (a few
+    us per call, some ten calls per step); matches it bit for bit on the reference build
+    (tests/test_wbc_float_paths.py)."""
     return math.sqrt(x.dot(x))
 
 
@@ -289,7 +290,8 @@ class WbcQPController:
         fx, fy, fz = state.foot_pos_world[self._swing].tolist()
         ex, ey, ez = px - fx, py - fy, pz - fz
         ix, iy, iz = self.foot_int.tolist()
-        # the norms as np.linalg.norm sums them: a 3-vector dot is (x0 y0 + x1 y1) + x2 y2 (tests pin it)
+        # the norm written out on floats in np.linalg.norm's order; it matches the array form bit for bit on the
+        # reference build (the 2-vector cases are pinned in tests/test_wbc_float_paths.py, this one by the results)
         if math.sqrt(ex * ex + ey * ey + ez * ez) < cfg.foot_fade_m:  # no wind-up while the foot cannot follow
             ki = cfg.high_reach_foot_ki if self.high_reach is not None and self.high_reach.engaged else cfg.foot_ki
             dk = dt * ki
@@ -523,7 +525,8 @@ class WbcQPController:
 
 def triangle_incenter(triangle_xy: np.ndarray) -> np.ndarray:
     """``support_geometry.incenter`` to the bit, on Python floats (the same operations in the same order; a
-    norm of a 2-vector is sqrt(x0 x0 + x1 x1); tests/test_wbc_qp.py pins it): called at every step."""
+    norm of a 2-vector is sqrt(x0 x0 + x1 x1); matches the array form bit for bit on the reference build,
+    tests/test_wbc_float_paths.py): called at every step."""
     (ax, ay), (bx, by), (cx, cy) = np.asarray(triangle_xy, float).tolist()
     la = math.sqrt((bx - cx) * (bx - cx) + (by - cy) * (by - cy))
     lb = math.sqrt((cx - ax) * (cx - ax) + (cy - ay) * (cy - ay))
@@ -534,7 +537,8 @@ def triangle_incenter(triangle_xy: np.ndarray) -> np.ndarray:
 
 def triangle_margin(point_xy: np.ndarray, triangle_xy: np.ndarray) -> float:
     """``support_margin(point_xy, triangle_xy)`` to the bit, its inside case on Python floats (in numpy's order:
-    the mean sums the rows in order, a dot of 2-vectors is x0 y0 + x1 y1; tests/test_wbc_qp.py pins it): the CoM
+    the mean sums the rows in order, a dot of 2-vectors is x0 y0 + x1 y1; matches the array form bit for bit on the
+    reference build, tests/test_wbc_float_paths.py): the CoM
     margin is reported at every step. Outside the triangle it is ``support_margin``'s own."""
     px, py = point_xy.tolist()
     tri = np.asarray(triangle_xy, float).tolist()

@@ -400,8 +400,9 @@ def com_support(
     (``g_i``: the CoM's distance inside edge i), the demand capped at ``acc_max_m_s2``.
     """
     T = horizon_s
-    # The 2-vector arithmetic on Python floats, in the order numpy's does it: the mean sums the rows in
-    # order, and BLAS's dot of two 2-vectors is x0 y0 + x1 y1 (tests/test_wbc_tasks.py pins both to the bit).
+    # The 2-vector arithmetic on Python floats, in numpy's order: the mean sums the rows in order, a dot of two
+    # 2-vectors is x0 y0 + x1 y1; matches the array form bit for bit on the reference build
+    # (tests/test_wbc_float_paths.py).
     pts = np.asarray(polygon_xy, float).tolist()
     k = len(pts)
     sx, sy = pts[0]
