@@ -88,8 +88,9 @@ def _run_one(job) -> tuple[RowKey, dict]:
         stance = tuple(i for i in range(len(sim.robot.spec.legs)) if i != sim.robot.spec.swing_index)
         values = {"metrics": episode_metrics(rec, spec, stance), "target": target, "params": params, "error": None}
         # Base path and footholds (pedibench.harness.episode.episode_trace); a moving target is stored once, in
-        # the series (with record_series) where the figures read it.
-        values["trace"] = episode_trace(rec, with_target=not record_series)
+        # the series where the figures read it if the series has it (below), else in the trace.
+        series_target = record_series and spec.path is not None and rec.control is not None
+        values["trace"] = episode_trace(rec, with_target=not series_target)
         if sim.scene is not None and spec.world.scene is not None:
             # success, time_to_success_s, peak_force_n (the per-physics-step peak), object pose
             t_s = [t for t, _ in samples]
@@ -115,7 +116,7 @@ def _run_one(job) -> tuple[RowKey, dict]:
                 t_scene = np.array([t for t, _ in samples])
                 dt_scene = series_step(t_scene) * float(np.diff(t_scene).mean()) if len(t_scene) > 1 else SERIES_DT_S
                 values["series"]["scene"] = scene_row_series(spec.world.scene, samples, dt_scene)
-            if spec.path is not None and rec.control is not None:  # the moving target, (n, 3) m control frame
+            if series_target:  # the moving target, (n, 3) m control frame
                 tgt = (rec.target_world[::step] - rec.control.origin_world) @ rec.control.rotation_control_to_world
                 values["series"]["target_m"] = np.round(tgt, 4).tolist()
     except Exception as exc:  # noqa: BLE001 - a failing episode is a result, not a crash
