@@ -81,8 +81,8 @@ def drive_for(setting: str, robot: RobotModel, state: RobotState) -> JointDriveM
     """The drive a controller with ``drive_model=setting`` assumes for an episode that starts at ``state``
     (None: ideal joints). ``"auto"``: identified on an estimated state, ideal on an exact one.
 
-    The setting is a ``WbcConfig``'s, checked when the config was built (``wbc_config.check_ranges``, the
-    one check); an unknown one here would otherwise read as "identified", so it still raises, as that does."""
+    The setting is a ``WbcConfig``'s, checked when the config was built (``wbc_config.check_ranges``); one that
+    bypassed that would read as "identified" here, so ``check_drive_model`` refuses it with the same error."""
     check_drive_model(setting, "wbc_qp")
     if setting == "off" or (setting == "auto" and not is_estimate(state)):
         return None
