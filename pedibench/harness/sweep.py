@@ -116,7 +116,7 @@ def _run_one(job) -> tuple[RowKey, dict]:
                 t_scene = np.array([t for t, _ in samples])
                 dt_scene = series_step(t_scene) * float(np.diff(t_scene).mean()) if len(t_scene) > 1 else SERIES_DT_S
                 values["series"]["scene"] = scene_row_series(spec.world.scene, samples, dt_scene)
-            if series_target:  # the moving target, (n, 3) m control frame
+            if series_target and rec.control is not None:  # the moving target, (n, 3) m control frame
                 tgt = (rec.target_world[::step] - rec.control.origin_world) @ rec.control.rotation_control_to_world
                 values["series"]["target_m"] = np.round(tgt, 4).tolist()
     except Exception as exc:  # noqa: BLE001 - a failing episode is a result, not a crash
