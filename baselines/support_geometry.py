@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pedibench.control.stance import support_margin
 
 
 def incenter(triangle_xy: np.ndarray) -> np.ndarray:
-    """(2,) the point of a triangle (3, 2) farthest from its edges (margin = inradius)."""
-    a, b, c = triangle_xy
-    la, lb, lc = np.linalg.norm(b - c), np.linalg.norm(c - a), np.linalg.norm(a - b)
-    return (la * a + lb * b + lc * c) / (la + lb + lc)
+    """(2,) the point of a triangle (3, 2) farthest from its edges (margin = inradius): the side lengths'
+    weighted mean of the vertices. On Python floats: ``wbc_qp`` calls it at every step, and numpy's per-call cost
+    on 2-vectors was most of it; it equals the array formula bit for bit on the reference build
+    (tests/test_wbc_float_paths.py)."""
+    (ax, ay), (bx, by), (cx, cy) = np.asarray(triangle_xy, float).tolist()
+    la = math.sqrt((bx - cx) * (bx - cx) + (by - cy) * (by - cy))
+    lb = math.sqrt((cx - ax) * (cx - ax) + (cy - ay) * (cy - ay))
+    lc = math.sqrt((ax - bx) * (ax - bx) + (ay - by) * (ay - by))
+    s = la + lb + lc
+    return np.array([(la * ax + lb * bx + lc * cx) / s, (la * ay + lb * by + lc * cy) / s])
 
 
 def distance_to_hull(p: np.ndarray, pts: np.ndarray) -> float:

@@ -227,7 +227,7 @@ class WbcQPController:
         feet = np.asarray(state.foot_pos_world, float)
         self.triangle_xy = feet[self._stance_idx, :2]  # fancy indexing: already a copy
         tri = self.triangle_xy
-        self.com_ref_xy = triangle_incenter(tri) if self.cfg.com_ref == "incenter" else tri.mean(0)
+        self.com_ref_xy = incenter(tri) if self.cfg.com_ref == "incenter" else tri.mean(0)
 
     def references(self, state: RobotState, target_world: np.ndarray) -> tuple[TaskRefs, tuple[int, ...], str]:
         """Task references and contact set at ``state`` (advances the swing filter)."""
@@ -521,18 +521,6 @@ class WbcQPController:
         self.fail_streak += 1
         self.last_failure = exc
         return safe_hold(self, state, q, contacts, {"qp_failed": True, "qp_status": exc.status, "phase": phase})
-
-
-def triangle_incenter(triangle_xy: np.ndarray) -> np.ndarray:
-    """``support_geometry.incenter`` to the bit, on Python floats (the same operations in the same order; a
-    norm of a 2-vector is sqrt(x0 x0 + x1 x1); matches the array form bit for bit on the reference build,
-    tests/test_wbc_float_paths.py): called at every step."""
-    (ax, ay), (bx, by), (cx, cy) = np.asarray(triangle_xy, float).tolist()
-    la = math.sqrt((bx - cx) * (bx - cx) + (by - cy) * (by - cy))
-    lb = math.sqrt((cx - ax) * (cx - ax) + (cy - ay) * (cy - ay))
-    lc = math.sqrt((ax - bx) * (ax - bx) + (ay - by) * (ay - by))
-    s = la + lb + lc
-    return np.array([(la * ax + lb * bx + lc * cx) / s, (la * ay + lb * by + lc * cy) / s])
 
 
 def triangle_margin(point_xy: np.ndarray, triangle_xy: np.ndarray) -> float:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from pedibench.baselines.friction_estimate import slide_against, slides_against
 from pedibench.baselines.support_geometry import incenter
-from pedibench.baselines.wbc_qp import _norm, triangle_incenter, triangle_margin
+from pedibench.baselines.wbc_qp import _norm, triangle_margin
 from pedibench.baselines.wbc_tasks import VariableLayout, com_support
 
 from pedibench.control.stance import support_margin
@@ -28,6 +28,13 @@ def _triangles(rng: np.random.Generator, n: int) -> list[np.ndarray]:
         tri = rng.standard_normal((3, 2)) * scale + rng.standard_normal(2)
         out.append(tri)
     return out
+
+
+def _incenter_arrays(triangle_xy: np.ndarray) -> np.ndarray:
+    """The array formula of ``incenter`` (numpy norms of 2-vectors), as it was before the float path."""
+    a, b, c = triangle_xy
+    la, lb, lc = np.linalg.norm(b - c), np.linalg.norm(c - a), np.linalg.norm(a - b)
+    return (la * a + lb * b + lc * c) / (la + lb + lc)
 
 
 def _com_support_arrays(lay, J_xy, com_xy, vcom_xy, drift_xy, polygon_xy, margin_m, horizon_s, acc_max_m_s2):
@@ -62,9 +69,9 @@ def test_incenter_and_margin_are_the_array_formulas_to_the_bit():
     rng = np.random.default_rng(1)
     n_inside = 0
     for tri in _triangles(rng, N_CASES):
-        got = triangle_incenter(tri)
+        got = incenter(tri)
         assert got.dtype == np.float64 and got.shape == (2,)
-        assert np.array_equal(got, incenter(tri))
+        assert np.array_equal(got, _incenter_arrays(tri))
         # points inside (near the incenter) and outside (far off): both branches
         for p in (incenter(tri) + 0.1 * rng.standard_normal(2) * np.ptp(tri), rng.standard_normal(2) * 5.0):
             m = triangle_margin(p, tri)
