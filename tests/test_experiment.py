@@ -44,6 +44,28 @@ def test_quick_is_smaller():
     assert {s.params for s in quick.scenarios} <= {s.params for s in full.scenarios}
 
 
+def test_quick_scenarios_keeps_the_named_grounds_with_their_full_episodes():
+    full, quick = load_experiment("step_response"), load_experiment("step_response", quick=True)
+    assert [s.name for s in quick.scenarios] == ["flat", "rough_s1"]
+    assert [s for s in full.scenarios if s.name in ("flat", "rough_s1")] == list(quick.scenarios)
+    robot = load_robot("anymal_c")
+    kept = [(sc.name, list(t)) for sc, _i, _spec, t in full.episodes(robot, 0) if sc.name in ("flat", "rough_s1")]
+    assert [(sc.name, list(t)) for sc, _i, _spec, t in quick.episodes(robot, 0)] == kept
+
+
+@pytest.mark.parametrize(
+    "names, why",
+    [(["flat", "ice"], "unknown scenario 'ice'"), (["flat", "flat"], "named twice"), ([], "non-empty list"), ("flat", "list")],
+)
+@pytest.mark.parametrize("quick", [False, True])
+def test_bad_quick_scenarios_are_refused_in_both_modes(names, why, quick):
+    raw = tomllib.loads((EXPERIMENTS_DIR / "step_response.toml").read_text())
+    raw["quick"] = {"scenarios": names}
+    with pytest.raises(ExperimentFileError, match=why) as e:
+        parse_experiment(raw, "x.toml", quick=quick)
+    assert e.value.field == "quick.scenarios" and "x.toml" in str(e.value)
+
+
 def test_close_range_box_is_fixed():
     exp = load_experiment("close_range_tracking")
     assert exp.targets.low == (0.45, -0.45, -0.35) and exp.targets.high == (0.75, -0.05, -0.15)

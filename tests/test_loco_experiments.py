@@ -28,8 +28,8 @@ def test_loco_experiments_load_and_expand(name, quick):
         assert spec.duration_s == pytest.approx(spec.path.end_s) and spec.duration_s <= exp.duration_s
         assert spec.path.start_s == exp.settle_s and spec.targets == ()
         assert list(target) == list(spec.path.waypoints_m[-1])  # the row's target: where the path ends
-    if name == "teleop_tracking":  # 40 paths full, 8 quick, shared out by the two grounds
-        assert len(eps) == (8 if quick else 40)
+    if name == "teleop_tracking":  # 40 paths full, 6 quick, shared out by the two grounds
+        assert len(eps) == (6 if quick else 40)
         assert {sc.terrain for sc, *_ in eps} == {"flat", "rough"}
 
 

@@ -490,13 +490,31 @@ def _check_scenario(path: str, prefix: str, sc: Scenario, duration_s: float, mas
 
 def _merge_quick(raw: dict, quick: bool) -> dict:
     raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
-    q = raw.pop("quick", {})
+    q = dict(raw.pop("quick", {}))
+    keep = _quick_scenarios(q.pop("scenarios", None), raw.get("scenario"))
+    if quick and keep is not None:
+        raw["scenario"] = [s for s in raw["scenario"] if s.get("name") in keep]
     if quick and q:
         for section, over in q.items():
             if not isinstance(over, dict) or not isinstance(raw.get(section), dict):
                 raise ExperimentFileError("", f"quick.{section}", "must override an existing table")
             raw[section].update(over)
     return raw
+
+
+def _quick_scenarios(names: Any, scenarios: Any) -> set[str] | None:
+    """The scenario names ``quick.scenarios`` keeps (None: all), checked in both modes so that a full run
+    does not hide a file whose quick pass would fail."""
+    if names is None:
+        return None
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        raise ExperimentFileError("", "quick.scenarios", f"expected a non-empty list of scenario names, got {names!r}")
+    known = [s.get("name") for s in scenarios if isinstance(s, dict)] if isinstance(scenarios, list) else []
+    unknown = [n for n in names if n not in known]
+    if unknown or len(set(names)) != len(names):
+        what = f"unknown scenario {unknown[0]!r}" if unknown else "a scenario named twice"
+        raise ExperimentFileError("", "quick.scenarios", f"{what}; the file's scenarios: {', '.join(map(str, known))}")
+    return set(names)
 
 
 @overload
