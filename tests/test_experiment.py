@@ -55,7 +55,12 @@ def test_quick_scenarios_keeps_the_named_grounds_with_their_full_episodes():
 
 @pytest.mark.parametrize(
     "names, why",
-    [(["flat", "ice"], "unknown scenario 'ice'"), (["flat", "flat"], "named twice"), ([], "non-empty list"), ("flat", "list")],
+    [
+        (["flat", "ice"], "unknown scenario 'ice'"),
+        (["flat", "flat"], "named twice"),
+        ([], "non-empty list"),
+        ("flat", "list"),
+    ],
 )
 @pytest.mark.parametrize("quick", [False, True])
 def test_bad_quick_scenarios_are_refused_in_both_modes(names, why, quick):
