@@ -4,15 +4,18 @@ swing foot, from measured motion."""
 from __future__ import annotations
 
 import functools
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.linalg import _umath_linalg
 from pedibench.baselines.wbc_tasks import BASE_NV
 
 from pedibench.robots.model import RobotModel
 
 G = 9.81  # m/s^2
 _XYZ = np.arange(3)[None, :, None]  # _foot_forces' block gather: x, y, z of each foot's rows
+_solve = _umath_linalg.solve  # the gufunc np.linalg.solve calls for stacked right-hand sides
 
 
 @functools.cache
@@ -75,13 +78,14 @@ class BaseWrenchObserver:
         self.foot_load_world_n = np.zeros(3)  # (3,) N, world frame: the load at the swing foot (z <= 0 only)
         self.foot_mass_kg = 0.0  # kg, the fitted load mass (its weight clipped to foot_load_max_n)
         self._touch_t_s = -np.inf  # s, when the swing foot last touched something
-        self._free_xy = np.zeros(2)  # N, world: filtered horizontal swing-foot force the load does not explain
+        self._free_xy = (0.0, 0.0)  # N, world: filtered horizontal swing-foot force the load does not explain
         self.foot_force_world_n = np.zeros(3)  # (3,) N, world: filtered external force at the swing foot (all of it)
         self._fit = np.zeros(2)  # filtered -f_z (g + a_z) (N m/s^2) and (g + a_z)^2 (m^2/s^4): the mass fit
         self._prev: tuple | None = None
         self.acc_filter_tau_s = float(acc_filter_tau_s)  # s, the low-pass of qdd and torques on noisy inputs
         self._qdd_f: np.ndarray | None = None  # filtered qdd (nv,) and applied torque (nv,), noisy inputs only
         self._tau_f: np.ndarray | None = None
+        self._gathers: dict[tuple, tuple] = {}  # per contact set: _foot_forces_of's flat gather indices
 
     def update(self, v: np.ndarray, t_s: float, tau_applied_nm: np.ndarray, noisy: bool = False) -> np.ndarray:
         """Advance with the velocity (nv,) now and the torques (n_joints,) applied since the last call;
@@ -96,40 +100,73 @@ class BaseWrenchObserver:
                 tau[self.robot.pin_v_index] = tau_applied_nm
                 if noisy:
                     qdd, tau = self._smooth(qdd, tau, dt)
-                r = M @ qdd + nle - tau
-                J = Jc if J_swing is None else np.vstack([Jc, J_swing])  # (3 n, nv): stance feet, then swing
-                legs = list(contacts) if J_swing is None else [*contacts, self.robot.spec.swing_index]
-                f = self._foot_forces(J, r, self.leg_cols[legs])
+                r = M @ qdd
+                r += nle
+                r -= tau
+                swing = J_swing is not None
+                J = np.concatenate((Jc, J_swing)) if swing else Jc  # (3 n, nv): stance feet, then swing
+                f = self._foot_forces_of(J, r, contacts, swing)
                 a = min(1.0, dt / cfg.observer_tau_s)
-                if J_swing is not None:
+                if swing:
                     # Fitted only while the foot touches nothing: a contact (the ground before
                     # lift-off, a button) carries an unknown part of the load, which is then held.
                     # The ground flag sees only the ground: an object shows as a horizontal force that
                     # the load's inertia does not explain (filtered, so noise does not trip it).
-                    acc = J_swing @ qdd + drift_swing  # (3,) m/s^2, the foot's measured acceleration
-                    g_a = G + acc[2]  # g + the foot's vertical acceleration
-                    fit = self._fit + a * (np.array([-f[-1, 2] * g_a, g_a * g_a]) - self._fit)
-                    mass_kg = min(max(fit[0] / max(fit[1], 1.0), 0.0), cfg.foot_load_max_n / G)
-                    free_xy = f[-1, :2] + mass_kg * acc[:2]
-                    self._free_xy += a * (free_xy - self._free_xy)
-                    touch = max(np.linalg.norm(free_xy), np.linalg.norm(self._free_xy)) > cfg.foot_load_contact_n
+                    # The 2- and 3-vector arithmetic on Python floats, each component as numpy computes it.
+                    ax, ay, az = (J_swing @ qdd + drift_swing).tolist()  # m/s^2, the foot's measured acceleration
+                    fsx, fsy, fsz = f[-1].tolist()
+                    g_a = G + az  # g + the foot's vertical acceleration
+                    fit0, fit1 = self._fit.tolist()
+                    fit0, fit1 = fit0 + a * (-fsz * g_a - fit0), fit1 + a * (g_a * g_a - fit1)
+                    mass_kg = min(max(fit0 / max(fit1, 1.0), 0.0), cfg.foot_load_max_n / G)
+                    free_x, free_y = fsx + mass_kg * ax, fsy + mass_kg * ay
+                    ox, oy = self._free_xy
+                    ox, oy = ox + a * (free_x - ox), oy + a * (free_y - oy)
+                    self._free_xy = (ox, oy)
+                    # the norms as np.linalg.norm computes a 2-vector's (tests/test_wbc_float_paths.py)
+                    n_free = max(math.sqrt(free_x * free_x + free_y * free_y), math.sqrt(ox * ox + oy * oy))
+                    touch = n_free > cfg.foot_load_contact_n
                     # the whole external force at the swing foot, filtered (the controller's foot hold reads it)
-                    self.foot_force_world_n += a * (f[-1] - self.foot_force_world_n)
+                    px, py, pz = self.foot_force_world_n.tolist()
+                    self.foot_force_world_n[:] = (px + a * (fsx - px), py + a * (fsy - py), pz + a * (fsz - pz))
                     if swing_touching or touch:
                         self._touch_t_s = t_s
                     # a contact that has just ended may come back (a sliding foot): wait before refitting
                     elif t_s - self._touch_t_s > cfg.foot_load_holdoff_s:
-                        self._fit = fit
+                        self._fit = np.array([fit0, fit1])
                         self._set_mass(mass_kg)
                     # the load's weight leaves the base rows (the QP has it at the foot); the rest of the
                     # swing foot's force (the load's inertia, a push) stays in the base wrench
                     f[-1] = self.foot_load_world_n
-                w = r[:BASE_NV] - J[:, :BASE_NV].T @ f.ravel()
-                # minimum(maximum()) is np.clip's result at a fraction of its call cost (400 calls a second)
-                w[:3] = np.minimum(np.maximum(w[:3], -cfg.observer_max_force_n), cfg.observer_max_force_n)
-                w[3:] = np.minimum(np.maximum(w[3:], -cfg.observer_max_moment_nm), cfg.observer_max_moment_nm)
-                self.estimate = self.estimate + a * (w - self.estimate)
+                w = (r[:BASE_NV] - J[:, :BASE_NV].T @ f.ravel()).tolist()
+                # clipped (min(max()) is np.clip's value, NaN passing through) and filtered on floats
+                c_f, c_m = cfg.observer_max_force_n, cfg.observer_max_moment_nm
+                lim = (c_f, c_f, c_f, c_m, c_m, c_m)
+                est = self.estimate.tolist()
+                self.estimate = np.array(
+                    [e + a * (min(max(x, -c), c) - e) for e, x, c in zip(est, w, lim, strict=True)]
+                )
         return self.estimate
+
+    def _foot_forces_of(self, J: np.ndarray, r: np.ndarray, contacts: tuple[int, ...], swing: bool) -> np.ndarray:
+        """``_foot_forces(J, r, leg_cols[legs])`` of the stance feet ``contacts`` (and the swing foot last where
+        ``swing``), with the gathers' flat indices built once per contact set."""
+        key = (contacts, swing)
+        idx = self._gathers.get(key)
+        if idx is None:
+            legs = list(contacts) if not swing else [*contacts, self.robot.spec.swing_index]
+            cols = self.leg_cols[legs]
+            n, nv = len(legs), J.shape[1]
+            # blocks_t[k, i, j] = J[3k + j, cols[k, i]]: the transposed (3, 3) Jacobian of foot k in its leg's joints
+            rows_j = 3 * np.arange(n)[:, None, None] + np.arange(3)[None, None, :]
+            idx = self._gathers[key] = (rows_j * nv + cols[:, :, None], cols.reshape(n, 3, 1), cols)
+        flat, rhs_idx, cols = idx
+        try:
+            with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
+                # np.linalg.solve's own LAPACK gufunc, without its argument checks
+                return _solve(J.take(flat), r.take(rhs_idx), signature="dd->d")[..., 0]
+        except FloatingPointError:  # a singular leg: the general path (its least-squares fallback)
+            return self._foot_forces(J, r, cols)
 
     def _smooth(self, qdd: np.ndarray, tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """First-order low-pass of ``qdd`` and ``tau`` alike (the same lag, so their residual is consistent)."""
