@@ -358,6 +358,7 @@ def _run_experiment(
     todo = [j for j in jobs_for(exp, controllers, seeds, profile, fingerprints) if not table.has(j[0])]
     executor = executor or LocalExecutor(workers)
     bar = tqdm(total=len(todo), desc=exp.name, disable=not progress, unit="ep")
+    oracles_written = False
     try:
         for key, values in executor.map_unordered(_run_one, todo):
             phases = values.pop("timing", None)  # reproduce --timing: the profile's, not the row's
@@ -365,9 +366,15 @@ def _run_experiment(
                 timing.PROFILE.add_episode(run_dir.name, key.controller, phases)
             table.append(key, values)
             bar.update()
+            if not oracles_written:
+                # The workers hold the other episodes by now: the oracles (no simulation) are computed beside
+                # them rather than after the last one, so a pool's run has no serial tail for them.
+                write_oracles(exp, robot, run_dir, all_seeds)
+                oracles_written = True
     finally:
         bar.close()
-    write_oracles(exp, robot, run_dir, all_seeds)
+    if not oracles_written:
+        write_oracles(exp, robot, run_dir, all_seeds)
     return run_dir
 
 
