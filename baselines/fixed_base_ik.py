@@ -118,7 +118,7 @@ class FixedBaseIKController:
         # stance base pose in the control frame; for the flat posture a pure translation (see docstring)
         self.stance_base_in_control = self.stance.base_pos_world - np.array([0.0, 0.0, robot.nominal_base_height_m])
         self._stance_rotation_in_control = np.eye(3)
-        self.joint_path = choose_joint_path(self) if cfg.joint_path == "auto" else cfg.joint_path
+        self.joint_path = _chosen_joint_path(self) if cfg.joint_path == "auto" else cfg.joint_path
         if self.joint_path not in JOINT_PATHS:
             raise PedibenchError(f"fixed_base_ik joint_path {self.joint_path!r}; valid: {', '.join(JOINT_PATHS)}, auto")
         self._t0_s = 0.0
@@ -266,6 +266,18 @@ def choose_joint_path(ctrl: FixedBaseIKController, n_targets: int = 100) -> str:
     if swing_path_floor_margin(ctrl, targets, "per_joint").min() >= 0:
         return "per_joint"
     return "straight" if swing_path_floor_margin(ctrl, targets, "straight").min() >= 0 else "per_joint"
+
+
+# choose_joint_path's answer per (robot, config): it depends on nothing else, and a sweep builds the
+# controller afresh for every run (60-70 ms of 100 IK solves and their paths, serial in the driver).
+_JOINT_PATH_BY_ROBOT: dict[tuple[str, str, FixedBaseIKConfig], str] = {}
+
+
+def _chosen_joint_path(ctrl: FixedBaseIKController) -> str:
+    key = (ctrl.robot.spec.name, str(ctrl.robot.urdf_path), ctrl.cfg)
+    if key not in _JOINT_PATH_BY_ROBOT:
+        _JOINT_PATH_BY_ROBOT[key] = choose_joint_path(ctrl)
+    return _JOINT_PATH_BY_ROBOT[key]
 
 
 def make_fixed_base_ik(robot: RobotModel, arg: str | None = None) -> FixedBaseIKController:
