@@ -108,6 +108,7 @@ class FrictionEstimator:
         self._fast = np.zeros(self.n_legs, int)  # consecutive steps above the slip speed, per leg
         self._ratio_at_onset = np.zeros(self.n_legs)  # the ratio asked when the speed first crossed the threshold
         self.slipping = np.zeros(self.n_legs, bool)
+        self.any_slipping = False  # slipping.any(), as a bool
         self._t_drop = -math.inf  # s, the last drop
         self._t_slip = -math.inf  # s, the last step any foot slipped
         self._t_prev: float | None = None
@@ -163,6 +164,7 @@ class FrictionEstimator:
             if not active[leg]:
                 fast[leg] = 0  # a foot that is lifted or unloaded starts again
         self._fast[:] = fast
+        self.any_slipping = any_slip
         if any_slip:
             self._t_slip = t_s
             # a foot that has just begun to slip: the ratio asked at its onset bounds the ground's friction

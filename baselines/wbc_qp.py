@@ -57,6 +57,7 @@ gravity feed-forward) and reports ``info["qp_failed"] = True``.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import time
 from dataclasses import replace
@@ -97,11 +98,27 @@ from pedibench.robots.spec import DEFAULT_ROBOT
 __all__ = ["FORCE_SETTINGS", "LENGTH_SETTINGS", "WbcConfig", "WbcQPController", "for_robot", "make_wbc_qp", "parse_arg"]
 
 
+_RATIO_EPS_N = inspect.signature(foot_force_ratios).parameters["eps_n"].default  # its f_z floor, N
+
+
 def _norm(x: np.ndarray) -> float:
     """``np.linalg.norm`` of a contiguous 1-D float array (a dot, then sqrt) without its argument handling (a few
     us per call, some ten calls per step); matches it bit for bit on the reference build
     (tests/test_wbc_float_paths.py)."""
     return math.sqrt(x.dot(x))
+
+
+def _dist(a: list[float], b: list[float]) -> float:
+    """``np.linalg.norm(np.subtract(a, b))`` of two 3-vectors given as floats, the same arithmetic (a dot of the
+    differences, then sqrt)."""
+    (ax, ay, az), (bx, by, bz) = a, b
+    dx, dy, dz = ax - bx, ay - by, az - bz
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+def _side(y: float) -> float:
+    """``np.sign(y) or -1.0`` on a float: 1 left of the centre line, -1 right of it or on it (NaN stays NaN)."""
+    return 1.0 if y > 0 else -1.0 if y < 0 or y == 0 else y
 
 
 class WbcQPController:
@@ -352,7 +369,7 @@ class WbcQPController:
         # Over the back (inward past the hip, or behind it, and high) the leg would swing over
         # the top and roll the base: such goals are lowered to the hip height + a little.
         p_c = self._frame_rotation().T @ (p - self.frame.origin_world) - self.hip_in_control  # frame.from_world
-        side = np.sign(self.hip_in_control[1]) or -1.0
+        side = _side(float(self.hip_in_control[1]))
         inward, behind = -side * p_c[1], -p_c[0]
         if (inward > cfg.over_back_m or behind > cfg.over_back_m) and p_c[2] > cfg.over_back_m:
             p[2] = self.hip_world[2] + cfg.over_back_m
@@ -423,14 +440,16 @@ class WbcQPController:
         info = {"qp_failed": False, "phase": phase, "com_margin_m": self._com_margin(), "unreachable": False}
         if self.friction is not None:
             info["friction_mu"] = self.friction.mu
-            info["foot_slip"] = bool(self.friction.slipping.any())
+            info["foot_slip"] = self.friction.any_slipping
         if self.foot_pushed:
             info["foot_pushed"] = True
         if phase == "swing":
             # unreachable: the goal had to be clamped, or the settled reference is not met
-            clamped = _norm(self.goal_world - target_world) > 1e-3
-            settled = _norm(self.swing_p - target_world) < 1e-3 and _norm(self.swing_v) < 1e-3
-            err = _norm(state.foot_pos_world[self._swing] - target_world)
+            # the norms of 3-vectors on floats (as numpy's, tests/test_wbc_float_paths.py)
+            t = target_world.tolist()
+            clamped = _dist(self.goal_world.tolist(), t) > 1e-3
+            settled = _dist(self.swing_p.tolist(), t) < 1e-3 and _norm(self.swing_v) < 1e-3
+            err = _dist(state.foot_pos_world[self._swing].tolist(), t)
             info["unreachable"] = bool(clamped or (settled and err > self.cfg.unreachable_tol_m))
         return JointCommand(torque_ff_nm=tau, info=info)
 
@@ -458,14 +477,15 @@ class WbcQPController:
         if not cfg.foot_hold or self.goal_world is None:
             return None
         t, goal = state.time_s, self.goal_world
-        if self._goal_since is None or _norm(goal - self._goal_since[0]) > 1e-3:
+        g, sp = goal.tolist(), self.swing_p.tolist()  # the distances on floats (_dist)
+        if self._goal_since is None or _dist(g, self._goal_since[0].tolist()) > 1e-3:
             self._goal_since = (goal.copy(), t)
-        if self._hold_goal is not None and _norm(goal - self._hold_goal) > cfg.foot_hold_tol_m:
+        if self._hold_goal is not None and _dist(g, self._hold_goal.tolist()) > cfg.foot_hold_tol_m:
             self._hold_goal, self.foot_pushed = None, False  # a new goal: the hold is released
-        e_ref = _norm(self.swing_p - state.foot_pos_world[self._swing])
+        e_ref = _dist(sp, state.foot_pos_world[self._swing].tolist())
         if self._hold_goal is None:
             steady = t - self._goal_since[1] >= cfg.foot_hold_settle_s
-            if steady and _norm(self.swing_p - goal) < cfg.foot_hold_ref_m and e_ref < cfg.foot_hold_tol_m:
+            if steady and _dist(sp, g) < cfg.foot_hold_ref_m and e_ref < cfg.foot_hold_tol_m:
                 self._hold_goal = goal.copy()
             return None
         f = self.observer.foot_force_world_n - self.observer.foot_load_world_n
@@ -484,12 +504,17 @@ class WbcQPController:
         (``unloading``: the CoM shift's swing foot, its normal force bounded to zero) slides on what little load
         it has left: it does not count."""
         legs = sol.contacts
-        foot_vel = (sol.problem["Jc"] @ v).reshape(len(legs), 3)
-        speed = np.hypot(foot_vel[:, 0], foot_vel[:, 1])
+        n = len(legs)
+        foot_vel = (sol.problem["Jc"] @ v).reshape(n, 3)
+        # the horizontal norms of the feet's velocities and of the asked forces in one np.hypot (elementwise:
+        # each value as its own call gives it; math.hypot rounds differently)
+        both = np.concatenate((foot_vel, sol.forces_world_n))
+        hyp = np.hypot(both[:, 0], both[:, 1]).tolist()
+        spd = hyp[:n]
         cfg = self.cfg
         trusted = not (cfg.observer and _norm(self.observer.estimate[:3]) > cfg.friction_trust_force_n)
         # per foot on Python floats (slides_against's arithmetic, to the bit: slide_against)
-        vel, spd = foot_vel.tolist(), speed.tolist()
+        vel = foot_vel.tolist()
         loaded, against, ratio = [], [], []
         for k, leg in enumerate(legs):
             vx, vy, vz = vel[k]
@@ -505,8 +530,10 @@ class WbcQPController:
         n_legs = len(self._asked_ratio)
         asked_ratio, asked_loaded, asked_t = [0.0] * n_legs, [False] * n_legs, [(0.0, 0.0)] * n_legs
         f_loaded = cfg.f_min_n - 1e-6
-        ratios, forces = foot_force_ratios(sol.forces_world_n).tolist(), sol.forces_world_n.tolist()
-        for leg, r, (fx, fy, fz) in zip(legs, ratios, forces, strict=True):
+        # foot_force_ratios on floats: |f_t| / f_z where f_z > its eps, else 0
+        eps = _RATIO_EPS_N
+        for leg, h, (fx, fy, fz) in zip(legs, hyp[n:], sol.forces_world_n.tolist(), strict=True):
+            r = h / fz if fz > eps else 0.0
             asked_ratio[leg], asked_loaded[leg], asked_t[leg] = r, fz >= f_loaded, (fx, fy)
         for leg in unloading or ():
             asked_loaded[leg] = False

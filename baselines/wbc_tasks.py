@@ -131,15 +131,19 @@ def foot_position_task(
     ``fade_m``: beyond this error the weight fades as ``(fade / error)^2``, so a foot chasing what it
     cannot reach gives way to the balance tasks.
     """
-    e = pos_ref - p
+    # the 3-vector arithmetic on Python floats, each component as numpy computes it (the norm as a 3-vector's
+    # dot, tests/test_wbc_float_paths.py); the products with J stay numpy's
+    (rx, ry, rz), (px, py, pz) = _floats(pos_ref), _floats(p)
+    ex, ey, ez = rx - px, ry - py, rz - pz
     if err_max_m is not None or fade_m is not None:
-        n = math.sqrt(e @ e)
+        n = math.sqrt(ex * ex + ey * ey + ez * ez)
         if err_max_m is not None and n > err_max_m:
-            e *= err_max_m / n
+            k = err_max_m / n
+            ex, ey, ez = ex * k, ey * k, ez * k
         if fade_m is not None:
             w = w * min(1.0, (fade_m / n) ** 2) if n > 0 else w
-    a_des = acc_ref + kp * e + kd * (vel_ref - J @ v)
-    a_des -= drift
+    parts = zip(_floats(acc_ref), (ex, ey, ez), _floats(vel_ref), (J @ v).tolist(), _floats(drift), strict=True)
+    a_des = np.array([a + kp * e + kd * (vr - j) - dr for a, e, vr, j, dr in parts])
     H = J.T @ J
     H *= w
     g = J.T @ a_des
@@ -159,12 +163,16 @@ def com_xy_task(
     w: float,
 ) -> CostTerm:
     """Ground projection of the CoM: acceleration ``kp (ref - c) + kd (v_ref - cd)``; ``J_xy`` (2, nv)."""
-    a = com_ref_xy - com_xy
-    a *= kp
-    b = vel_ref_xy - vcom_xy
-    b *= kd
-    a += b
-    a -= drift_xy
+    # on Python floats, each component as the array form computes it: ((kp (ref - c)) + (kd (v_ref - cd))) - drift
+    a = np.array(
+        [
+            kp * (r - c) + kd * (vr - vc) - dr
+            for r, c, vr, vc, dr in zip(
+                _floats(com_ref_xy), _floats(com_xy), _floats(vel_ref_xy), _floats(vcom_xy), _floats(drift_xy),
+                strict=True,
+            )
+        ]
+    )  # fmt: skip
     H = J_xy.T @ J_xy
     H *= w
     g = J_xy.T @ a
@@ -192,7 +200,9 @@ def orientation_task(
 ) -> CostTerm:
     """Base orientation toward ``rotation_ref``: a selector task on qdd[3:6] (local angular acceleration, no drift)."""
     e_rot = pin.log3(rotation_base_to_world.T @ rotation_ref)
-    return CostTerm("orientation", slice(3, BASE_NV), _const_diag(3, w), (-w) * (kp * e_rot - kd * angvel_base))
+    nw = -w
+    g = np.array([nw * (kp * e - kd * a) for e, a in zip(e_rot.tolist(), _floats(angvel_base), strict=True)])
+    return CostTerm("orientation", slice(3, BASE_NV), _const_diag(3, w), g)
 
 
 def posture_task(
@@ -215,6 +225,11 @@ def force_tracking_task(lay: VariableLayout, forces_ref_n: np.ndarray, w: float)
     """``w |f - f_ref|^2`` on the contact forces; ``forces_ref_n`` (n_c, 3) N world frame, in contact order."""
     n = 3 * lay.n_contacts
     return CostTerm("force_tracking", lay.forces, w * np.eye(n), (-w) * np.asarray(forces_ref_n).reshape(n))
+
+
+def _floats(x) -> list[float]:
+    """A small vector's components as Python floats (their float64 values)."""
+    return x.tolist() if type(x) is np.ndarray and x.dtype == np.float64 else np.asarray(x, float).tolist()
 
 
 @functools.lru_cache(maxsize=64)
@@ -449,7 +464,10 @@ def add_cost_terms(P: np.ndarray, q: np.ndarray, terms: Sequence[CostTerm], diag
     if not diagonals_added:
         add_diagonal_terms(P, terms)
     for t in terms:
+        # in place through the view: ``P[c, c] += H`` would also write the view back onto itself
         if t.H is not None and t.H.ndim == 2:
-            P[t.cols, t.cols] += t.H
+            block = P[t.cols, t.cols]
+            block += t.H
         if t.g is not None:
-            q[t.cols] += t.g
+            part = q[t.cols]
+            part += t.g
