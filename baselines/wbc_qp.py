@@ -231,8 +231,13 @@ class WbcQPController:
         self.ground_z = float(state.foot_pos_world[list(r.spec.stance_indices), 2].mean())
 
     def pin_q(self, s: RobotState) -> np.ndarray:
-        """Pinocchio's configuration of ``s``."""
-        return self.robot.pin_q(s.base_pos_world, s.base_quat_wxyz, s.joint_pos_rad)
+        """Pinocchio's configuration of ``s`` (``robot.pin_q``'s, with the quaternion unpacked as floats)."""
+        q = np.zeros(self.robot.pin_model.nq)
+        q[:3] = s.base_pos_world
+        w, x, y, z = np.asarray(s.base_quat_wxyz, float).tolist()
+        q[3:7] = (x, y, z, w)
+        q[self.robot.pin_q_index] = s.joint_pos_rad
+        return q
 
     def pin_v(self, s: RobotState) -> np.ndarray:
         """Pinocchio's velocity of ``s``."""
@@ -364,27 +369,34 @@ class WbcQPController:
         ``radius_m`` replace that ball's centre and radius (the high-reach mode's planned hip).
         """
         cfg = self.cfg
-        p = np.array(target_world, float)
-        p[2] = max(p[2], self.ground_z + cfg.swing_min_height_m)
+        # the 3-vector arithmetic on Python floats, each component as numpy computes it (the norm as a dot);
+        # the rotation stays numpy's product
+        px, py, pz = np.asarray(target_world, float).tolist()
+        pz = max(pz, self.ground_z + cfg.swing_min_height_m)
         # Over the back (inward past the hip, or behind it, and high) the leg would swing over
         # the top and roll the base: such goals are lowered to the hip height + a little.
-        p_c = self._frame_rotation().T @ (p - self.frame.origin_world) - self.hip_in_control  # frame.from_world
-        side = _side(float(self.hip_in_control[1]))
-        inward, behind = -side * p_c[1], -p_c[0]
-        if (inward > cfg.over_back_m or behind > cfg.over_back_m) and p_c[2] > cfg.over_back_m:
-            p[2] = self.hip_world[2] + cfg.over_back_m
+        ox, oy, oz = self.frame.origin_world.tolist()
+        rel = self._frame_rotation().T @ np.array([px - ox, py - oy, pz - oz])  # frame.from_world, less the hip
+        (cx, cy, cz), (hx, hy, hz) = rel.tolist(), self.hip_in_control.tolist()
+        cx, cy, cz = cx - hx, cy - hy, cz - hz
+        side = _side(hy)
+        inward, behind = -side * cy, -cx
+        if (inward > cfg.over_back_m or behind > cfg.over_back_m) and cz > cfg.over_back_m:
+            pz = float(self.hip_world[2]) + cfg.over_back_m
         hip = self.hip_world if hip_world is None else hip_world
         radius = self.cfg.reach_radius_m if radius_m is None else radius_m
-        d = p - hip
-        n = _norm(d)
+        hx, hy, hz = np.asarray(hip, float).tolist()
+        dx, dy, dz = px - hx, py - hy, pz - hz
+        n = math.sqrt(dx * dx + dy * dy + dz * dz)
         if n > radius:
-            p = hip + d * (radius / n)
-        return p
+            k = radius / n
+            px, py, pz = hx + dx * k, hy + dy * k, hz + dz * k
+        return np.array([px, py, pz])
 
     def compute(self, state: RobotState, target: np.ndarray) -> JointCommand:
         if not self._reset_done:
             raise PedibenchError("wbc_qp: compute() called before reset()")
-        target_world = self._target_world(check_target(target))
+        target_world = self._target_world(target)  # checked there (check_target)
         if not self._begun:
             cmd = self.landing.command(state)
             if not self.landing.done:
@@ -425,14 +437,17 @@ class WbcQPController:
                 # The load is a known external force at the foot: the joints hold it, J_s' f_load less torque.
                 # Added after the solve (wbc_problem's read-out has no foot force), so the QP's torque-limit
                 # rows do not see it; the clip below does.
-                f_load = self.observer.foot_load_world_n
+                # (3,) N on Python floats, each component as numpy computes it; the products with J_s stay numpy's
+                f_load = self.observer.foot_load_world_n.tolist()
                 if self.cfg.foot_load_inertia:
-                    f_load = f_load - self.observer.foot_mass_kg * (J_swing @ sol.qdd + drift)
+                    m = self.observer.foot_mass_kg
+                    acc = (J_swing @ sol.qdd).tolist()
+                    f_load = [f - m * (a + b) for f, a, b in zip(f_load, acc, drift.tolist(), strict=True)]
                 f_hold = self._foot_hold_force(state, touching)
                 self._f_hold = f_hold
                 if f_hold is not None:
-                    f_load = f_load + f_hold
-                tau = tau - self.robot.joints_from_pin_v(J_swing.T @ f_load)
+                    f_load = [f + h for f, h in zip(f_load, f_hold.tolist(), strict=True)]
+                tau = tau - self.robot.joints_from_pin_v(J_swing.T @ np.array(f_load))
         self.fail_streak = 0
         self.hold_joint_pos = None
         tau = tau.clip(-self.cfg.torque_limit_nm, self.cfg.torque_limit_nm)  # np.clip's ufunc, no wrapper
@@ -460,13 +475,20 @@ class WbcQPController:
             cached = self._rotation_cache = (self.frame, self.frame.rotation_control_to_world)
         return cached[1]
 
-    def _target_world(self, target_control: np.ndarray) -> np.ndarray:
-        """``self.frame.to_world(target_control)``, the same arithmetic; the last result is reused while the
-        frame and the target are the same (a target is held for many steps)."""
+    def _target_world(self, target_control) -> np.ndarray:
+        """``self.frame.to_world(check_target(target_control))``, the same arithmetic; the last result is reused
+        while the frame and the target are the same (a target is held for many steps: a float64 (3,) array with the
+        bytes of the last one was checked when it was first seen)."""
+        t = target_control
+        fast = type(t) is np.ndarray and t.dtype == np.float64 and t.shape == (3,)
+        if not fast:
+            target_control = check_target(target_control)
         key = target_control.tobytes() + self.frame.origin_world.tobytes()
         cached = getattr(self, "_target_cache", None)
         if cached is not None and cached[0] is self.frame and cached[1] == key:
             return cached[2].copy()
+        if fast:
+            target_control = check_target(target_control)  # first seen: NaN and inf are refused here
         out = self.frame.origin_world + self._frame_rotation() @ target_control
         self._target_cache = (self.frame, key, out.copy())
         return out
