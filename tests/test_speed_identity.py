@@ -19,6 +19,7 @@ from pedibench.baselines.wbc_observer import BaseWrenchObserver, G
 from pedibench.baselines.wbc_qp import make_wbc_qp
 from pedibench.baselines.wbc_tasks import BASE_NV, CostTerm
 
+from pedibench.core.errors import InvalidTargetError
 from pedibench.core.state import is_estimate
 from pedibench.fidelity.plant import make_plant
 from pedibench.fidelity.profile import load_profile
@@ -222,3 +223,16 @@ def test_side_of_the_hip_is_numpys_sign():
     for y in (0.3, -0.2, 0.0, -0.0, 1e-300, -1e-300):
         assert wbc_qp._side(y) == (np.sign(y) or -1.0)
     assert math.isnan(wbc_qp._side(math.nan))
+
+
+def test_a_held_target_is_reused_and_a_new_one_checked():
+    """``wbc_qp`` checks and converts a target once while it is held; another one is checked again."""
+    ctrl = make_wbc_qp(ROBOT)
+    ctrl.reset(ROBOT, Simulator(WorldConfig()).reset())
+    t = np.array([0.6, -0.25, -0.25])
+    a, b = ctrl._target_world(t), ctrl._target_world(t.copy())
+    assert a is not b and _same(a, b) and _same(a, ctrl.frame.to_world(t))
+    assert _same(ctrl._target_world([0.6, -0.25, -0.25]), a)  # a list: checked, the same point
+    for bad in (np.array([np.nan, 0.0, 0.0]), np.array([0.6, -0.25]), [0.1, 0.2, "x"]):
+        with pytest.raises(InvalidTargetError):
+            ctrl._target_world(bad)

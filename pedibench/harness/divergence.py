@@ -111,14 +111,20 @@ def check_command(cmd: object, n_joints: int) -> str | None:
     return None
 
 
-def _finite_fast(state: RobotState) -> bool:
+def _finite_fast(state: RobotState, base: tuple[list, list, list] | None = None) -> bool:
     """True when every checked field is finite (a sum of plain floats: NaN and inf propagate; an overflow of
-    huge finite values makes it False too, and ``_nonfinite_field`` then finds nothing)."""
+    huge finite values makes it False too, and ``_nonfinite_field`` then finds nothing). ``base``: the base
+    position, linear and angular velocity as lists, where the caller has them already."""
+    pos, lin, ang = base or (
+        state.base_pos_world.tolist(),
+        state.base_linvel_world.tolist(),
+        state.base_angvel_base.tolist(),
+    )
     total = (
-        sum(state.base_pos_world.tolist())
+        sum(pos)
         + sum(state.base_quat_wxyz.tolist())
-        + sum(state.base_linvel_world.tolist())
-        + sum(state.base_angvel_base.tolist())
+        + sum(lin)
+        + sum(ang)
         + sum(state.joint_pos_rad.tolist())
         + sum(state.joint_vel_rad_s.tolist())
         + sum(state.foot_pos_world.ravel().tolist())  # ndarray.sum costs ~1 us more on (4, 3)
@@ -174,7 +180,9 @@ class DivergenceDetector:
     def check_state(self, state: RobotState, seen: RobotState | None = None) -> Divergence | None:
         """NaN/inf in the true state or in the controller's view of it; the base outside the ``Envelope``."""
         t = state.time_s
-        if not _finite_fast(state):
+        # plain floats: numpy's per-call overhead would dominate on (3,) vectors
+        pos, lin, ang = state.base_pos_world.tolist(), state.base_linvel_world.tolist(), state.base_angvel_base.tolist()
+        if not _finite_fast(state, (pos, lin, ang)):
             bad = _nonfinite_field(state)
             if bad is not None:
                 return Divergence(t, "nonfinite_state", f"simulated state: {bad}")
@@ -182,11 +190,10 @@ class DivergenceDetector:
             bad = _nonfinite_field(seen)
             if bad is not None:
                 return Divergence(t, "nonfinite_state", f"state the controller sees (profile): {bad}")
-        # plain floats: numpy's per-call overhead would dominate on (3,) vectors
-        x, y, z = state.base_pos_world.tolist()
+        x, y, z = pos
         x0, y0, z0 = self._start_pos
-        vx, vy, vz = state.base_linvel_world.tolist()
-        wx, wy, wz = state.base_angvel_base.tolist()
+        vx, vy, vz = lin
+        wx, wy, wz = ang
         values = (
             math.hypot(x - x0, y - y0),
             z - z0,

@@ -133,6 +133,8 @@ def run_episode(
     n_joints = len(robot.joint_names)
     i_sched = 0
     target_world = schedule[0][1]
+    expressed_from: np.ndarray | None = None  # the world target last expressed in the control frame, and the result
+    expressed = target_world
     perf = time.perf_counter
     for call in range(n_calls):
         state = sim.state()
@@ -156,7 +158,12 @@ def run_episode(
             if sim.fallen():
                 fallen, fall_time = True, state.time_s
                 break
-        target = express(target_world, ctrl_frame, seen, control)
+        if ctrl_frame is Frame.CONTROL:  # the control frame is fixed: a held target is expressed once
+            if target_world is not expressed_from:
+                expressed_from, expressed = target_world, express(target_world, ctrl_frame, seen, control)
+            target = expressed.copy()
+        else:
+            target = express(target_world, ctrl_frame, seen, control)
         t0 = perf()
         cmd = controller.compute(seen, target)
         compute_s[call] = perf() - t0
@@ -196,7 +203,7 @@ def run_episode(
     s = slice(0, rec.k)
     return EpisodeRecord(
         rec.t[s],
-        rec.foot[s],
+        rec.swing_foot(s),
         rec.target[s],
         rec.base[s],
         rec.feet[s],
@@ -236,7 +243,6 @@ class _Samples:
         self.est_base = np.empty((n, 3)) if estimated else None
         self.est_foot = np.empty((n, 3)) if estimated else None
         self.t = np.empty(n)
-        self.foot = np.empty((n, 3))
         self.target = np.empty((n, 3))
         self.base = np.empty((n, 3))
         self.feet = np.empty((n, n_legs, 3))
@@ -249,12 +255,15 @@ class _Samples:
             self.est_base[k] = seen.base_pos_world
             self.est_foot[k] = seen.foot_pos_world[self.swing]
         self.t[k] = state.time_s
-        self.foot[k] = state.foot_pos_world[self.swing]
         self.target[k] = target_world
         self.base[k] = state.base_pos_world
         self.feet[k] = state.foot_pos_world
         self.contact[k] = state.foot_contact
         self.k = k + 1
+
+    def swing_foot(self, s: slice) -> np.ndarray:
+        """(k, 3) the swing foot's samples: its column of ``feet``, as a contiguous array."""
+        return np.ascontiguousarray(self.feet[s, self.swing])
 
 
 def contact_edges(foot_contact: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
