@@ -105,7 +105,7 @@ class FrictionEstimator:
 
     def reset(self) -> None:
         self.mu = self.cfg.nominal_mu
-        self._fast = np.zeros(self.n_legs, int)  # consecutive steps above the slip speed, per leg
+        self._fast = [0] * self.n_legs  # consecutive steps above the slip speed, per leg (Python ints: read per leg)
         self._ratio_at_onset = np.zeros(self.n_legs)  # the ratio asked when the speed first crossed the threshold
         self.slipping = np.zeros(self.n_legs, bool)
         self.any_slipping = False  # slipping.any(), as a bool
@@ -141,7 +141,7 @@ class FrictionEstimator:
         self._t_prev = t_s
         self.slipping[:] = False
         # per foot on Python scalars (a few legs: numpy's per-element indexing costs more than the logic)
-        fast = self._fast.tolist()
+        fast = self._fast
         active = [False] * self.n_legs
         loaded_k = _as_list(loaded)
         speed_k = _as_list(speed_m_s)
@@ -163,7 +163,6 @@ class FrictionEstimator:
         for leg in range(self.n_legs):
             if not active[leg]:
                 fast[leg] = 0  # a foot that is lifted or unloaded starts again
-        self._fast[:] = fast
         self.any_slipping = any_slip
         if any_slip:
             self._t_slip = t_s

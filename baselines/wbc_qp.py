@@ -158,6 +158,7 @@ class WbcQPController:
         self.stance = r.spec.stance_indices
         self._swing = r.spec.swing_index  # the spec computes it on each read
         self._stance_idx = np.array(self.stance)  # fancy index of the stance feet (the list's rows, cached)
+        self._stance_xy_flat = 3 * self._stance_idx[:, None] + np.arange(2)  # their x, y in a (n_legs, 3) array
         self.swing_p: np.ndarray | None = None
         self.swing_v: np.ndarray = np.zeros(3)
         self.goal_world: np.ndarray | None = None
@@ -247,7 +248,11 @@ class WbcQPController:
         """The support triangle and CoM target follow the stance feet where they are now: on rough
         ground a foot can slide a few cm on a steep facet, and the plan must move with it."""
         feet = np.asarray(state.foot_pos_world, float)
-        self.triangle_xy = feet[self._stance_idx, :2]  # fancy indexing: already a copy
+        # feet[stance, :2] as one take of precomputed flat indices (a copy, C-ordered, as the fancy index gives)
+        if feet.shape == (self.robot.spec.n_legs, 3):
+            self.triangle_xy = feet.take(self._stance_xy_flat)
+        else:
+            self.triangle_xy = feet[self._stance_idx, :2]
         tri = self.triangle_xy
         self.com_ref_xy = incenter(tri) if self.cfg.com_ref == "incenter" else tri.mean(0)
 

@@ -31,6 +31,11 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+try:  # np.clip's ufunc: its Python wrapper costs more than the clip of a few numbers
+    from numpy._core.umath import clip as _clip
+except ImportError:  # numpy 1.x
+    from numpy.core.umath import clip as _clip
+
 BASE_NV = 6  # free-flyer velocity coordinates (linear, angular) ahead of the joints in Pinocchio's v
 BASE_NQ = 7  # free-flyer position coordinates (position, quaternion) ahead of the joints in Pinocchio's q
 
@@ -390,9 +395,8 @@ def joint_limits(
     both -= joint_vel * T
     both *= 2
     both /= T**2
-    np.maximum(both, -qdd_max, out=both)
-    np.minimum(both, qdd_max, out=both)
-    ub, lb = both
+    _clip(both, -qdd_max, qdd_max, out=both)  # min(max()), np.clip's ufunc without its wrapper
+    ub, lb = both[0], both[1]
     np.minimum(lb, ub, out=lb)  # past a limit: keep the box non-empty
     np.negative(lb, out=lb)
     return Block("joint_limits", _joint_selector_rows(lay.nv, lay.n_contacts), d)
@@ -438,7 +442,9 @@ def com_support(
             nx, ny = -nx, -ny  # inward
         need = 2.0 / T**2 * (margin_m - (nx * (px - ax) + ny * (py - ay)) - (nx * vx + ny * vy) * T)
         need = min(need, acc_max_m_s2)  # far outside already: ask a bounded recovery
-        C[i, : lay.nv] = -(np.array([nx, ny]) @ J_xy)
+        row = C[i, : lay.nv]
+        np.matmul(np.array([nx, ny]), J_xy, out=row)  # -(n @ J_xy), written in place
+        np.negative(row, out=row)
         d[i] = (nx * gx + ny * gy) - need
     return Block("com_support", C, d)
 
