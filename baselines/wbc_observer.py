@@ -8,14 +8,12 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.linalg import _umath_linalg
 from pedibench.baselines.wbc_tasks import BASE_NV
 
 from pedibench.robots.model import RobotModel
 
 G = 9.81  # m/s^2
 _XYZ = np.arange(3)[None, :, None]  # _foot_forces' block gather: x, y, z of each foot's rows
-_solve = _umath_linalg.solve  # the gufunc np.linalg.solve calls for stacked right-hand sides
 
 
 @functools.cache
@@ -162,10 +160,8 @@ class BaseWrenchObserver:
             idx = self._gathers[key] = (rows_j * nv + cols[:, :, None], cols.reshape(n, 3, 1), cols)
         flat, rhs_idx, cols = idx
         try:
-            with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
-                # np.linalg.solve's own LAPACK gufunc, without its argument checks
-                return _solve(J.take(flat), r.take(rhs_idx), signature="dd->d")[..., 0]
-        except FloatingPointError:  # a singular leg: the general path (its least-squares fallback)
+            return np.linalg.solve(J.take(flat), r.take(rhs_idx))[..., 0]
+        except np.linalg.LinAlgError:  # a singular leg: the general path (its least-squares fallback)
             return self._foot_forces(J, r, cols)
 
     def _smooth(self, qdd: np.ndarray, tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -31,11 +31,6 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-try:  # np.clip's ufunc: its Python wrapper costs more than the clip of a few numbers
-    from numpy._core.umath import clip as _clip
-except ImportError:  # numpy 1.x
-    from numpy.core.umath import clip as _clip
-
 BASE_NV = 6  # free-flyer velocity coordinates (linear, angular) ahead of the joints in Pinocchio's v
 BASE_NQ = 7  # free-flyer position coordinates (position, quaternion) ahead of the joints in Pinocchio's q
 
@@ -395,7 +390,8 @@ def joint_limits(
     both -= joint_vel * T
     both *= 2
     both /= T**2
-    _clip(both, -qdd_max, qdd_max, out=both)  # min(max()), np.clip's ufunc without its wrapper
+    np.maximum(both, -qdd_max, out=both)
+    np.minimum(both, qdd_max, out=both)
     ub, lb = both[0], both[1]
     np.minimum(lb, ub, out=lb)  # past a limit: keep the box non-empty
     np.negative(lb, out=lb)
