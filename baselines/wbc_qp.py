@@ -116,6 +116,14 @@ def _dist(a: list[float], b: list[float]) -> float:
     return math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
+_MIN_JERK_END = min_jerk(1.0)  # the profile's end: where it stays for the whole swing
+
+
+def _min_jerk(s: float) -> tuple[float, float, float]:
+    """``min_jerk(s)``, its end value reused once the profile is over (``min_jerk`` clamps s to [0, 1])."""
+    return _MIN_JERK_END if s >= 1.0 else min_jerk(s)
+
+
 def _side(y: float) -> float:
     """``np.sign(y) or -1.0`` on a float: 1 left of the centre line, -1 right of it or on it (NaN stays NaN)."""
     return 1.0 if y > 0 else -1.0 if y < 0 or y == 0 else y
@@ -265,14 +273,14 @@ class WbcQPController:
         self.dt_last = dt
         self._track_support(state)
         T = cfg.shift_duration_s
-        s, ds, _ = min_jerk(t / (0.8 * T))
+        s, ds, _ = _min_jerk(t / (0.8 * T))
         # the 2- and 3-vector arithmetic below on Python floats, each component as numpy computes it
         (c0x, c0y), (rx, ry) = self.com0_xy.tolist(), self.com_ref_xy.tolist()
         dx, dy = rx - c0x, ry - c0y
         cx, cy = c0x + s * dx, c0y + s * dy
         k = ds / (0.8 * T)
         com_v = np.array([k * dx, k * dy])
-        sp, _, _ = min_jerk(t / T)
+        sp, _, _ = _min_jerk(t / T)
         posture_pin = self._posture_pin(sp)
         w_ext = None
         if cfg.observer:
@@ -541,11 +549,11 @@ class WbcQPController:
         cfg = self.cfg
         trusted = not (cfg.observer and _norm(self.observer.estimate[:3]) > cfg.friction_trust_force_n)
         # per foot on Python floats (slides_against's arithmetic, to the bit: slide_against)
-        vel = foot_vel.tolist()
+        vel, contact = foot_vel.tolist(), np.asarray(state.foot_contact, bool).tolist()
         loaded, against, ratio = [], [], []
         for k, leg in enumerate(legs):
             vx, vy, vz = vel[k]
-            loaded.append(trusted and self._asked_loaded[leg] and bool(state.foot_contact[leg]))
+            loaded.append(trusted and self._asked_loaded[leg] and contact[leg])
             # against the asked force, and level: a foot that slides down a facet of rough ground (its path
             # tilted beyond friction_level_slope) says nothing about the friction of a level contact
             level = abs(vz) <= cfg.friction_level_slope * spd[k]
