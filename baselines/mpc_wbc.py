@@ -168,6 +168,7 @@ class MpcWbcController:
         self.time_in_three_leg_modes_s = 0.0
         self.rough_seen = False
         self.walk3_start_t: float | None = None  # the first lift-off of a walk on three legs
+        self.walk3_settle_still = True  # its command is held at zero until then (no load at the foot)
         self.target_prev: np.ndarray | None = None
         self.target_vel = np.zeros(3)
         self.reach = WbcQPController(r, self._wbc_reach_given)
@@ -276,6 +277,18 @@ class MpcWbcController:
         lim = cfg.wbc_reach.over_back_m - cfg.over_back_margin_m
         return not (d_h[2] > cfg.wbc_reach.over_back_m and (inward > lim or behind > lim))
 
+    def behind_hip(self, state: RobotState, target_world: np.ndarray) -> bool:
+        """True if the target lies behind RF's hip (HFE) where the base stands now, in the heading frame.
+
+        ``wbc_qp``'s clamp admits such a target (its ball is centred on the hip), but on three legs the
+        foot then reaches back under the trunk: in ``teleop_tracking`` a target coming back past the held
+        robot was followed there for 1.7 s, the trunk rolled 11 deg, and the walk that began only once
+        the target left the ball fell.
+        """
+        hip = state.base_pos_world + state.rotation_base_to_world @ self.hip_offset
+        d_h = yaw_rotation(self._yaw(state)).T @ (np.asarray(target_world, float) - hip)
+        return bool(d_h[0] < 0.0)
+
     def needs_walk(self, state: RobotState, target_world: np.ndarray) -> bool:
         """True if ``wbc_qp`` does not reach the target from here (``reachable``) and walking would
         bring it materially closer."""
@@ -312,6 +325,10 @@ class MpcWbcController:
                 ahead = target_world.copy()  # where a moving target will be: start walking in time
                 ahead[:2] += cfg.target_lead_s * self.target_vel[:2]
                 walk = self.needs_walk(state, ahead)
+                if self.mode in THREE_LEG_MODES:
+                    # on three legs also a target that has passed behind the hip (where it is now: led by
+                    # target_lead_s, a target stopping just in front of the hip started walks back that fell)
+                    walk = walk or self.behind_hip(state, target_world)
             three = walk and self._three_legs(state)
             weigh = walk and not three and self._weigh_first(state)
             if weigh and not self.weigh_pending:  # the foot rises above where it stands, to be weighed there
@@ -396,7 +413,13 @@ class MpcWbcController:
             self.gait.start(t, first_leg=self._first_swing_leg(state))  # after walk3_settle_s
         if self.mode == "walk3":
             self.walk.plan(state, target_world, three_legs=True)  # the goal follows a moving target at once
-            dist, e_yaw = self._update_command(state, dt)
+            if self._walk3_settling(t):
+                # a standing start: a command that ramped up while the feet stood put the base ahead of
+                # them when the first foot lifted (Go2's test walk tilted 31 deg)
+                self.walk.brake(dt)
+                dist, e_yaw = np.inf, np.inf
+            else:
+                dist, e_yaw = self._update_command(state, dt)
             if dist < self.best_dist - cfg.stall_progress_m:
                 self.best_dist, self.best_t = dist, t
             still = float(np.linalg.norm(self.target_vel[:2])) < cfg.target_still_m_s
@@ -511,12 +534,21 @@ class MpcWbcController:
         self.n_walks += 1
         self.n_walks3 += 1
         self.loco.restart_com_reference()
-        # with a load, hopping straight off wbc_qp's reach pose fell (carry); without one the settle is not
-        # used: on Go2's test walk it changed the first steps' timing and the trunk tilted 31 deg
-        loaded_start = from_reach and self.gait is self.gait3_load and self.carried_kg > 0
-        self.walk3_start_t = t + (self.cfg.walk3_settle_s if loaded_start else 0.0)
+        # from wbc_qp's reach (its swing under way, the base raised and tilted by its pose) the three feet
+        # first stand walk3_settle_s: hopping straight off the reach pose with a load fell (carry), and
+        # stepping off it at once, RF still swinging toward a target that runs away, fell in teleop_tracking.
+        # Without a load the command is held at zero meanwhile (_walk3_settling); with one it ramps up as
+        # measured (held at zero too: carry 18 of 20, but backpack_transport 7 of 10 instead of 9)
+        self.walk3_start_t = t + (self.cfg.walk3_settle_s if from_reach else 0.0)
+        self.walk3_settle_still = not (self.gait is self.gait3_load and self.carried_kg > 0)
         if self.walk3_start_t <= t:
             self.gait.start(t, first_leg=self._first_swing_leg(state))
+
+    def _walk3_settling(self, t: float) -> bool:
+        """True while a walk on three legs without a load stands before its first lift-off (``walk3_settle_s``)."""
+        start_t = self.walk3_start_t
+        waiting = self.mode == "walk3" and not self.gait.walking and start_t is not None and t < start_t
+        return waiting and self.walk3_settle_still
 
     def _lifted_foot_ref(self, state: RobotState) -> SwingRef:
         """The lifted foot's reference: the target clamped to the reach from here (wbc_qp's clamp), filtered."""

@@ -85,8 +85,9 @@ class MpcWbcConfig:
     weigh_tol_m: float = 0.04
     weigh_s: float = 0.3
     weigh_max_s: float = 1.2
-    # with a load, from wbc_qp's reach (the base raised and tilted by its pose) the three feet first stand this
-    # long under the locomotion QP, the base back to its walking height and level, before the first lift-off
+    # a walk on three legs from wbc_qp's reach (the base raised and tilted by its pose, RF still swinging): the
+    # three feet first stand this long under the locomotion QP before the first lift-off (without a load the
+    # velocity command is held at zero meanwhile)
     walk3_settle_s: float = 0.3
     wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
     wbc_walk3: WbcConfig = field(default_factory=_walk3_wbc)  # the whole-body QP on three legs
