@@ -12,8 +12,9 @@ per-leg modes with what the robot state says about contacts:
   the ground after ``touchdown_min_s`` and half of its swing is a stance foot at
   once (early touchdown); one that has not touched down when its swing ends keeps
   descending at ``late_descent_m_s`` until it does (late touchdown), for at most
-  ``late_max_s``. There is no height map: the foothold height is the lift-off
-  height, the ground decides the rest.
+  ``late_max_s``. There is no height map: ``plan_footholds`` keeps the lift-off
+  height, the caller may set another (``mpc_wbc``: below where the stance feet
+  stand, on rough ground), and the ground decides the rest.
 
 Footholds follow Raibert's heuristic: the nominal foot position under the hip,
 predicted at touchdown from the commanded base velocity, plus half the stance

@@ -97,6 +97,11 @@ class MpcWbcConfig:
     v_lat_max_m_s: float = 0.25
     rough_spread_m: float = 0.03  # foot heights spread more than this: slow down, fully at twice it
     rough_speed_factor: float = 0.5
+    # on rough ground (the same spread test) a swing aims this far below the height where the feet stand: a
+    # foot that meets a higher cell touches down early (which ends its swing), one over a lower cell no
+    # longer descends late while its diagonal holds the trunk alone. 5 cm: about one standard deviation of
+    # a cell's height less the mean of four others on the paper's terrain (+-8 cm uniform); measured 3-5 cm
+    rough_touchdown_drop_m: float = 0.05
     yaw_rate_max_rad_s: float = 0.6
     acc_max_m_s2: float = 0.6  # the velocity command ramps at this rate
     pos_gain_1_s: float = 2.0  # velocity command <= gain x distance to the goal
@@ -177,6 +182,7 @@ class MpcWbcConfig:
 # ``RobotSpec.length_scale`` (exactly 1.0 for ANYmal C), as the whole-body settings are (wbc_qp.for_robot).
 LENGTH_SETTINGS = (
     "rough_spread_m",
+    "rough_touchdown_drop_m",
     "goal_tol_m",
     "near_m",
     "stall_progress_m",

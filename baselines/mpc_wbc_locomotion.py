@@ -178,8 +178,9 @@ class Locomotion:
             t, state.base_pos_world[:2], yaw, state.base_linvel_world[:2], self.v_cmd, self.yaw_rate_cmd
         )
         swinging = np.flatnonzero(self.gait.swinging)
+        foothold_z = self._ground_mean() - self._touchdown_drop_m()
         for i in swinging:  # blind: a foothold is as high as the ground where the legs stand
-            self.gait.foothold[i, 2] = self._ground_mean()
+            self.gait.foothold[i, 2] = foothold_z
         info: dict = {"mode": self.mode, "mpc_failed": False, "qp_failed": False}
         if t >= self.mpc_next_t - 1e-9:
             self.mpc_next_t = t + cfg.mpc_period_s
@@ -245,6 +246,12 @@ class Locomotion:
     def _ground_mean(self) -> float:
         """Mean height (m) where the legs the gait walks on last stood (a lifted foot's is stale)."""
         return float(np.mean(self.ground_z[~self.gait.lifted]))
+
+    def _touchdown_drop_m(self) -> float:
+        """How far (m) below the stance feet's mean height a swing aims: ``rough_touchdown_drop_m`` once the
+        heights where the walking legs last stood spread more than ``rough_spread_m`` (rough ground), else 0."""
+        spread = float(np.ptp(self.ground_z[~self.gait.lifted]))
+        return self.cfg.rough_touchdown_drop_m if spread > self.cfg.rough_spread_m else 0.0
 
     @staticmethod
     def _hold_ref(state: RobotState, leg: int) -> SwingRef:
