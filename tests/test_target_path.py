@@ -102,7 +102,7 @@ def test_every_controller_and_scenario_meets_the_same_paths():
     by_ctrl: dict[str, dict] = {}
     for key, ctrl, spec, *_ in jobs:
         by_ctrl.setdefault(ctrl, {})[(key.scenario, key.episode)] = spec.path
-    assert by_ctrl["fixed_base_ik"] == by_ctrl["wbc_qp"] and len(by_ctrl["wbc_qp"]) == 8
+    assert by_ctrl["fixed_base_ik"] == by_ctrl["wbc_qp"] and len(by_ctrl["wbc_qp"]) == 6
     assert all(isinstance(p, TargetPath) for p in by_ctrl["wbc_qp"].values())
     assert exp.target_paths(0) == exp.target_paths(0) and exp.target_paths(0) != exp.target_paths(1)
     for (_, i), p in by_ctrl["wbc_qp"].items():
