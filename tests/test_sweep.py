@@ -105,6 +105,18 @@ def test_failed_episode_is_a_row_not_a_crash(tmp_path, monkeypatch):
     assert s["n_failed_episodes"] == 2 and "RuntimeError: solver exploded" in s["errors"][0]
 
 
+def test_provenance_lists_every_controller_of_the_table_after_a_partial_rerun(tmp_path):
+    exp_path = tmp_path / "e.toml"
+    exp_path.write_text(EXP.replace("n = 12", "n = 1").replace("duration_s = 1.5", "duration_s = 0.6"))
+    exp = load_experiment(str(exp_path))
+    run_dir = run_experiment(exp, ["stand", "fixed_base_ik"], tmp_path, workers=1, progress=False)
+    run_experiment(exp, ["fixed_base_ik"], tmp_path, workers=1, progress=False, rerun=("fixed_base_ik",))
+    prov = json.loads((run_dir / "provenance.json").read_text())
+    assert prov["config"]["controllers"] == ["stand", "fixed_base_ik"] and len(prov["history"]) == 2
+    rows = ResultsTable(run_dir / "results.jsonl").rows()
+    assert {r["key"]["controller"] for r in rows} == {"stand", "fixed_base_ik"}
+
+
 def test_unknown_controller_writes_nothing(tmp_path):
     from pedibench.core.errors import UnknownNameError
 

@@ -335,7 +335,8 @@ def _run_experiment(
         {
             "experiment": exp.raw,
             "path": exp.path,
-            "controllers": controllers,
+            # the table's controllers: this run's after those of the runs before it (a resumed or partial rerun)
+            "controllers": list(dict.fromkeys([*old.get("config", {}).get("controllers", []), *controllers])),
             "seeds": list(all_seeds),
             "quick": quick,
             "profile": profile.provenance(),
