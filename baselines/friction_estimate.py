@@ -225,7 +225,10 @@ def slides_against(vel_xy_m_s: np.ndarray, force_t_xy_n: np.ndarray, cos_min: fl
     return (nv > 0) & (nf > 0) & (dot >= cos_min * nv * nf)
 
 
-def foot_force_ratios(forces_world_n: np.ndarray, eps_n: float = 1e-6) -> np.ndarray:
+FORCE_RATIO_EPS_N = 1e-6  # N: a contact force with f_z at or below this has no ratio (0)
+
+
+def foot_force_ratios(forces_world_n: np.ndarray, eps_n: float = FORCE_RATIO_EPS_N) -> np.ndarray:
     """(n,) ``|f_t| / f_z`` of contact forces (n, 3) N, world frame (ground normal z); 0 where ``f_z <= eps_n``."""
     f = np.asarray(forces_world_n, float)
     fz = f[:, 2]

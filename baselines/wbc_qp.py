@@ -57,7 +57,6 @@ gravity feed-forward) and reports ``info["qp_failed"] = True``.
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 import time
 from dataclasses import replace
@@ -68,9 +67,9 @@ import qpsolvers
 from pedibench.baselines.brace import BraceConfig, CoMBrace
 from pedibench.baselines.drive_model import drive_for
 from pedibench.baselines.friction_estimate import (
+    FORCE_RATIO_EPS_N,
     FrictionEstimateConfig,
     FrictionEstimator,
-    foot_force_ratios,
     slide_against,
 )
 from pedibench.baselines.gait import min_jerk
@@ -96,9 +95,6 @@ from pedibench.robots.spec import DEFAULT_ROBOT
 
 # the settings live in wbc_config (read by the QP and the observer too); wbc_qp is where users find them
 __all__ = ["FORCE_SETTINGS", "LENGTH_SETTINGS", "WbcConfig", "WbcQPController", "for_robot", "make_wbc_qp", "parse_arg"]
-
-
-_RATIO_EPS_N = inspect.signature(foot_force_ratios).parameters["eps_n"].default  # its f_z floor, N
 
 
 def _norm(x: np.ndarray) -> float:
@@ -566,7 +562,7 @@ class WbcQPController:
         asked_ratio, asked_loaded, asked_t = [0.0] * n_legs, [False] * n_legs, [(0.0, 0.0)] * n_legs
         f_loaded = cfg.f_min_n - 1e-6
         # foot_force_ratios on floats: |f_t| / f_z where f_z > its eps, else 0
-        eps = _RATIO_EPS_N
+        eps = FORCE_RATIO_EPS_N
         for leg, h, (fx, fy, fz) in zip(legs, hyp[n:], sol.forces_world_n.tolist(), strict=True):
             r = h / fz if fz > eps else 0.0
             asked_ratio[leg], asked_loaded[leg], asked_t[leg] = r, fz >= f_loaded, (fx, fy)

@@ -466,7 +466,9 @@ def add_cost_terms(P: np.ndarray, q: np.ndarray, terms: Sequence[CostTerm], diag
     if not diagonals_added:
         add_diagonal_terms(P, terms)
     for t in terms:
-        # in place through the view: ``P[c, c] += H`` would also write the view back onto itself
+        # in place through the view: ``P[c, c] += H`` would also write the view back onto itself (a slice's
+        # view; an index array would give a copy and drop the term)
+        assert type(t.cols) is slice, f"cost term {t.name!r}: columns must be a slice"
         if t.H is not None and t.H.ndim == 2:
             block = P[t.cols, t.cols]
             block += t.H

@@ -71,6 +71,20 @@ def test_bad_quick_scenarios_are_refused_in_both_modes(names, why, quick):
     assert e.value.field == "quick.scenarios" and "x.toml" in str(e.value)
 
 
+@pytest.mark.parametrize("quick", [False, True])
+def test_a_malformed_scenario_is_reported_as_itself_under_quick_scenarios(quick):
+    raw = tomllib.loads((EXPERIMENTS_DIR / "step_response.toml").read_text())
+    del raw["scenario"][1]["name"]
+    with pytest.raises(ExperimentFileError) as e:
+        parse_experiment(raw, "x.toml", quick=quick)
+    assert e.value.field == "scenario[1].name"
+    raw = tomllib.loads((EXPERIMENTS_DIR / "step_response.toml").read_text())
+    raw["scenario"][2] = "rough_s2"
+    with pytest.raises(ExperimentFileError) as e:
+        parse_experiment(raw, "x.toml", quick=quick)
+    assert e.value.field.startswith("scenario")
+
+
 def test_close_range_box_is_fixed():
     exp = load_experiment("close_range_tracking")
     assert exp.targets.low == (0.45, -0.45, -0.35) and exp.targets.high == (0.75, -0.05, -0.15)

@@ -113,8 +113,11 @@ def test_provenance_lists_every_controller_of_the_table_after_a_partial_rerun(tm
     run_experiment(exp, ["fixed_base_ik"], tmp_path, workers=1, progress=False, rerun=("fixed_base_ik",))
     prov = json.loads((run_dir / "provenance.json").read_text())
     assert prov["config"]["controllers"] == ["stand", "fixed_base_ik"] and len(prov["history"]) == 2
+    run_experiment(exp, ["stand"], tmp_path, workers=1, progress=False, rerun=("fixed_base_ik",))
+    prov = json.loads((run_dir / "provenance.json").read_text())
+    assert prov["config"]["controllers"] == ["stand"] and "fixed_base_ik" not in prov["controller_fingerprints"]
     rows = ResultsTable(run_dir / "results.jsonl").rows()
-    assert {r["key"]["controller"] for r in rows} == {"stand", "fixed_base_ik"}
+    assert {r["key"]["controller"] for r in rows} == {"stand"}
 
 
 def test_unknown_controller_writes_nothing(tmp_path):

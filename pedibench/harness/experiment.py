@@ -488,32 +488,30 @@ def _check_scenario(path: str, prefix: str, sc: Scenario, duration_s: float, mas
     _check_range(path, f"{prefix}force_start_s", sc.force_start_s, 0.0, duration_s, "s")
 
 
-def _merge_quick(raw: dict, quick: bool) -> dict:
+def _merge_quick(raw: dict, quick: bool) -> tuple[dict, Any]:
+    """``raw`` with its ``[quick.TABLE]`` overrides applied under ``quick``, and ``quick.scenarios`` as given
+    (None if absent; checked by ``_quick_scenarios`` once the scenarios are parsed)."""
     raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
     q = dict(raw.pop("quick", {}))
-    keep = _quick_scenarios(q.pop("scenarios", None), raw.get("scenario"))
-    if quick and keep is not None:
-        raw["scenario"] = [s for s in raw["scenario"] if s.get("name") in keep]
+    names = q.pop("scenarios", None)
     if quick and q:
         for section, over in q.items():
             if not isinstance(over, dict) or not isinstance(raw.get(section), dict):
                 raise ExperimentFileError("", f"quick.{section}", "must override an existing table")
             raw[section].update(over)
-    return raw
+    return raw, names
 
 
-def _quick_scenarios(names: Any, scenarios: Any) -> set[str] | None:
-    """The scenario names ``quick.scenarios`` keeps (None: all), checked in both modes so that a full run
-    does not hide a file whose quick pass would fail."""
-    if names is None:
-        return None
+def _quick_scenarios(path: str, names: Any, known: list[str]) -> set[str]:
+    """The scenario names ``quick.scenarios`` keeps, checked against the file's parsed scenarios ``known`` in
+    both modes, so that a full run does not hide a file whose quick pass would fail."""
     if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
-        raise ExperimentFileError("", "quick.scenarios", f"expected a non-empty list of scenario names, got {names!r}")
-    known = [s.get("name") for s in scenarios if isinstance(s, dict)] if isinstance(scenarios, list) else []
+        why = f"expected a non-empty list of scenario names, got {names!r}"
+        raise ExperimentFileError(path, "quick.scenarios", why)
     unknown = [n for n in names if n not in known]
     if unknown or len(set(names)) != len(names):
         what = f"unknown scenario {unknown[0]!r}" if unknown else "a scenario named twice"
-        raise ExperimentFileError("", "quick.scenarios", f"{what}; the file's scenarios: {', '.join(map(str, known))}")
+        raise ExperimentFileError(path, "quick.scenarios", f"{what}; the file's scenarios: {', '.join(known)}")
     return set(names)
 
 
@@ -536,7 +534,7 @@ def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: 
     if not isinstance(raw.get("quick", {}), dict):
         raise ExperimentFileError(path, "quick", "must be a table")
     try:
-        merged = _merge_quick(raw, quick)
+        merged, quick_scenarios = _merge_quick(raw, quick)
     except ExperimentFileError as exc:
         raise ExperimentFileError(path, exc.field, exc.reason) from None
     top = _Reader(merged, path, "")
@@ -654,6 +652,10 @@ def parse_experiment(raw: dict, path: str, quick: bool = False, robot_override: 
         scenarios.append(sc)
     if len({s.name for s in scenarios}) != len(scenarios):
         raise ExperimentFileError(path, "scenario", "scenario names must be unique")
+    if quick_scenarios is not None:
+        keep = _quick_scenarios(path, quick_scenarios, [s.name for s in scenarios])
+        if quick:
+            scenarios = [s for s in scenarios if s.name in keep]
 
     if "sweep" in merged:
         sw = _Reader(top.get("sweep", dict), path, "sweep.")

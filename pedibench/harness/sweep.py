@@ -335,8 +335,13 @@ def _run_experiment(
         {
             "experiment": exp.raw,
             "path": exp.path,
-            # the table's controllers: this run's after those of the runs before it (a resumed or partial rerun)
-            "controllers": list(dict.fromkeys([*old.get("config", {}).get("controllers", []), *controllers])),
+            # the table's controllers: this run's after those of the runs before it (a resumed or partial rerun;
+            # one whose rows --rerun drops without running it again is gone)
+            "controllers": list(
+                dict.fromkeys(
+                    [*(c for c in old.get("config", {}).get("controllers", []) if c not in rerun), *controllers]
+                )
+            ),
             "seeds": list(all_seeds),
             "quick": quick,
             "profile": profile.provenance(),
