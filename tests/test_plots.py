@@ -8,6 +8,8 @@ compared across terrains, and summaries made by ``pedibench.report.summary.summa
 from __future__ import annotations
 
 import copy
+import json
+import shutil
 import tomllib
 import zlib
 from pathlib import Path
@@ -24,8 +26,8 @@ from pedibench.harness.results import RowKey, atomic_write_json, dumps
 from pedibench.report.figures.check import layout_problems
 from pedibench.report.figures.common import paper_reference
 from pedibench.report.figures.data import load_run, run_dirs
-from pedibench.report.figures.overview import OVERVIEW_NAME, draw_overview, load_runs
-from pedibench.report.figures.registry import draw_run, figure_caption, figures_markdown, plot_tree
+from pedibench.report.figures.overview import OVERVIEW_NAME, draw_overview, load_runs, plot_overview
+from pedibench.report.figures.registry import draw_run, figure_caption, figures_markdown, plot_run, plot_tree
 from pedibench.report.figures.style import (
     CONTROLLER_COLORS,
     EXTRA_COLORS,
@@ -197,6 +199,21 @@ def test_plot_tree_writes_the_documented_files(synthetic_root, monkeypatch):
     assert md.index("![overview](overview.png)") < md.index("![step_response](step_response/step_response.png)")
     for name, ref in (("step_response", "Fig. 5"), ("close_range_workspace", "Fig. 6"), ("base_disturbance", "Fig. 7")):
         assert f"**{name}**: *Paper {ref}" in md
+
+
+def test_a_quick_table_gets_png_figures_and_a_full_one_also_pdf(synthetic_root, tmp_path):
+    quick = tmp_path / "quick"
+    shutil.copytree(synthetic_root / "payload", quick / "payload")
+    prov_path = quick / "payload" / "provenance.json"
+    prov = json.loads(prov_path.read_text())
+    prov.setdefault("config", {})["quick"] = True
+    prov_path.write_text(json.dumps(prov))
+    assert {p.suffix for p in plot_run(quick / "payload")} == {".png"}
+    assert {p.suffix for p in plot_overview(quick)} == {".png"}
+    full = tmp_path / "full"
+    shutil.copytree(synthetic_root / "payload", full / "payload")
+    assert {p.suffix for p in plot_run(full / "payload")} == {".png", ".pdf"}
+    assert {p.suffix for p in plot_overview(full)} == {".png", ".pdf"}
 
 
 def test_saved_files_are_real_png_and_pdf(synthetic_root, tmp_path):

@@ -314,7 +314,7 @@ def test_box_push_smoke_run(tmp_path):
         ser = r["series"]["scene"]
         assert max(ser["out_of_path_m"]) >= 0.3 and max(ser["force_n"]) == pytest.approx(r["metrics"]["peak_force_n"])
     assert layout_problems(draw_run(run)) == []
-    assert [p.suffix for p in plot_run(run_dir)] == [".png", ".pdf"]
+    assert [p.suffix for p in plot_run(run_dir)] == [".png"]  # a quick table: PNG only
     md = scenes_block(tmp_path, {"backpack_transport": ["fixed_base_ik"]})
     assert "| box_push (2 episodes) | 1.00 [" in md
 

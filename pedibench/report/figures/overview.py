@@ -36,6 +36,7 @@ from pedibench.report.figures.style import (  # noqa: E402
     controller_handles,
     controller_order,
     display_name,
+    figure_formats,
     gid,
     paper_error_points,
     save_figure,
@@ -342,9 +343,10 @@ def load_runs(root: Path) -> dict[str, Run]:
 
 
 def plot_overview(root: str | Path) -> list[Path]:
-    """Draw ``root/overview.png`` (and ``.pdf``) from the experiment runs under ``root``."""
+    """Draw ``root/overview.png`` (and ``.pdf`` unless every run is quick) from the experiment runs under ``root``."""
     root = Path(root)
     runs = load_runs(root)
     if not runs:
         return []
-    return save_figure(draw_overview(runs), root, OVERVIEW_NAME)
+    quick = all(r.prov.get("config", {}).get("quick") for r in runs.values())
+    return save_figure(draw_overview(runs), root, OVERVIEW_NAME, figure_formats(quick))

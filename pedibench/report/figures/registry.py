@@ -1,9 +1,9 @@
 """Which figure each experiment gets, its caption, and the files: a plot never runs the simulator.
 
 ``plot_run(run_dir)`` draws the figure of one experiment run directory (``summary.json``,
-``results.jsonl``, ``provenance.json``, ``oracles.json``) as ``<experiment>.png`` and ``.pdf``, and its
-further figures (``EXTRA_DRAWERS``) as ``<experiment>_<suffix>.png``; ``plot_tree(root)`` draws every run
-below ``root`` and, at a results root, ``overview.png`` (:mod:`pedibench.report.figures.overview`).
+``results.jsonl``, ``provenance.json``, ``oracles.json``) as ``<experiment>.png`` (and ``.pdf`` for a full
+table), and its further figures (``EXTRA_DRAWERS``) as ``<experiment>_<suffix>.png``; ``plot_tree(root)``
+draws every run below ``root`` and, at a results root, ``overview.png`` (:mod:`pedibench.report.figures.overview`).
 ``draw_run(run)`` returns the figure without saving it; ``figures_markdown(root)`` is SUMMARY.md's figure
 section with a caption per figure.
 
@@ -29,7 +29,7 @@ from pedibench.report.figures.overview import OVERVIEW_CAPTION, OVERVIEW_NAME, p
 from pedibench.report.figures.paths import draw_paths, draw_step_walking
 from pedibench.report.figures.scene import draw_scene
 from pedibench.report.figures.step_response import draw_step_response
-from pedibench.report.figures.style import save_figure
+from pedibench.report.figures.style import figure_formats, save_figure
 from pedibench.report.figures.tracking import draw_stand, draw_tracking
 from pedibench.report.figures.workspace import draw_workspace
 
@@ -105,10 +105,11 @@ def draw_extras(run: Run) -> dict[str, Figure]:
 
 def plot_run(run_dir: str | Path) -> list[Path]:
     run = load_run(run_dir)
+    formats = figure_formats(bool(run.prov.get("config", {}).get("quick")))
     fig = draw_run(run)
-    out = [] if fig is None else save_figure(fig, run.dir, run.name)
+    out = [] if fig is None else save_figure(fig, run.dir, run.name, formats)
     for name, extra in draw_extras(run).items():
-        out += save_figure(extra, run.dir, name)
+        out += save_figure(extra, run.dir, name, formats)
     return out
 
 

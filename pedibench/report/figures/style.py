@@ -184,9 +184,18 @@ def paper_error_points(paper: dict) -> list[tuple[str, str, float]]:
     return out
 
 
-def save_figure(fig: Figure, out_dir: Path, name: str) -> list[Path]:
+FULL_FORMATS = ("png", "pdf")
+QUICK_FORMATS = ("png",)  # a quick table is a first look: no vector copy (it is a third of the figure time)
+
+
+def figure_formats(quick: bool) -> tuple[str, ...]:
+    """The files a table's figures are written as: PNG, and for a full (paper-size) table also PDF."""
+    return QUICK_FORMATS if quick else FULL_FORMATS
+
+
+def save_figure(fig: Figure, out_dir: Path, name: str, formats: tuple[str, ...] = FULL_FORMATS) -> list[Path]:
     out = []
-    for ext in ("png", "pdf"):
+    for ext in formats:
         p = out_dir / f"{name}.{ext}"
         # constrained layout keeps every text and legend inside the figure; no PDF creation date, so a
         # redraw of unchanged tables leaves the files byte-identical
