@@ -449,6 +449,7 @@ class WbcQPController:
                 # (3,) N on Python floats, each component as numpy computes it; the products with J_s stay numpy's
                 f_load = self.observer.foot_load_world_n.tolist()
                 if self.cfg.foot_load_inertia:
+                    assert drift is not None  # read with J_swing
                     m = self.observer.foot_mass_kg
                     acc = (J_swing @ sol.qdd).tolist()
                     f_load = [f - m * (a + b) for f, a, b in zip(f_load, acc, drift.tolist(), strict=True)]
@@ -471,6 +472,7 @@ class WbcQPController:
             # unreachable: the goal had to be clamped, or the settled reference is not met
             # the norms of 3-vectors on floats (as numpy's, tests/test_wbc_float_paths.py)
             t = target_world.tolist()
+            assert self.goal_world is not None and self.swing_p is not None  # set by every swing step
             clamped = _dist(self.goal_world.tolist(), t) > 1e-3
             settled = _dist(self.swing_p.tolist(), t) < 1e-3 and _norm(self.swing_v) < 1e-3
             err = _dist(state.foot_pos_world[self._swing].tolist(), t)
@@ -508,6 +510,7 @@ class WbcQPController:
         if not cfg.foot_hold or self.goal_world is None:
             return None
         t, goal = state.time_s, self.goal_world
+        assert self.swing_p is not None  # set with goal_world
         g, sp = goal.tolist(), self.swing_p.tolist()  # the distances on floats (_dist)
         if self._goal_since is None or _dist(g, self._goal_since[0].tolist()) > 1e-3:
             self._goal_since = (goal.copy(), t)
