@@ -168,7 +168,7 @@ class MpcWbcController:
         self.time_in_three_leg_modes_s = 0.0
         self.rough_seen = False
         self.walk3_start_t: float | None = None  # the first lift-off of a walk on three legs
-        self.walk3_settle_still = True  # its command is held at zero until then (no load at the foot)
+        self.walk3_settle_still = True  # its command is kept at rest until then (braked; no load at the foot)
         self.target_prev: np.ndarray | None = None
         self.target_vel = np.zeros(3)
         self.reach = WbcQPController(r, self._wbc_reach_given)

@@ -87,7 +87,7 @@ class MpcWbcConfig:
     weigh_max_s: float = 1.2
     # a walk on three legs from wbc_qp's reach (the base raised and tilted by its pose, RF still swinging): the
     # three feet first stand this long under the locomotion QP before the first lift-off (without a load the
-    # velocity command is held at zero meanwhile)
+    # velocity command is braked to rest meanwhile)
     walk3_settle_s: float = 0.3
     wbc_walk: WbcConfig = field(default_factory=_walk_wbc)
     wbc_walk3: WbcConfig = field(default_factory=_walk3_wbc)  # the whole-body QP on three legs
