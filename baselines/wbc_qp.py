@@ -236,13 +236,8 @@ class WbcQPController:
         self.ground_z = float(state.foot_pos_world[list(r.spec.stance_indices), 2].mean())
 
     def pin_q(self, s: RobotState) -> np.ndarray:
-        """Pinocchio's configuration of ``s`` (``robot.pin_q``'s, with the quaternion unpacked as floats)."""
-        q = np.zeros(self.robot.pin_model.nq)
-        q[:3] = s.base_pos_world
-        w, x, y, z = np.asarray(s.base_quat_wxyz, float).tolist()
-        q[3:7] = (x, y, z, w)
-        q[self.robot.pin_q_index] = s.joint_pos_rad
-        return q
+        """Pinocchio's configuration of ``s``."""
+        return self.robot.pin_q(s.base_pos_world, s.base_quat_wxyz, s.joint_pos_rad)
 
     def pin_v(self, s: RobotState) -> np.ndarray:
         """Pinocchio's velocity of ``s``."""

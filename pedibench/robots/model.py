@@ -102,7 +102,7 @@ class RobotModel:
         """Pinocchio configuration (nq,) from a pedibench state (quaternion x y z w inside)."""
         q = np.zeros(self.pin_model.nq)
         q[:3] = base_pos_world
-        w, x, y, z = base_quat_wxyz
+        w, x, y, z = np.asarray(base_quat_wxyz, float).tolist()  # floats: unpacking an array makes 4 NumPy scalars
         q[3:7] = (x, y, z, w)
         q[self.pin_q_index] = joint_pos
         return q
