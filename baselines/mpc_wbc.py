@@ -257,8 +257,7 @@ class MpcWbcController:
         feet, the hip at its start once it reaches.
         """
         cfg, r = self.cfg, self.robot
-        R = state.rotation_base_to_world
-        hip = state.base_pos_world + R @ self.hip_offset
+        hip = self._hip_world(state)
         if self.mode == "reach" and self.reach.begun:
             hip = self.reach.hip_world
         stance = list(r.spec.stance_indices)
@@ -277,6 +276,10 @@ class MpcWbcController:
         lim = cfg.wbc_reach.over_back_m - cfg.over_back_margin_m
         return not (d_h[2] > cfg.wbc_reach.over_back_m and (inward > lim or behind > lim))
 
+    def _hip_world(self, state: RobotState) -> np.ndarray:
+        """RF's hip (HFE) in the world where the base stands now, m."""
+        return state.base_pos_world + state.rotation_base_to_world @ self.hip_offset
+
     def behind_hip(self, state: RobotState, target_world: np.ndarray) -> bool:
         """True if the target lies behind RF's hip (HFE) where the base stands now, in the heading frame.
 
@@ -285,7 +288,7 @@ class MpcWbcController:
         robot was followed there for 1.7 s, the trunk rolled 11 deg, and the walk that began only once
         the target left the ball fell.
         """
-        hip = state.base_pos_world + state.rotation_base_to_world @ self.hip_offset
+        hip = self._hip_world(state)
         d_h = yaw_rotation(self._yaw(state)).T @ (np.asarray(target_world, float) - hip)
         return bool(d_h[0] < 0.0)
 
@@ -570,7 +573,7 @@ class MpcWbcController:
                 self.lift_xy = foot[:2].copy()
         if self.lift_xy is None:
             return target_world
-        hip_z = float((state.base_pos_world + state.rotation_base_to_world @ self.hip_offset)[2])
+        hip_z = float(self._hip_world(state)[2])
         lift = np.array([self.lift_xy[0], self.lift_xy[1], min(float(target_world[2]), hip_z)])
         if np.linalg.norm(foot - lift) < cfg.lift_first_tol_m or state.time_s - self.mode_t0 > cfg.lift_first_max_s:
             self.lift_xy = None

@@ -113,15 +113,15 @@ def test_state_owns_its_arrays_and_matches_the_simulation_buffers():
 
 
 def test_index_lists_become_slices_only_when_consecutive():
-    from pedibench.sim.world import _as_slice
+    from pedibench.sim.world import as_slice
 
-    assert _as_slice(np.array([1, 2, 3, 4])) == slice(1, 5)
-    gaps = _as_slice(np.array([1, 3, 4]))
+    assert as_slice(np.array([1, 2, 3, 4])) == slice(1, 5)
+    gaps = as_slice(np.array([1, 3, 4]))
     assert isinstance(gaps, np.ndarray) and gaps.tolist() == [1, 3, 4]
-    assert isinstance(_as_slice(np.array([4, 3])), np.ndarray)
+    assert isinstance(as_slice(np.array([4, 3])), np.ndarray)
     x = np.arange(10.0)
     for ids in ([1, 2, 3, 4], [1, 3, 4], [4, 3]):
-        np.testing.assert_array_equal(x[_as_slice(np.array(ids))], x[ids])
+        np.testing.assert_array_equal(x[as_slice(np.array(ids))], x[ids])
 
 
 def test_friction_and_payload_reach_the_model():

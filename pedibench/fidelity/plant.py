@@ -19,7 +19,7 @@ from pedibench.fidelity.actuation import CommandDelay, Drive, set_joint_properti
 from pedibench.fidelity.estimator import make_estimator, predict_state
 from pedibench.fidelity.profile import Profile
 from pedibench.fidelity.sensing import Latency, Sensors, SensorSample
-from pedibench.sim.world import Simulator, steps_per_period
+from pedibench.sim.world import Simulator, as_slice, steps_per_period
 
 
 def _steps(dt: float, period: float) -> int:
@@ -62,9 +62,7 @@ class Plant:
         self._rows = np.arange(len(sim.joint_dof))
         # The joints' dof indices as a slice where they are contiguous (they are for every shipped robot):
         # a slice reads MuJoCo's arrays as a view, at a fraction of an index array's cost, 400 times a second.
-        dof = sim.joint_dof
-        contiguous = len(dof) > 0 and np.array_equal(dof, np.arange(dof[0], dof[0] + len(dof)))
-        self._dofs = slice(int(dof[0]), int(dof[0]) + len(dof)) if contiguous else dof
+        self._dofs = as_slice(sim.joint_dof)
         self._lined = True  # whether the model holds a step's line damping (then the next step rewrites it)
 
     # --------------------------------------------------------------- episode

@@ -183,8 +183,8 @@ class Simulator:
         self._joint_torque = d.qfrc_actuator[6 : self.nv_robot]  # joint dofs follow the 6 free-joint dofs
         self._base_xmat = d.xmat[self.base_body].reshape(3, 3)
         self._site_xpos = d.site_xpos
-        self._foot_index = _as_slice(self.foot_sites)
-        self._pd_index, self._ff_index = _as_slice(self.pd_ids), _as_slice(self.ff_ids)
+        self._foot_index = as_slice(self.foot_sites)
+        self._pd_index, self._ff_index = as_slice(self.pd_ids), as_slice(self.ff_ids)
         self._n_act = len(self.pd_ids)
 
     # ------------------------------------------------------------------ joint properties (fidelity's hook)
@@ -365,7 +365,7 @@ class Simulator:
         return base_hit or zz < 0.5
 
 
-def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
+def as_slice(ids: np.ndarray) -> slice | np.ndarray:
     """``ids`` as a slice when they are consecutive (indexing with it is a view, and cheaper), else ``ids``."""
     ids = np.asarray(ids)
     if ids.size and np.array_equal(ids, np.arange(ids[0], ids[0] + ids.size)):
