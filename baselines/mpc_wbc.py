@@ -670,8 +670,13 @@ class MpcWbcController:
         if self.mode in THREE_LEG_MODES:
             self.time_in_three_leg_modes_s += self.dt_last
         w = self.walk
-        if self.reach.friction is not None:  # the estimate the reaches found (walking itself does not update it)
+        if self.reach.friction is not None:  # the estimate the reaches found
             self.loco.set_friction(self.reach.friction.mu)
+            # the trot's stance feet feed it too, on level ground only. Not on rough ground: a blind foot that
+            # slides down a cell's edge on mu = 0.6 read as ice (3 falls in 40 far-range rough episodes). Not on
+            # three legs: the three-beat walk's feet slide on mu = 0.8 too (7 of 20 flat teleop episodes fell)
+            feeds = not self.rough_seen and self.mode not in THREE_LEG_MODES
+            self.loco.friction = self.reach.friction if feeds else None
         return self.loco.step(
             state, self.mode, self.gait, w.v_cmd, w.yaw_rate_cmd, self.carried_kg, lambda: self._lifted_foot_ref(state)
         )

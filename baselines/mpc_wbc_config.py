@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 from pedibench.baselines.convex_mpc import MpcConfig
 from pedibench.baselines.gait import FOUR_LEG_KINDS, THREE_LEG_KINDS, GaitConfig
 from pedibench.baselines.tripod import THREE_LEG_POLICIES, FootFilterConfig
-from pedibench.baselines.wbc_config import WbcConfig
+from pedibench.baselines.wbc_config import WbcConfig, setting_value
 from pedibench.baselines.wbc_config import for_robot as wbc_for_robot
 
 from pedibench.core.errors import PedibenchError, UnknownNameError
@@ -138,6 +138,9 @@ class MpcWbcConfig:
     # ... and once it has stepped, until the stance triangle's inradius is at least this share of the
     # nominal footprint's (one that barely admits the stance leaves the CoM a few mm beyond the margin)
     replant_inradius_frac: float = 0.5
+    # The walk's stance feet feed wbc_qp's friction estimate too (off: only the reaches do, as before): a
+    # trot that starts on ice before any reach has found it lowers its cones at the first slides
+    walk_friction_estimate: bool = True
     # After a walk with a load (below), a target this much higher than the swing foot is approached by
     # lifting first: the foot rises in place to the target's height, then moves over (wbc_qp's swing goes
     # straight at its goal, through whatever stands between, like a box's rim the walk stopped in front of)
@@ -275,7 +278,7 @@ def parse_arg(arg: str | None) -> MpcWbcConfig:
                 raise UnknownNameError(f"mpc_wbc {group} setting", sub, sorted(scalars))
             default = getattr(wbc, sub)
             try:
-                value = type(default)(val)
+                value = setting_value(default, val)
             except ValueError:
                 raise PedibenchError(f"mpc_wbc setting {key}={val!r}: expected {type(default).__name__}") from None
             try:
@@ -288,7 +291,7 @@ def parse_arg(arg: str | None) -> MpcWbcConfig:
             raise UnknownNameError("mpc_wbc setting", key, valid)
         default = getattr(cfg, key)
         try:
-            changes[key] = type(default)(val)
+            changes[key] = setting_value(default, val)
         except ValueError:
             raise PedibenchError(f"mpc_wbc setting {key}={val!r}: expected {type(default).__name__}") from None
     try:

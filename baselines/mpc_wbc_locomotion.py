@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 from pedibench.baselines.convex_mpc import ConvexMpc, MpcFailure, MpcSolution, rpy_from_rotation, srb_state
 from pedibench.baselines.drive_model import drive_for
+from pedibench.baselines.friction_estimate import FORCE_RATIO_EPS_N, FrictionEstimator, slide_against
 from pedibench.baselines.gait import Gait, SwingRef
 from pedibench.baselines.mpc_wbc_config import THREE_LEG_MODES, MpcWbcConfig
 from pedibench.baselines.support_geometry import incenter
@@ -102,6 +103,9 @@ class Locomotion:
         self.wbc4.drive = drive_for(cfg.wbc_walk.drive_model, robot, state)
         self.wbc3.drive = drive_for(cfg.wbc_walk3.drive_model, robot, state)
         self.wbc = self.wbc4  # the one in use: wbc3 once the planner walks on three legs (use_three_legs)
+        # the planner's friction estimate (wbc_qp's, shared across reaches), fed by the walking stance feet too
+        self.friction: FrictionEstimator | None = None
+        self._asked: dict[int, tuple[float, float, float]] = {}  # leg -> the force (N, world) the last QP asked
         self.com_des_xy: np.ndarray | None = None  # integrated command: the MPC's position reference
         self.com_des_t = state.time_s
         self.mpc_sol: MpcSolution | None = None
@@ -225,6 +229,8 @@ class Locomotion:
             self.n_qp_retries += 1
             info["qp_retried"] = True
         self.last_wbc = sol
+        if self.friction is not None and cfg.walk_friction_estimate:
+            self._feed_friction(state, v, sol)
         self.fail_streak = 0
         self.hold_joint_pos = None
         lim = cfg.wbc_walk.torque_limit_nm
@@ -234,6 +240,30 @@ class Locomotion:
         tau = np.clip(tau, -lim, lim)
         self.last_tau = tau
         return JointCommand(torque_ff_nm=tau, info=info)
+
+    def _feed_friction(self, state: RobotState, v: np.ndarray, sol) -> None:
+        """Walking stance feet that slide lower the friction estimate, as ``wbc_qp``'s standing ones do
+        (``WbcQPController._update_friction``): each foot's horizontal speed now, the force the previous QP asked
+        of it (a foot that has just touched down was asked nothing: it does not count until the next step),
+        whether it slides against that force and level. The estimate then sets the cones (``set_friction``)."""
+        assert self.friction is not None
+        wc = self.wbc.cfg
+        legs = sol.contacts
+        vel = (sol.problem["Jc"] @ v).reshape(len(legs), 3).tolist()
+        contact = np.asarray(state.foot_contact, bool).tolist()
+        spd, ratio, loaded, against = [], [], [], []
+        f_loaded = wc.f_min_n - 1e-6
+        for k, leg in enumerate(legs):
+            vx, vy, vz = vel[k]
+            s_k = math.hypot(vx, vy)
+            fx, fy, fz = self._asked.get(leg, (0.0, 0.0, 0.0))
+            spd.append(s_k)
+            ratio.append(math.hypot(fx, fy) / fz if fz > FORCE_RATIO_EPS_N else 0.0)
+            loaded.append(fz >= f_loaded and contact[leg])
+            against.append(slide_against(vx, vy, fx, fy) and abs(vz) <= wc.friction_level_slope * s_k)
+        self.friction.update(state.time_s, legs, spd, ratio, loaded, against)
+        self._asked = {leg: tuple(f) for leg, f in zip(legs, sol.forces_world_n.tolist(), strict=True)}
+        self.set_friction(self.friction.mu)
 
     def _carried_load_force(self) -> np.ndarray | None:
         """(3,) N, world: the load at the lifted foot (the mass ``wbc_qp``'s observer fitted before the walk,

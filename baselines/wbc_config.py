@@ -181,6 +181,16 @@ LENGTH_SETTINGS = (
 FORCE_SETTINGS = ("foot_load_max_n", "foot_load_probe_n_s", "foot_load_contact_n")
 
 
+def setting_value(default, text: str):
+    """``text`` as a value of ``default``'s type (a ``field=value`` override). A bool takes true/false/1/0
+    only: ``bool("false")`` is True. Raises ValueError."""
+    if isinstance(default, bool):
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ValueError(text)
+        return text.lower() in ("true", "1")
+    return type(default)(text)
+
+
 def for_robot(cfg: WbcConfig, robot: RobotModel) -> WbcConfig:
     """``cfg`` with its ``LENGTH_SETTINGS`` and ``FORCE_SETTINGS`` scaled to ``robot`` (unchanged for ANYmal C)."""
     length, mass = robot.spec.length_scale, robot.spec.mass_scale

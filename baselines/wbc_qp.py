@@ -74,7 +74,14 @@ from pedibench.baselines.friction_estimate import (
 )
 from pedibench.baselines.gait import min_jerk
 from pedibench.baselines.support_geometry import incenter
-from pedibench.baselines.wbc_config import FORCE_SETTINGS, LENGTH_SETTINGS, WbcConfig, check_ranges, for_robot
+from pedibench.baselines.wbc_config import (
+    FORCE_SETTINGS,
+    LENGTH_SETTINGS,
+    WbcConfig,
+    check_ranges,
+    for_robot,
+    setting_value,
+)
 from pedibench.baselines.wbc_high_reach import HighReach
 from pedibench.baselines.wbc_observer import BaseWrenchObserver
 from pedibench.baselines.wbc_problem import (
@@ -677,12 +684,7 @@ def parse_arg(arg: str | None, cfg: WbcConfig | None = None) -> WbcConfig:
             raise UnknownNameError("wbc_qp setting", key, list(fields))
         default = getattr(cfg, key)
         try:
-            if isinstance(default, bool):
-                if val.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError(val)
-                changes[key] = val.lower() in ("true", "1")
-            else:
-                changes[key] = type(default)(val)
+            changes[key] = setting_value(default, val)
         except ValueError:
             raise PedibenchError(f"wbc_qp setting {key}={val!r}: expected {type(default).__name__}") from None
     if "mu" in changes and "friction_estimate" not in changes:

@@ -272,3 +272,37 @@ def test_mpc_wbc_keeps_the_estimate_across_reaches_and_walks_on_it():
     assert ctrl.loco.mpc.cfg.mu == 0.12 and ctrl.loco.mpc is not mpc0
     G = ctrl.loco.mpc._constraints(3)[0]  # the MPC's friction rows use the estimate
     np.testing.assert_allclose(np.unique(np.abs(G)), [0.0, 0.12, 1.0], atol=1e-15)
+
+
+def _far_walk(friction: float, arg: str = "", duration_s: float = 2.5):
+    """mpc_wbc trotting toward the first far_range_low_friction target on flat ground of ``friction``."""
+    from pedibench.baselines.mpc_wbc import make_mpc_wbc
+
+    exp = load_experiment("far_range_low_friction")
+    robot = load_robot(exp.robot)
+    spec = next(s for _, _, s, _ in exp.episodes(robot, 0))
+    spec = replace(spec, world=replace(spec.world, friction=friction), duration_s=duration_s)
+    ctrl = make_mpc_wbc(robot, arg or None)
+    rec = run_episode(Simulator(spec.world, spec.disturbances), ctrl, spec)
+    return ctrl, rec
+
+
+def test_a_trot_on_ice_lowers_the_estimate_and_stays_up():
+    # from a standing start no reach has felt the ice: the trot's own stance feet must (before this, on
+    # mu = 0.1 it fell within 1 s, the cones at 0.6)
+    ctrl, rec = _far_walk(0.1)
+    assert ctrl.n_walks >= 1 and ctrl.mode == "walk"
+    est = ctrl.reach.friction
+    assert est.slip_events >= 1 and 0.05 <= est.mu <= 0.13
+    assert ctrl.loco.wbc4.mu == est.mu and ctrl.loco.mpc.cfg.mu == est.mu
+    assert not rec.fallen
+
+
+def test_the_trot_feeds_nothing_when_told_not_to_or_on_grippy_ground():
+    on, _ = _far_walk(0.1, duration_s=1.5)
+    off, _ = _far_walk(0.1, "walk_friction_estimate=false", duration_s=1.5)
+    # off: only the standing start's slides count (wbc_qp before the walk), none of the trot's
+    assert off.n_walks >= 1 and off.reach.friction.slip_events < on.reach.friction.slip_events
+    assert off.reach.friction.mu > on.reach.friction.mu
+    grippy, _ = _far_walk(0.8, duration_s=1.5)
+    assert grippy.mode == "walk" and grippy.reach.friction.slip_events == 0 and grippy.reach.friction.mu == 0.6
