@@ -245,7 +245,7 @@ class Locomotion:
         """Walking stance feet that slide lower the friction estimate, as ``wbc_qp``'s standing ones do
         (``WbcQPController._update_friction``): each foot's horizontal speed now, the force the previous QP asked
         of it (a foot that has just touched down was asked nothing: it does not count until the next step),
-        whether it slides against that force and level. The estimate then sets the cones (``set_friction``)."""
+        whether it slides against that force and level. The planner sets the cones from it before the next step."""
         assert self.friction is not None
         wc = self.wbc.cfg
         legs = sol.contacts
@@ -263,7 +263,6 @@ class Locomotion:
             against.append(slide_against(vx, vy, fx, fy) and abs(vz) <= wc.friction_level_slope * s_k)
         self.friction.update(state.time_s, legs, spd, ratio, loaded, against)
         self._asked = {leg: tuple(f) for leg, f in zip(legs, sol.forces_world_n.tolist(), strict=True)}
-        self.set_friction(self.friction.mu)
 
     def _carried_load_force(self) -> np.ndarray | None:
         """(3,) N, world: the load at the lifted foot (the mass ``wbc_qp``'s observer fitted before the walk,
