@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pedibench.control.protocol import Controller
+from pedibench.core.blas import one_blas_thread
 from pedibench.core.errors import check_target
 from pedibench.core.frames import ControlFrame, Frame, express
 from pedibench.core.state import RobotState
@@ -102,7 +103,20 @@ def run_episode(
     ``on_control(state, target_world)``, if given, is called before every controller call and once
     with the final state (``target_world`` (3,) m); ``sim.data`` then holds that instant. It must
     not change the simulation (videos use it to render what is being measured).
+
+    The episode runs on one BLAS thread (``pedibench.core.blas``): its record does not depend on the
+    environment's thread count.
     """
+    with one_blas_thread():
+        return _run_episode(sim, controller, spec, on_control)
+
+
+def _run_episode(
+    sim: Simulator,
+    controller: Controller,
+    spec: EpisodeSpec,
+    on_control: Callable[[RobotState, np.ndarray], None] | None,
+) -> EpisodeRecord:
     robot = sim.robot
     swing = robot.spec.swing_index
     state = sim.reset(seed=spec.seed)
