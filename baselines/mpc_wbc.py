@@ -76,6 +76,7 @@ from pedibench.baselines.mpc_wbc_walk import WalkCommand
 from pedibench.baselines.support_geometry import distance_to_hull, incenter
 from pedibench.baselines.tripod import (
     FootReference,
+    LevelLegReach,
     three_leg_footprint,
     walk_on_three_legs,
     walk_on_three_legs_after_weighing,
@@ -159,6 +160,9 @@ class MpcWbcController:
         self.gait3_load.reset(state.time_s)
         self.gait = self.gait4  # the one in use: gait3 while walking on three legs
         self.foot_ref = FootReference(cfg.foot3)
+        self.level_reach = (
+            LevelLegReach(r, cfg.foot3_haa_margin_rad, cfg.foot3_roll_max_rad) if cfg.foot3_level_reach else None
+        )
         self.walk3_pending = False  # three_legs="always": walk on three legs once wbc_qp's swing has begun
         self.weigh_pending = False  # a far target while a reach starts: the foot is weighed first (weigh_first)
         self.weigh_xyz = np.zeros(3)  # world, m: where the foot is held while it is weighed
@@ -556,6 +560,9 @@ class MpcWbcController:
     def _lifted_foot_ref(self, state: RobotState) -> SwingRef:
         """The lifted foot's reference: the target clamped to the reach from here (wbc_qp's clamp), filtered."""
         goal = self._stance_reach(state).clamp_target(self.target_world)
+        if self.level_reach is not None:
+            leg_q = state.joint_pos_rad[self.level_reach.leg_joints]
+            goal = self.level_reach.clamp(goal, state.base_pos_world, state.rotation_base_to_world, leg_q)
         # a target moving at a steady speed is followed without the filter's lag (2 v / omega)
         vel = self.target_vel if np.linalg.norm(goal - self.target_world) < 1e-9 else None
         return self.foot_ref.update(goal, self.dt_last, vel)

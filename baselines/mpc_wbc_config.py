@@ -64,6 +64,14 @@ class MpcWbcConfig:
     gait3: GaitConfig = field(default_factory=_three_leg_gait)  # three legs (the foot kept up)
     gait3_load: GaitConfig = field(default_factory=_loaded_three_leg_gait)  # three legs, a load at the foot
     foot3: FootFilterConfig = field(default_factory=FootFilterConfig)  # the lifted foot's reference
+    # on three legs, with the foot above its hip's abduction axis, the foot's goal stays where the abduction
+    # reaches it (foot3_haa_margin_rad inside its range) with the trunk rolled at most foot3_roll_max_rad
+    # (tripod.LevelLegReach). Without it a high, outward target in teleop_tracking put RF's HAA at its end
+    # stop and the foot task rolled the trunk 14 deg in 0.7 s: a fall. 0.12 rad: flat teleop final error
+    # 0.0071 m (0.0093 with 0.07)
+    foot3_level_reach: bool = True
+    foot3_haa_margin_rad: float = 0.0
+    foot3_roll_max_rad: float = 0.12
     # when to walk on three legs (baselines/tripod.py): "off", "auto" (the foot already up or loaded),
     # "always" (a standing start too: the foot lifts first)
     three_legs: str = "auto"

@@ -11,6 +11,10 @@ pedipulating foot lifted), the foot is a task of the whole-body QP in the world 
   ``wbc_qp``'s own clamp) filtered to what the leg can follow: a critically damped second-order
   filter (``omega_rad_s``) with its velocity and acceleration limited. A target that jumps or runs
   away from the walking robot gives a reference that the foot task can track.
+- ``LevelLegReach``: that goal kept where the leg reaches it within its joint limits with the trunk
+  level. Beyond them (a target high and far outward: the hip's abduction at its end stop) the foot
+  task got the rest of the way by rolling the trunk toward the foot, and the rolled trunk reached
+  farther still: a hold on three legs rolled 14 degrees in 0.7 s and fell (``teleop_tracking``).
 - ``walk_on_three_legs``: the mode rule (``MpcWbcConfig.three_legs``); ``weigh_first`` and
   ``walk_on_three_legs_after_weighing``: a far target given while a reach is starting, before the
   foot is up, waits for the lift to tell whether the foot carries a load.
@@ -18,12 +22,15 @@ pedipulating foot lifted), the foot is a task of the whole-body QP in the world 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from pedibench.baselines.gait import SwingRef
+from pedibench.baselines.leg_ik import LegChain
 
 from pedibench.core.errors import UnknownNameError
+from pedibench.robots.model import RobotModel
 
 # MpcWbcConfig.three_legs: "off" (four-legged stop-walk-reach only), "auto" (walk on three legs when
 # the foot is already up or carries a load; a standing start walks on four), "always" (a standing
@@ -84,6 +91,84 @@ class FootReference:
         self.pos = self.pos + dt_s * vel
         self.vel = vel
         return SwingRef(self.pos.copy(), self.vel.copy(), acc)
+
+
+class LevelLegReach:
+    """The lifted leg's goal, kept where the hip's abduction (HAA) reaches it with the trunk's roll limited.
+
+    The leg's knee and hip flexion (HFE, KFE) turn about parallel axes, so the foot stays in a plane at a
+    fixed distance ``d`` from the HAA axis, and the abduction angle that puts the foot at a point follows
+    from the point and the foot's side of that plane (above or below the axis). A goal that needs more
+    abduction than the joint's range less ``haa_margin_rad`` is turned about the HAA axis to the nearest
+    angle in range (its distance from the axis and its position along it kept; the reach ball of
+    ``wbc_qp``'s clamp limits the rest). The axis is placed on the base with its heading, its pitch and
+    its roll limited to ``roll_max_rad``: a trunk that rolls toward the foot must not widen the reach
+    that rolled it. Only while the foot is above the axis (the leg's joints now): below it, a reach past
+    the range is made by the body and held (targets across the body, ``teleop_tracking`` flat #20:
+    final error 0.003 m without the clamp, 0.24 m with it).
+    """
+
+    def __init__(self, robot: RobotModel, haa_margin_rad: float, roll_max_rad: float = 0.0):
+        self.roll_max_rad = float(roll_max_rad)
+        if not haa_margin_rad >= 0:
+            raise ValueError(f"LevelLegReach: haa_margin_rad {haa_margin_rad} must be >= 0")
+        self.leg_joints = list(robot.spec.leg_joint_indices(robot.spec.swing_leg))
+        q0 = robot.nominal_joint_pos_rad[self.leg_joints].astype(float)
+        chain = LegChain.from_pinocchio(robot, robot.spec.swing_leg, q0)
+        self._o1, self._W1, self._chain = chain.o1.copy(), chain.W1.copy(), chain.scalar()
+        n = chain.P2[:, 2]  # the HFE axis in the HAA joint's frame (z: the HAA axis)
+        if abs(float(n[2])) > 1e-6:
+            raise ValueError(f"LevelLegReach: leg {robot.spec.swing_leg}'s HFE axis is not normal to its HAA axis")
+        self._n_angle = math.atan2(float(n[1]), float(n[0]))
+        self._n, self._n_perp = n.copy(), np.array([-n[1], n[0], 0.0])
+        self._d = float(self._plane_point(q0) @ n)
+        self.haa_lo = float(chain.lower_rad[0]) + haa_margin_rad
+        self.haa_hi = float(chain.upper_rad[0]) - haa_margin_rad
+        if self.haa_lo >= self.haa_hi:
+            raise ValueError(f"LevelLegReach: haa_margin_rad {haa_margin_rad} leaves no abduction range")
+
+    def _plane_point(self, leg_q_rad: np.ndarray) -> np.ndarray:
+        """The foot in the HAA joint's frame before the HAA rotation (3,) m."""
+        q1, q2, q3 = (float(v) for v in leg_q_rad)
+        foot, *_ = self._chain.fk_jac(0.0, q2, q3)
+        return self._W1.T @ (np.asarray(foot) - self._o1)
+
+    def clamp(
+        self,
+        goal_world: np.ndarray,
+        base_pos_world: np.ndarray,
+        rotation_base_to_world: np.ndarray,
+        leg_q_rad: np.ndarray,
+    ) -> np.ndarray:
+        """(3,) m, world: ``goal_world``, or the nearest point the abduction range reaches (``leg_q_rad``: (3,) rad)."""
+        R = np.asarray(rotation_base_to_world, float)
+        yaw = math.atan2(R[1, 0], R[0, 0])
+        pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+        roll = min(max(math.atan2(R[2, 1], R[2, 2]), -self.roll_max_rad), self.roll_max_rad)
+        cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+        cr, sr = math.cos(roll), math.sin(roll)
+        level = np.array(  # Rz(yaw) Ry(pitch) Rx(roll), the roll limited
+            [
+                [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                [-sp, cp * sr, cp * cr],
+            ]
+        )
+        goal = np.asarray(goal_world, float)
+        p = self._W1.T @ (level.T @ (goal - np.asarray(base_pos_world, float)) - self._o1)  # HAA frame
+        r = math.hypot(float(p[0]), float(p[1]))
+        if r <= abs(self._d) + 1e-6:
+            return goal  # on the HAA axis's own cylinder: no abduction angle; the reach ball decides
+        if float(self._plane_point(leg_q_rad) @ self._n_perp) <= 0.0:
+            return goal  # the foot below the axis: a reach past the range is made by the body (measured: teleop)
+        h = math.sqrt(r * r - self._d * self._d)
+        offset = self._n_angle + math.atan2(h, self._d)
+        haa = math.remainder(math.atan2(float(p[1]), float(p[0])) - offset, math.tau)
+        if self.haa_lo <= haa <= self.haa_hi:
+            return goal
+        a = min(max(haa, self.haa_lo), self.haa_hi) + offset
+        p_in = np.array([r * math.cos(a), r * math.sin(a), float(p[2])])
+        return np.asarray(base_pos_world, float) + level @ (self._o1 + self._W1 @ p_in)
 
 
 def walk_on_three_legs(policy: str, foot_up: bool, carrying: bool, standing_start: bool, rough: bool = False) -> bool:

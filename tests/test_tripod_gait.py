@@ -298,3 +298,34 @@ def test_holding_on_three_feet_puts_the_com_reference_at_the_triangle_incentre()
     step = ctrl.loco.com_des_xy - com
     assert np.linalg.norm(step) == pytest.approx(ctrl.cfg.com_lead_max_m, abs=1e-9)  # the centre is farther
     np.testing.assert_allclose(step / np.linalg.norm(step), (centre - com) / np.linalg.norm(centre - com), atol=1e-9)
+
+
+def test_level_leg_reach_keeps_reachable_goals_and_turns_others_to_the_abduction_limit():
+    from pedibench.baselines.tripod import LevelLegReach
+
+    robot = load_robot("anymal_c")
+    reach = LevelLegReach(robot, haa_margin_rad=0.0, roll_max_rad=0.12)
+    chain = reach._chain
+    rng = np.random.default_rng(3)
+    base, R = np.array([1.0, -2.0, 0.5]), np.eye(3)
+    for _ in range(200):  # any foot the joints put somewhere stays where it is
+        q = np.array([rng.uniform(reach.haa_lo, reach.haa_hi), rng.uniform(-2.5, 2.5), rng.uniform(-2.5, -0.2)])
+        foot = base + np.array(chain.fk_jac(*q)[0])
+        np.testing.assert_allclose(reach.clamp(foot, base, R, q), foot, atol=1e-12)
+    # the foot above the axis, a goal 0.3 rad past the range: moved to the point the limit reaches
+    q = np.array([reach.haa_hi + 0.3, -1.9, -1.7])
+    goal = base + np.array(chain.fk_jac(*q)[0])
+    at_limit = base + np.array(chain.fk_jac(reach.haa_hi, -1.9, -1.7)[0])
+    np.testing.assert_allclose(reach.clamp(goal, base, R, q), at_limit, atol=1e-9)
+    # the trunk rolled 0.3 rad: the goal is judged from a trunk rolled 0.12 rad, so the same out-of-range
+    # goal expressed on the rolled base is still moved (a roll does not widen the reach)
+    c, s = np.cos(0.3), np.sin(0.3)
+    rolled = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    goal_rolled = base + rolled @ np.array(chain.fk_jac(*q)[0])
+    assert np.linalg.norm(reach.clamp(goal_rolled, base, rolled, q) - goal_rolled) > 0.02
+    # below the axis the goal is left to the body
+    q_low = np.array([reach.haa_hi + 0.3, 0.8, -1.6])
+    low = base + np.array(chain.fk_jac(*q_low)[0])
+    np.testing.assert_allclose(reach.clamp(low, base, R, q_low), low, atol=1e-12)
+    with pytest.raises(ValueError, match="haa_margin_rad"):
+        LevelLegReach(robot, haa_margin_rad=-0.1)
