@@ -149,6 +149,10 @@ class MpcWbcConfig:
     # The walk's stance feet feed wbc_qp's friction estimate too (off: only the reaches do, as before): a
     # trot that starts on ice before any reach has found it lowers its cones at the first slides
     walk_friction_estimate: bool = True
+    # a walking stance foot feeds it only this long after it became a contact: under `realistic` the estimated
+    # speed of a foot that has just touched down reads 0.14 m/s on mu = 0.8 (a slide, 23 ms after touchdown,
+    # lowered the estimate to 0.095 and a far-range episode fell)
+    walk_friction_settle_s: float = 0.06
     # After a walk with a load (below), a target this much higher than the swing foot is approached by
     # lifting first: the foot rises in place to the target's height, then moves over (wbc_qp's swing goes
     # straight at its goal, through whatever stands between, like a box's rim the walk stopped in front of)

@@ -106,6 +106,7 @@ class Locomotion:
         # the planner's friction estimate (wbc_qp's, shared across reaches), fed by the walking stance feet too
         self.friction: FrictionEstimator | None = None
         self._asked: dict[int, tuple[float, float, float]] = {}  # leg -> the force (N, world) the last QP asked
+        self._contact_since: dict[int, float] = {}  # leg -> when it last became a contact of the walking QP (s)
         self.com_des_xy: np.ndarray | None = None  # integrated command: the MPC's position reference
         self.com_des_t = state.time_s
         self.mpc_sol: MpcSolution | None = None
@@ -231,6 +232,8 @@ class Locomotion:
         self.last_wbc = sol
         if self.friction is not None and cfg.walk_friction_estimate:
             self._feed_friction(state, v, sol)
+        else:
+            self._contact_since = {}  # a foot that lands while nothing is fed counts from the next walk's settle
         self.fail_streak = 0
         self.hold_joint_pos = None
         lim = cfg.wbc_walk.torque_limit_nm
@@ -245,7 +248,9 @@ class Locomotion:
         """Walking stance feet that slide lower the friction estimate, as ``wbc_qp``'s standing ones do
         (``WbcQPController._update_friction``): each foot's horizontal speed now, the force the previous QP asked
         of it (a foot that has just touched down was asked nothing: it does not count until the next step),
-        whether it slides against that force and level. The planner sets the cones from it before the next step."""
+        whether it slides against that force and level. A foot counts only ``walk_friction_settle_s`` after it
+        became a contact: the state estimate of a foot that has just touched down is not yet still. The planner
+        sets the cones from it before the next step."""
         assert self.friction is not None
         wc = self.wbc.cfg
         legs = sol.contacts
@@ -253,13 +258,17 @@ class Locomotion:
         contact = np.asarray(state.foot_contact, bool).tolist()
         spd, ratio, loaded, against = [], [], [], []
         f_loaded = wc.f_min_n - 1e-6
+        t = state.time_s
+        since = {leg: self._contact_since.get(leg, t) for leg in legs}
+        self._contact_since = since
+        settled = t - self.cfg.walk_friction_settle_s + 1e-9
         for k, leg in enumerate(legs):
             vx, vy, vz = vel[k]
             s_k = math.hypot(vx, vy)
             fx, fy, fz = self._asked.get(leg, (0.0, 0.0, 0.0))
             spd.append(s_k)
             ratio.append(math.hypot(fx, fy) / fz if fz > FORCE_RATIO_EPS_N else 0.0)
-            loaded.append(fz >= f_loaded and contact[leg])
+            loaded.append(fz >= f_loaded and contact[leg] and since[leg] <= settled)
             against.append(slide_against(vx, vy, fx, fy) and abs(vz) <= wc.friction_level_slope * s_k)
         self.friction.update(state.time_s, legs, spd, ratio, loaded, against)
         self._asked = {leg: tuple(f) for leg, f in zip(legs, sol.forces_world_n.tolist(), strict=True)}
