@@ -306,3 +306,23 @@ def test_the_trot_feeds_nothing_when_told_not_to_or_on_grippy_ground():
     assert off.reach.friction.mu > on.reach.friction.mu
     grippy, _ = _far_walk(0.8, duration_s=1.5)
     assert grippy.mode == "walk" and grippy.reach.friction.slip_events == 0 and grippy.reach.friction.mu == 0.6
+
+
+def test_a_just_landed_foot_under_realistic_sensing_is_not_read_as_a_slide():
+    # far_range_tracking flat #24 under `realistic`: 23 ms after LF touched down at 2.26 s its estimated speed
+    # read 0.14 m/s on mu = 0.8 and, counted, dropped the estimate to 0.095 (the episode fell in the reach after)
+    from pedibench.baselines.mpc_wbc import make_mpc_wbc
+    from pedibench.fidelity.profile import load_profile
+
+    exp = load_experiment("far_range_tracking")
+    robot = load_robot(exp.robot)
+    spec = next(s for sc, i, s, _ in exp.episodes(robot, 0) if sc.name == "flat" and i == 24)
+    spec = replace(spec, duration_s=2.4, profile=load_profile("realistic"))
+    events = {}
+    for arg in ("", "walk_friction_settle_s=0"):
+        ctrl = make_mpc_wbc(robot, arg or None)
+        run_episode(Simulator(spec.world, spec.disturbances), ctrl, spec)
+        assert ctrl.n_walks >= 1
+        events[arg] = (ctrl.reach.friction.slip_events, ctrl.reach.friction.mu)
+    assert events[""] == (0, 0.6)
+    assert events["walk_friction_settle_s=0"][0] >= 1 and events["walk_friction_settle_s=0"][1] < 0.2
