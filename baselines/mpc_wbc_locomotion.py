@@ -38,6 +38,8 @@ from pedibench.core.frames import yaw_rotation
 from pedibench.core.state import JointCommand, RobotState
 from pedibench.robots.model import RobotModel
 
+FEED_GAP_S = 0.01  # a pause this long in _feed_friction's calls (not walking, or not feeding) resets its memory
+
 
 class LocomotionQP(WholeBodyQP):
     """``WholeBodyQP`` plus swing-foot tasks for any set of legs and tracking of desired contact forces.
@@ -107,6 +109,7 @@ class Locomotion:
         self.friction: FrictionEstimator | None = None
         self._asked: dict[int, tuple[float, float, float]] = {}  # leg -> the force (N, world) the last QP asked
         self._contact_since: dict[int, float] = {}  # leg -> when it last became a contact of the walking QP (s)
+        self._feed_t: float | None = None  # when _feed_friction last ran (s): a gap starts its memory afresh
         self.com_des_xy: np.ndarray | None = None  # integrated command: the MPC's position reference
         self.com_des_t = state.time_s
         self.mpc_sol: MpcSolution | None = None
@@ -232,8 +235,6 @@ class Locomotion:
         self.last_wbc = sol
         if self.friction is not None and cfg.walk_friction_estimate:
             self._feed_friction(state, v, sol)
-        else:
-            self._contact_since = {}  # a foot that lands while nothing is fed counts from the next walk's settle
         self.fail_streak = 0
         self.hold_joint_pos = None
         lim = cfg.wbc_walk.torque_limit_nm
@@ -259,7 +260,12 @@ class Locomotion:
         spd, ratio, loaded, against = [], [], [], []
         f_loaded = wc.f_min_n - 1e-6
         t = state.time_s
-        since = {leg: self._contact_since.get(leg, t) for leg in legs}
+        if self._feed_t is None or t - self._feed_t > FEED_GAP_S:
+            # not fed since (a reach, a three-legged walk, rough ground): what the feet did then is not known here
+            self._asked, self._contact_since = {}, {}
+        self._feed_t = t
+        # a foot counts from walk_friction_settle_s after it became a contact that touches the ground
+        since = {leg: self._contact_since.get(leg, t) if contact[leg] else t for leg in legs}
         self._contact_since = since
         settled = t - self.cfg.walk_friction_settle_s + 1e-9
         for k, leg in enumerate(legs):

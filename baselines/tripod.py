@@ -98,14 +98,14 @@ class LevelLegReach:
 
     The leg's knee and hip flexion (HFE, KFE) turn about parallel axes, so the foot stays in a plane at a
     fixed distance ``d`` from the HAA axis, and the abduction angle that puts the foot at a point follows
-    from the point and the foot's side of that plane (above or below the axis). A goal that needs more
-    abduction than the joint's range less ``haa_margin_rad`` is turned about the HAA axis to the nearest
-    angle in range (its distance from the axis and its position along it kept; the reach ball of
-    ``wbc_qp``'s clamp limits the rest). The axis is placed on the base with its heading, its pitch and
-    its roll limited to ``roll_max_rad``: a trunk that rolls toward the foot must not widen the reach
-    that rolled it. Only while the foot is above the axis (the leg's joints now): below it, a reach past
-    the range is made by the body and held (targets across the body, ``teleop_tracking`` flat #20:
-    final error 0.003 m without the clamp, 0.24 m with it).
+    from the point and the foot's side of that plane (above or below the axis). A goal that the range less
+    ``haa_margin_rad`` reaches on neither side is turned about the HAA axis, on the side above it, to the
+    range's nearer end (its distance from the axis and its position along it kept; ``wbc_qp``'s reach
+    ball, applied before, may then be left by a few cm). The axis is placed on the base with its heading,
+    its pitch and its roll limited to ``roll_max_rad``: a trunk that rolls toward the foot must not widen
+    the reach that rolled it. Only while the foot is above the axis (the leg's joints now): below it, a
+    reach past the range is made by the body and held (targets across the body, ``teleop_tracking`` flat
+    #20: final error 0.003 m without the clamp, 0.24 m with it).
     """
 
     def __init__(self, robot: RobotModel, haa_margin_rad: float, roll_max_rad: float = 0.0):
@@ -117,8 +117,11 @@ class LevelLegReach:
         chain = LegChain.from_pinocchio(robot, robot.spec.swing_leg, q0)
         self._o1, self._W1, self._chain = chain.o1.copy(), chain.W1.copy(), chain.scalar()
         n = chain.P2[:, 2]  # the HFE axis in the HAA joint's frame (z: the HAA axis)
-        if abs(float(n[2])) > 1e-6:
-            raise ValueError(f"LevelLegReach: leg {robot.spec.swing_leg}'s HFE axis is not normal to its HAA axis")
+        if abs(float(n[2])) > 1e-6 or abs(abs(float(chain.P3[2, 2])) - 1.0) > 1e-6:
+            raise ValueError(
+                f"LevelLegReach: leg {robot.spec.swing_leg}'s HFE axis is not normal to its HAA axis, or its KFE "
+                "axis not parallel to its HFE axis"
+            )
         self._n_angle = math.atan2(float(n[1]), float(n[0]))
         self._n, self._n_perp = n.copy(), np.array([-n[1], n[0], 0.0])
         self._d = float(self._plane_point(q0) @ n)
@@ -129,7 +132,7 @@ class LevelLegReach:
 
     def _plane_point(self, leg_q_rad: np.ndarray) -> np.ndarray:
         """The foot in the HAA joint's frame before the HAA rotation (3,) m."""
-        q1, q2, q3 = (float(v) for v in leg_q_rad)
+        _, q2, q3 = (float(v) for v in leg_q_rad)
         foot, *_ = self._chain.fk_jac(0.0, q2, q3)
         return self._W1.T @ (np.asarray(foot) - self._o1)
 
@@ -162,11 +165,17 @@ class LevelLegReach:
         if float(self._plane_point(leg_q_rad) @ self._n_perp) <= 0.0:
             return goal  # the foot below the axis: a reach past the range is made by the body (measured: teleop)
         h = math.sqrt(r * r - self._d * self._d)
+        angle = math.atan2(float(p[1]), float(p[0]))
+        below = math.remainder(angle - self._n_angle - math.atan2(-h, self._d), math.tau)
+        if self.haa_lo <= below <= self.haa_hi:
+            return goal  # reached with the foot below the axis (a lower target): nothing to keep it from
         offset = self._n_angle + math.atan2(h, self._d)
-        haa = math.remainder(math.atan2(float(p[1]), float(p[0])) - offset, math.tau)
+        haa = math.remainder(angle - offset, math.tau)
         if self.haa_lo <= haa <= self.haa_hi:
             return goal
-        a = min(max(haa, self.haa_lo), self.haa_hi) + offset
+        to_lo = abs(math.remainder(haa - self.haa_lo, math.tau))
+        to_hi = abs(math.remainder(haa - self.haa_hi, math.tau))
+        a = (self.haa_lo if to_lo < to_hi else self.haa_hi) + offset
         p_in = np.array([r * math.cos(a), r * math.sin(a), float(p[2])])
         return np.asarray(base_pos_world, float) + level @ (self._o1 + self._W1 @ p_in)
 

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from pedibench.core.state import JointCommand
@@ -49,6 +50,7 @@ def test_episode_limits_blas_to_one_thread_and_restores_it():
     assert set(after) == {2}  # the caller's setting is back
 
 
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="OpenBLAS caps its threads at the core count")
 def test_walk_is_bit_identical_with_one_or_two_blas_threads():
     procs = [
         subprocess.Popen(
@@ -59,7 +61,11 @@ def test_walk_is_bit_identical_with_one_or_two_blas_threads():
         )
         for n in (1, 2)
     ]
-    digests = [p.communicate(timeout=120)[0].strip() for p in procs]
+    try:
+        digests = [p.communicate(timeout=120)[0].strip() for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
     assert all(p.returncode == 0 for p in procs)
     assert digests[0] and digests[0] == digests[1]
     np.testing.assert_equal(len(digests[0]), 40)

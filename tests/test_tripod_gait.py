@@ -308,21 +308,28 @@ def test_level_leg_reach_keeps_reachable_goals_and_turns_others_to_the_abduction
     chain = reach._chain
     rng = np.random.default_rng(3)
     base, R = np.array([1.0, -2.0, 0.5]), np.eye(3)
-    for _ in range(200):  # any foot the joints put somewhere stays where it is
-        q = np.array([rng.uniform(reach.haa_lo, reach.haa_hi), rng.uniform(-2.5, 2.5), rng.uniform(-2.5, -0.2)])
-        foot = base + np.array(chain.fk_jac(*q)[0])
-        np.testing.assert_allclose(reach.clamp(foot, base, R, q), foot, atol=1e-12)
+
+    def joints():
+        return np.array([rng.uniform(reach.haa_lo, reach.haa_hi), rng.uniform(-2.5, 2.5), rng.uniform(-2.5, -0.2)])
+
+    for _ in range(300):  # a foot the joints reach stays where it is, whatever the leg's joints are now
+        goal, now = joints(), joints()
+        foot = base + np.array(chain.fk_jac(*goal)[0])
+        np.testing.assert_allclose(reach.clamp(foot, base, R, now), foot, atol=1e-12)
     # the foot above the axis, a goal 0.3 rad past the range: moved to the point the limit reaches
     q = np.array([reach.haa_hi + 0.3, -1.9, -1.7])
     goal = base + np.array(chain.fk_jac(*q)[0])
     at_limit = base + np.array(chain.fk_jac(reach.haa_hi, -1.9, -1.7)[0])
     np.testing.assert_allclose(reach.clamp(goal, base, R, q), at_limit, atol=1e-9)
-    # the trunk rolled 0.3 rad: the goal is judged from a trunk rolled 0.12 rad, so the same out-of-range
-    # goal expressed on the rolled base is still moved (a roll does not widen the reach)
+    # a goal in range on a trunk rolled 0.3 rad toward the foot is judged from one rolled 0.12 rad: moved (a roll
+    # does not widen the reach); without the cap it stays
     c, s = np.cos(0.3), np.sin(0.3)
     rolled = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-    goal_rolled = base + rolled @ np.array(chain.fk_jac(*q)[0])
-    assert np.linalg.norm(reach.clamp(goal_rolled, base, rolled, q) - goal_rolled) > 0.02
+    q_in = np.array([reach.haa_hi - 0.1, -1.9, -1.7])
+    on_rolled = base + rolled @ np.array(chain.fk_jac(*q_in)[0])
+    assert np.linalg.norm(reach.clamp(on_rolled, base, rolled, q_in) - on_rolled) > 0.03
+    uncapped = LevelLegReach(robot, haa_margin_rad=0.0, roll_max_rad=1.0)
+    np.testing.assert_allclose(uncapped.clamp(on_rolled, base, rolled, q_in), on_rolled, atol=1e-12)
     # below the axis the goal is left to the body
     q_low = np.array([reach.haa_hi + 0.3, 0.8, -1.6])
     low = base + np.array(chain.fk_jac(*q_low)[0])
