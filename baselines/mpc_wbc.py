@@ -144,6 +144,12 @@ class MpcWbcController:
         self.nominal_inradius_m = support_margin(incenter(feet0[stance, :2]), feet0[stance, :2])
         self.three_leg_feet_xy = three_leg_footprint(self.nominal_feet_xy, self.reach_shift_xy)
         self.leg_cols = [robot.pin_v_index[list(robot.spec.leg_joint_indices(leg))] for leg in robot.spec.legs]
+        self.level_reach: LevelLegReach | None = None  # the lifted foot's abduction clamp (stateless)
+        if cfg.foot3_level_reach:
+            try:
+                self.level_reach = LevelLegReach(robot, cfg.foot3_haa_margin_rad, cfg.foot3_roll_max_rad)
+            except ValueError as exc:  # a margin wider than this robot's abduction range
+                raise PedibenchError(f"mpc_wbc setting foot3_haa_margin_rad={cfg.foot3_haa_margin_rad}: {exc}") from exc
         self._reset_done = False
 
     # ------------------------------------------------------------------ lifecycle
@@ -160,9 +166,6 @@ class MpcWbcController:
         self.gait3_load.reset(state.time_s)
         self.gait = self.gait4  # the one in use: gait3 while walking on three legs
         self.foot_ref = FootReference(cfg.foot3)
-        self.level_reach = (
-            LevelLegReach(r, cfg.foot3_haa_margin_rad, cfg.foot3_roll_max_rad) if cfg.foot3_level_reach else None
-        )
         self.walk3_pending = False  # three_legs="always": walk on three legs once wbc_qp's swing has begun
         self.weigh_pending = False  # a far target while a reach starts: the foot is weighed first (weigh_first)
         self.weigh_xyz = np.zeros(3)  # world, m: where the foot is held while it is weighed

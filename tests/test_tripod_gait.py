@@ -15,7 +15,7 @@ from pedibench.baselines.tripod import (
     weigh_first,
 )
 
-from pedibench.core.errors import UnknownNameError
+from pedibench.core.errors import PedibenchError, UnknownNameError
 from pedibench.core.frames import yaw_rotation
 from pedibench.robots.model import load_robot
 from pedibench.sim.world import Simulator, WorldConfig
@@ -336,3 +336,5 @@ def test_level_leg_reach_keeps_reachable_goals_and_turns_others_to_the_abduction
     np.testing.assert_allclose(reach.clamp(low, base, R, q_low), low, atol=1e-12)
     with pytest.raises(ValueError, match="haa_margin_rad"):
         LevelLegReach(robot, haa_margin_rad=-0.1)
+    with pytest.raises(PedibenchError, match="foot3_haa_margin_rad=2.0"):  # wider than the range: refused by name
+        make_mpc_wbc(robot, "foot3_haa_margin_rad=2")
