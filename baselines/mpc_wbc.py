@@ -145,11 +145,12 @@ class MpcWbcController:
         self.three_leg_feet_xy = three_leg_footprint(self.nominal_feet_xy, self.reach_shift_xy)
         self.leg_cols = [robot.pin_v_index[list(robot.spec.leg_joint_indices(leg))] for leg in robot.spec.legs]
         self.level_reach: LevelLegReach | None = None  # the lifted foot's abduction clamp (stateless)
-        if cfg.foot3_level_reach:
+        c = self.cfg
+        if c.foot3_level_reach:
             try:
-                self.level_reach = LevelLegReach(robot, cfg.foot3_haa_margin_rad, cfg.foot3_roll_max_rad)
+                self.level_reach = LevelLegReach(robot, c.foot3_haa_margin_rad, c.foot3_roll_max_rad)
             except ValueError as exc:  # a margin wider than this robot's abduction range
-                raise PedibenchError(f"mpc_wbc setting foot3_haa_margin_rad={cfg.foot3_haa_margin_rad}: {exc}") from exc
+                raise PedibenchError(f"mpc_wbc setting foot3_haa_margin_rad={c.foot3_haa_margin_rad}: {exc}") from exc
         self._reset_done = False
 
     # ------------------------------------------------------------------ lifecycle
