@@ -89,3 +89,32 @@ def test_a_walk_from_the_reach_stands_still_on_three_feet_before_its_first_step(
     assert t_step - t_walk3 == pytest.approx(settle, abs=2 * sim.cfg.physics_dt_s)
     assert max(v_settle) == 0.0  # held at rest while the three feet stand
     assert ctrl.walk.goal_xy is not None and np.linalg.norm(ctrl.walk.v_cmd) > 0.0  # then it walks
+
+
+def _teleop_flat_18(arg: str | None):
+    """teleop_tracking flat #18 (seed 0) to 15.5 s: in hold3 its target goes high and far outward of RF's hip."""
+    from pedibench.harness.episode import run_episode
+    from pedibench.harness.experiment import load_experiment
+
+    exp = load_experiment("teleop_tracking")
+    spec = next(s for sc, i, s, _ in exp.episodes(ROBOT, 0) if sc.name == "flat" and i == 18)
+    spec = dataclasses.replace(spec, duration_s=15.5)
+    ctrl = make_mpc_wbc(ROBOT, arg)
+    roll_deg = []
+
+    def on_control(state, _target):
+        if 12.0 <= state.time_s and ctrl.mode == "hold3":  # where the unclamped trunk rolled over
+            R = state.rotation_base_to_world
+            roll_deg.append(abs(np.degrees(np.arctan2(R[2, 1], R[2, 2]))))
+
+    rec = run_episode(Simulator(spec.world, spec.disturbances), ctrl, spec, on_control=on_control)
+    return rec, max(roll_deg, default=0.0)
+
+
+def test_a_high_outward_target_on_three_legs_does_not_roll_the_trunk_over():
+    # RF's abduction at its end stop: without the clamp the foot task rolled the trunk 14 deg in 0.7 s and the
+    # robot fell at 14.9 s; with it the trunk stays level (tripod.LevelLegReach)
+    rec, roll = _teleop_flat_18(None)
+    assert not rec.fallen and 0.0 < roll < 3.0
+    rec_off, roll_off = _teleop_flat_18("foot3_level_reach=false")
+    assert rec_off.fallen or roll_off > 10.0
