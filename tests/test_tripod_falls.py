@@ -1,5 +1,6 @@
 """Tests of what keeps ``mpc_wbc``'s walk on three legs standing: a held target that passes behind the hip
-starts a walk, and a walk that begins from ``wbc_qp``'s reach first stands still on three feet."""
+starts a walk, a walk that begins from ``wbc_qp``'s reach first stands still on three feet, and a high outward
+target does not roll the held trunk over (the abduction clamp)."""
 
 from __future__ import annotations
 
