@@ -153,6 +153,22 @@ def test_infeasible_qp_falls_back_to_safe_hold(solver):
     assert abs(sim.state().base_pos_world[2] - ROBOT.nominal_base_height_m) < 0.03  # stands
 
 
+def test_safe_hold_with_no_foot_on_the_ground_holds_the_joints_against_their_own_weight():
+    # A QP failing while no foot touches (a flight phase, a robot tipping over) once crashed the fallback:
+    # the static stance had no feet to stand on.
+    from pedibench.control.stand import static_stance_torques
+
+    q = ROBOT.nominal_pin_q()
+    data = ROBOT.pin_model.createData()
+    g_joints = ROBOT.joints_from_pin_v(pin.computeGeneralizedGravity(ROBOT.pin_model, data, q))
+    np.testing.assert_allclose(static_stance_torques(ROBOT, q, ()), g_joints, atol=1e-12)
+    ctrl = WbcQPController(ROBOT, WbcConfig())
+    state = dataclasses.replace(Simulator(WorldConfig()).reset(), foot_contact=np.zeros(ROBOT.spec.n_legs, bool))
+    ctrl.last_tau, ctrl.fail_streak, ctrl.hold_joint_pos = None, 4, None
+    cmd = wbc_qp.safe_hold(ctrl, state, q, (), {})
+    assert np.all(np.isfinite(cmd.torque_ff_nm)) and cmd.joint_pos_target_rad is not None
+
+
 @pytest.mark.parametrize("high_reach", [False, True])
 def test_far_target_is_clamped_reported_and_survived(high_reach):
     solver = "daqp" if "daqp" in SOLVERS else "osqp"

@@ -21,11 +21,14 @@ def static_stance_torques(robot: RobotModel, q_pin: np.ndarray, stance_feet: tup
     """(n_joints,) joint torques that hold ``q_pin`` statically on the given feet (leg indices).
 
     Solves the base rows of ``g(q) = J_c^T f`` for minimum-norm foot forces f,
-    then returns the joint rows ``g_j - J_j^T f`` in pedibench joint order.
+    then returns the joint rows ``g_j - J_j^T f`` in pedibench joint order. With no stance feet (a
+    flight phase, a robot in the air) there are no foot forces: the joints' own gravity torques.
     """
     m = robot.pin_model
     data = m.createData()
     g = pin.computeGeneralizedGravity(m, data, q_pin)
+    if not stance_feet:
+        return robot.joints_from_pin_v(g)
     pin.computeJointJacobians(m, data, q_pin)
     pin.updateFramePlacements(m, data)
     J = np.vstack(
