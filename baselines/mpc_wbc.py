@@ -35,7 +35,9 @@ The planner (``MpcWbcController``) works in modes:
   under the hips, the nominal footprint) until every leg has stepped once, stops, settles and checks
   again (now also for an inradius of ``replant_inradius_frac`` of the nominal footprint's), at most
   ``replant_max`` times (``n_replants``, ``info["replanted"]`` on the step that decides it). A first
-  stop is judged by the stance solve alone, so episodes that never re-plant are unchanged.
+  stop is judged by the stance solve alone, so episodes that never re-plant are unchanged. Once the
+  re-plants are spent, a footprint that still admits no stance is not reached from: the robot stays on
+  four feet in ``settle`` and tries again every ``settle_s`` (``n_reach_refused``, ``info["reach_refused"]``).
 
 A target that moves by more than ``replan_tol_m`` is re-planned: from ``reach`` the robot walks
 again if the new target is out of reach. Whether it puts RF down for that walk (RF becomes the first
@@ -189,6 +191,7 @@ class MpcWbcController:
         self.hold_yaw = self._yaw(state)
         self.n_walks = 0
         self.n_replants = 0
+        self.n_reach_refused = 0  # reaches not begun: no stance on the footprint, and no re-plant left
         self.replant_reason: str | None = None  # why the last re-plant was needed (stance_on_feet's error)
         self.mode_after_replant = False
         self.lift_pending = False  # _lift_first
@@ -391,8 +394,15 @@ class MpcWbcController:
             except PedibenchError as exc:
                 # only wbc_qp's _begin (stance_on_feet on the landed feet) raises: the feet moved after
                 # the footprint check in settle, or the reach began without a walk
-                if begun or self.n_replants >= cfg.replant_max:
+                if begun:
                     raise
+                if self.n_replants >= cfg.replant_max:
+                    # no re-plant left: stand on the four feet rather than lift one off a footprint
+                    # that cannot carry the robot on the other three
+                    self.n_reach_refused += 1
+                    self._enter("settle", t)
+                    cmd = self._locomotion_step(state)
+                    return dataclasses.replace(cmd, info={**(cmd.info or {}), "reach_refused": True})
                 return self._replant(state, str(exc))
             info = dict(cmd.info or {})
             info["mode"] = "reach"

@@ -365,6 +365,32 @@ def test_a_failed_stance_solve_in_the_reach_steps_in_place_then_reaches():
     assert np.linalg.norm(states[-1].foot_pos_world[ROBOT.spec.swing_index] - world) < 0.03
 
 
+def test_a_stance_solve_that_keeps_failing_after_the_replants_leaves_the_robot_on_four_feet():
+    # with the re-plants spent, a reach whose stance solve fails used to re-raise out of compute(): the
+    # episode ended in an exception. Now the robot stays on its four feet and tries again every settle_s.
+    target = np.array([0.6, -0.25, -0.25])
+    ctrl = make_mpc_wbc(ROBOT, "replant_max=0")
+
+    def failing_begin(state):
+        raise StanceSolveError(ROBOT.spec.name, 0.015, np.zeros(ROBOT.pin_model.nq), "did not converge")
+
+    def reset(robot, state):
+        MpcWbcController.reset(ctrl, robot, state)
+        ctrl.reach._begin = failing_begin
+
+    ctrl.reset = reset
+    refused = []
+    on_step = lambda s, c: refused.append(bool(c.info.get("reach_refused")))  # noqa: E731
+    sim, states, _ = _run(ctrl, target, 2.0, on_step=on_step)
+    settle_steps = int(round(ctrl.cfg.settle_s / sim.cfg.physics_dt_s))
+    assert ctrl.n_reach_refused == sum(refused) >= 2  # refused, then refused again after a settle
+    assert ctrl.n_replants == 0 and ctrl.mode in ("settle", "reach")  # waiting, or in wbc_qp's landing before _begin
+    first = refused.index(True)
+    assert refused[first + 1 : first + settle_steps - 1] == [False] * (settle_steps - 2)  # no retry within settle_s
+    assert states[-1].foot_contact.all()  # on four feet
+    assert abs(states[-1].base_pos_world[2] - states[0].base_pos_world[2]) < 0.05
+
+
 def test_settings_are_parsed_and_unknown_ones_refused():
     ctrl = make_mpc_wbc(ROBOT, "v_max_m_s=0.3,gait=crawl")
     assert (
