@@ -601,6 +601,18 @@ def summary_markdown(
     )
     row("far-range stance kept rate", "far_range_tracking", rate("stance_kept_rate"), "–")
 
+    def height_err(f):
+        return (
+            f"{_fmt(f.get('estimator_height_error_max_m_max'))} / {_fmt(f.get('estimator_height_error_max_m_median'))}"
+        )
+
+    if "far_range_tracking" in s_other:  # only the estimating profile has an estimator error: no ideal row
+        exp = "far_range_tracking"
+        for t in _terrains(s[exp]):
+            name = f"far-range estimator height error, largest / median of each episode's largest [m], {t or 'flat'}"
+            figs = [fig(exp, c, t, s_other[exp]) for c in ctrls]
+            rows.append([f"{name} · {other}", *[height_err(f) for f in figs], "–"])
+
     def air_share(f):  # loco experiments: pooled share of walking time with the swing foot up (docs/metrics.md)
         n, k = f.get("n_walked_episodes"), f.get("n_four_legged_episodes")
         v = _fmt_ci(f.get("swing_air_share"), f.get("swing_air_share_ci95"), digits=2)
@@ -608,16 +620,26 @@ def summary_markdown(
 
     for exp, label in (("teleop_tracking", "teleop"), ("carry", "carry 2 kg")):
         row(f"{label}: tracking error while the target moves [m]", exp, err("moving_error_mean_m_mean"), "–")
-        row(f"{label}: RMS error while moving [m] / lag [s]", exp, lambda f: (
-            f"{_fmt_ci(f.get('moving_error_rms_m_mean'), f.get('moving_error_rms_m_mean_ci95'), digits=3)} / "
-            f"{_fmt_ci(f.get('lag_s_mean'), f.get('lag_s_mean_ci95'), digits=2)}"
-        ), "–")
+        row(
+            f"{label}: RMS error while moving [m] / lag [s]",
+            exp,
+            lambda f: (
+                f"{_fmt_ci(f.get('moving_error_rms_m_mean'), f.get('moving_error_rms_m_mean_ci95'), digits=3)} / "
+                f"{_fmt_ci(f.get('lag_s_mean'), f.get('lag_s_mean_ci95'), digits=2)}"
+            ),
+            "–",
+        )
         row(f"{label}: final error after the last hold [m]", exp, err("mean_error_m"), "–")
         row(f"{label}: swing foot in the air while walking (three legs: 1.00)", exp, air_share, "1.00 (three legs)")
-        row(f"{label}: swing-foot ground contact [s] / distance walked [m] / steps", exp, lambda f: (
-            f"{_fmt(f.get('swing_ground_contact_s_mean'), digits=2)} / "
-            f"{_fmt(f.get('distance_walked_m_mean'), digits=2)} / {_fmt(f.get('n_steps_mean'), digits=1)}"
-        ), "–")
+        row(
+            f"{label}: swing-foot ground contact [s] / distance walked [m] / steps",
+            exp,
+            lambda f: (
+                f"{_fmt(f.get('swing_ground_contact_s_mean'), digits=2)} / "
+                f"{_fmt(f.get('distance_walked_m_mean'), digits=2)} / {_fmt(f.get('n_steps_mean'), digits=1)}"
+            ),
+            "–",
+        )
         ok = f"{label}: success (foot never down after the lift, final ≤ 0.05 m, no fall)"
         row(ok, exp, rate("success_rate"), "–")
         row(f"{label}: fall rate", exp, rate("fall_rate"), "–")

@@ -312,6 +312,7 @@ def test_a_just_landed_foot_under_realistic_sensing_is_not_read_as_a_slide():
     # far_range_tracking flat #24 under `realistic`: 23 ms after LF touched down at 2.26 s its estimated speed
     # read 0.14 m/s on mu = 0.8 and, counted, dropped the estimate to 0.095 (the episode fell in the reach after)
     from pedibench.baselines.mpc_wbc import make_mpc_wbc
+
     from pedibench.fidelity.profile import load_profile
 
     exp = load_experiment("far_range_tracking")

@@ -169,8 +169,18 @@ def test_a_results_table_refuses_mixed_profiles(tmp_path):
     )
     rows = [json.loads(line) for line in (real_dir / "results.jsonl").read_text().splitlines()]
     assert len(rows) == 1 and rows[0]["error"] is None
-    assert "estimator_base_error_max_m" in rows[0]["metrics"]  # the estimator's error is recorded
+    m = rows[0]["metrics"]
+    assert "estimator_base_error_max_m" in m  # the estimator's error is recorded
+    # the height alone, never above the 3-D error it is part of
+    assert 0.0 < m["estimator_height_error_max_m"] <= m["estimator_base_error_max_m"] + 1e-12
+    from pedibench.report.summary import _base
+
+    assert _base(rows)["estimator_height_error_max_m_max"] == pytest.approx(
+        m["estimator_height_error_max_m"], abs=1e-15
+    )
     ideal_rows = [json.loads(line) for line in (run_dir / "results.jsonl").read_text().splitlines()]
     assert "estimator_base_error_max_m" not in ideal_rows[0]["metrics"]  # ideal rows keep their old shape
+    assert "estimator_height_error_max_m" not in ideal_rows[0]["metrics"]
+    assert "estimator_height_error_max_m_max" not in _base(ideal_rows)  # ideal summaries keep their old fields
     with pytest.raises(PedibenchError, match="profile 'realistic'"):
         run_experiment(exp, ["stand"], out, workers=1, progress=False, run_name="tiny.realistic")

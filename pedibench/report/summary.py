@@ -79,6 +79,10 @@ def _base(rows: list[dict], error_stats: tuple[str, ...] = ("mean", "median", "p
     }
     for stat in error_stats:
         out[f"{_ERROR_STATS[stat]}_ci95"] = _ci(err_values, stat)
+    heights = [x["estimator_height_error_max_m"] for x in m if "estimator_height_error_max_m" in x]
+    if heights:  # rows under an estimating profile: each episode's largest base-height error, over all episodes
+        out["estimator_height_error_max_m_max"] = float(np.max(heights))
+        out["estimator_height_error_max_m_median"] = float(np.median(heights))
     return out
 
 
@@ -407,6 +411,8 @@ def _by_param(rs: list[dict]) -> dict:
                 "stance_kept_rate",
                 "base_displacement_m_mean",
                 "stance_foot_slip_m_max",
+                "estimator_height_error_max_m_max",
+                "estimator_height_error_max_m_median",
             )
         }
         for k, g in sorted(groups.items())
