@@ -539,30 +539,3 @@ def test_latency_prediction_matches_its_formula():
         np.testing.assert_allclose(got.base_pos_world, s.base_pos_world + h * s.base_linvel_world + 0.5 * h * h * acc)
         np.testing.assert_allclose(got.foot_pos_world, s.foot_pos_world + h * foot_vel)
         assert got.time_s == 1.0 + h and got.base_angvel_base is s.base_angvel_base
-
-
-def _bouncing_drift(trust_timeout_s: float, duration_s: float = 4.0) -> float:
-    """Largest base-position error (m) of a standing robot whose feet bounce every 0.1 s (each contact
-    shorter than the 0.12 s touchdown wait), under a 0.05 m/s^2 accelerometer bias."""
-    robot = load_robot("anymal_c")
-    cfg = replace(load_profile("realistic").estimator, trust_timeout_s=trust_timeout_s)
-    kf = KinematicKF(robot, cfg, 0.0025)
-    worst = 0.0
-    for k, s in enumerate(_static_samples(robot, round(duration_s / 0.0025), np.array([0.05, 0.05, 0.0]), np.zeros(3))):
-        bounce = int(s.time_s / 0.1) % 2 == 1 and s.time_s > 0.5  # after landing_trust_s: in the air every other 0.1 s
-        s = replace(s, foot_contact=np.full(4, not bounce))
-        if k == 0:
-            kf.reset(s)
-            continue
-        kf.update(s)
-        worst = max(worst, float(np.linalg.norm(kf.x[:3] - s.truth_base_pos_world)))
-    return worst
-
-
-def test_a_robot_with_no_settled_foot_falls_back_on_its_touching_feet():
-    # Stumbling on bouncing feet, every touchdown restarts the trust wait: no foot ever counts as a stance
-    # foot, and the IMU alone lets the position run off (placo_wbik's far-range flat #29: 35 m in 6 s).
-    without = _bouncing_drift(0.0)
-    with_timeout = _bouncing_drift(0.5)
-    assert without > 0.2  # m: the IMU's bias integrated over 3.5 s
-    assert with_timeout < 0.25 * without and with_timeout < 0.05

@@ -45,13 +45,7 @@ def test_the_slip_gate_enters_the_digest_of_filter_profiles_only():
 def test_the_estimator_timing_fields_are_profile_values_in_provenance(tmp_path):
     real = load_profile("realistic")
     est = real.values()["estimator"]
-    for key in (
-        "touchdown_trust_delay_s",
-        "trust_timeout_s",
-        "landing_trust_s",
-        "slip_gate_chi2",
-        "vertical_leg_velocity",
-    ):
+    for key in ("touchdown_trust_delay_s", "landing_trust_s", "slip_gate_chi2", "vertical_leg_velocity"):
         assert key in est and key in real.provenance()["values"]["estimator"]
     assert est["touchdown_trust_delay_s"] == 0.12 and est["latency_compensation"] is True
     # A field at the value the filter had before it was a field leaves the digest as it was: profiles (and
@@ -98,8 +92,6 @@ def test_a_copy_loads_from_a_path_with_the_same_digest(tmp_path):
         ('name = "x"\n[sensing]\naccel_bias_m_s2 = nan\n', "sensing.accel_bias_m_s2", "finite"),
         ('name = "x"\n[estimator]\ntouchdown_trust_delay_s = -0.01\n', "estimator.touchdown_trust_delay_s", ">= 0"),
         ('name = "x"\n[estimator]\nlanding_trust_s = -1\n', "estimator.landing_trust_s", ">= 0"),
-        ('name = "x"\n[estimator]\ntrust_timeout_s = -0.5\n', "estimator.trust_timeout_s", ">= 0"),
-        ('name = "x"\n[estimator]\ntrust_timeout_s = nan\n', "estimator.trust_timeout_s", "finite"),
         ('name = "x"\n[estimator]\nground_height_noise_m = nan\n', "estimator.ground_height_noise_m", "finite"),
         ('name = "x"\n[estimator]\nslip_gate_chi2 = inf\n', "estimator.slip_gate_chi2", "finite"),
         ('name = "x"\n[estimator]\nlatency_compensation = 1\n', "estimator.latency_compensation", "true or false"),
