@@ -37,9 +37,7 @@ likelier outlier and every leg is kept. The gate uses measured quantities only (
 is set (leg-velocity errors of 0.5-1.2 m/s RMS in the first 10 ms of a trotting ``mpc_wbc``'s stances,
 docs/realism.md); it counts as a stance foot only after ``touchdown_trust_delay_s`` of unbroken contact, and
 is tracked as a swing foot until then. Contacts in the first ``landing_trust_s`` after reset are the robot
-settling onto the feet it starts on and count at once. A robot that stumbles on bouncing feet restarts the
-wait at every touchdown and may have no stance foot at all; after ``trust_timeout_s`` without one, every
-touching foot counts at once until one is trusted again (the IMU alone integrated a 35 m drift in 6 s).
+settling onto the feet it starts on and count at once.
 
 **Height**: in contact a foot still dips (3 mm in the first 30 ms, the impact compressing the contact) and
 rebounds (5 mm by about 120 ms) before it stays put. Read as base motion, through the legs' vertical
@@ -312,7 +310,6 @@ class KinematicKF:
         self.acc_lin_world = np.zeros(3)  # low-passed derivative of the velocity estimate, m/s^2 (attitude aid)
         self._v_post = np.zeros(3)
         self.contact_age_s = np.zeros(nf)  # time each foot has been in contact (0 out of contact)
-        self._none_trusted_s = 0.0  # time since any foot last counted as a stance foot (trust_timeout_s)
         self._since_reset_s = 0.0
         self.last: SensorSample | None = None
 
@@ -338,7 +335,6 @@ class KinematicKF:
         self._v_post = self.x[3:6].copy()
         # The robot starts on its feet (an episode sets it down 2 mm above the ground): trusted at once.
         self.contact_age_s = np.full(nf, np.inf)
-        self._none_trusted_s = 0.0  # time since any foot last counted as a stance foot
         self._since_reset_s = 0.0
         self.last = sample
 
@@ -385,9 +381,6 @@ class KinematicKF:
         landing = self._since_reset_s < c.landing_trust_s
         self.contact_age_s = np.where(touching, np.inf if landing else self.contact_age_s + dt, 0.0)
         contact = touching & (self.contact_age_s > c.touchdown_trust_delay_s)
-        self._none_trusted_s = 0.0 if contact.any() else self._none_trusted_s + dt
-        if c.trust_timeout_s > 0 and self._none_trusted_s > c.trust_timeout_s:
-            contact = touching  # a stumble: leg odometry from every touching foot beats the IMU alone
         # P <- F P F^T + Q with F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]: only the position rows and
         # columns change (F's one off-diagonal block), done as two slice updates instead of two products.
         P = self.P.copy()

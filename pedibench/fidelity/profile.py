@@ -107,9 +107,6 @@ class EstimatorConfig:
     gyro_bias_gain_1_s2: float = 0.02
     slip_gate_chi2: float = 25.0
     touchdown_trust_delay_s: float = 0.06
-    # no foot trusted this long (a stumble on bouncing feet, each touchdown restarting the wait): touching
-    # feet count at once until one is trusted again; 0 = never
-    trust_timeout_s: float = 0.0
     landing_trust_s: float = 0.2
     vertical_leg_velocity: bool = True
     ground_height_noise_m: float = 0.0
@@ -188,7 +185,6 @@ _FILTER_ONLY_FIELDS = ("estimator.slip_gate_chi2",)  # added after ideal tables 
 # Fields added later still, with the value that reproduces the behaviour from before each existed (see digest).
 _LEGACY_VALUES = {
     "estimator.touchdown_trust_delay_s": 0.06,
-    "estimator.trust_timeout_s": 0.0,
     "estimator.landing_trust_s": 0.2,
     "estimator.vertical_leg_velocity": True,
     "estimator.ground_height_noise_m": 0.0,
