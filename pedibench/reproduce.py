@@ -545,12 +545,14 @@ def summary_markdown(
         top = (table or s[exp])["controllers"].get(c, {})
         return top if terrain is None else (top.get("by_terrain") or {}).get(terrain, {})
 
-    def row(label, exp, cell, paper):  # noqa: E306
+    def row(label, exp, cell, paper, other_only=False):  # noqa: E306
         """One row per terrain of ``exp``: flat (the headline) first, a rough row under it; with a table under
-        the second profile, each row's twin under it."""
+        the second profile, each row's twin under it. ``other_only``: the twins alone (a figure only the
+        second profile has)."""
         for t in _terrains(s[exp]):
             name = label if len(_terrains(s[exp])) == 1 else f"{label}, {t or s[exp].get('headline_terrain', 'flat')}"
-            rows.append([name, *[cell(fig(exp, c, t)) for c in ctrls], paper if t is None else "–"])
+            if not other_only:
+                rows.append([name, *[cell(fig(exp, c, t)) for c in ctrls], paper if t is None else "–"])
             if exp in s_other:
                 rows.append([f"{name} · {other}", *[cell(fig(exp, c, t, s_other[exp])) for c in ctrls], "–"])
 
@@ -601,17 +603,15 @@ def summary_markdown(
     )
     row("far-range stance kept rate", "far_range_tracking", rate("stance_kept_rate"), "–")
 
-    def height_err(f):
-        return (
+    row(
+        "far-range estimator height error, largest / median of each episode's largest [m]",
+        "far_range_tracking",
+        lambda f: (
             f"{_fmt(f.get('estimator_height_error_max_m_max'))} / {_fmt(f.get('estimator_height_error_max_m_median'))}"
-        )
-
-    if "far_range_tracking" in s_other:  # only the estimating profile has an estimator error: no ideal row
-        exp = "far_range_tracking"
-        for t in _terrains(s[exp]):
-            name = f"far-range estimator height error, largest / median of each episode's largest [m], {t or 'flat'}"
-            figs = [fig(exp, c, t, s_other[exp]) for c in ctrls]
-            rows.append([f"{name} · {other}", *[height_err(f) for f in figs], "–"])
+        ),
+        "–",
+        other_only=True,  # only the estimating profile has an estimator
+    )
 
     def air_share(f):  # loco experiments: pooled share of walking time with the swing foot up (docs/metrics.md)
         n, k = f.get("n_walked_episodes"), f.get("n_four_legged_episodes")

@@ -363,13 +363,12 @@ def episode_metrics(record: EpisodeRecord, spec: EpisodeSpec, stance: tuple[int,
         row.update(metrics.friction_estimate(record.friction_mu))
     if record.estimated_base_pos_world is not None and len(t):
         # What the controller believed against the truth: the estimator's share of the error.
-        base_err = np.linalg.norm(record.estimated_base_pos_world - record.base_pos_world, axis=1)
+        base_diff = record.estimated_base_pos_world - record.base_pos_world
+        base_err = np.linalg.norm(base_diff, axis=1)
         foot_err = np.linalg.norm(record.estimated_swing_foot_world - record.swing_foot_world, axis=1)
         row["estimator_base_error_max_m"] = float(base_err.max())
         # the height alone: what a walking controller's base-height task and footholds see
-        row["estimator_height_error_max_m"] = float(
-            np.abs(record.estimated_base_pos_world[:, 2] - record.base_pos_world[:, 2]).max()
-        )
+        row["estimator_height_error_max_m"] = float(np.abs(base_diff[:, 2]).max())
         row["estimator_base_error_final_m"] = metrics.final_error(base_err, t, spec.final_window_s)
         row["estimator_foot_error_final_m"] = metrics.final_error(foot_err, t, spec.final_window_s)
     if spec.path is not None and record.swing_index is not None and len(t):
