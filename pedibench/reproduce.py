@@ -23,7 +23,13 @@ from pedibench.harness.results import ResultsTable, atomic_write_text
 from pedibench.harness.sweep import check_run_settings, run_experiment
 from pedibench.report.figures.overview import plot_overview
 from pedibench.report.figures.registry import figures_markdown, plot_run
-from pedibench.report.summary import PUSH_REFERENCE_N, push_reference_n, write_summary
+from pedibench.report.summary import (
+    PAPER_PAYLOAD_KG,
+    PUSH_REFERENCE_N,
+    payload_figures,
+    push_reference_n,
+    write_summary,
+)
 from pedibench.robots.model import load_robot
 from pedibench.robots.spec import DEFAULT_ROBOT, get_robot_spec
 
@@ -189,6 +195,9 @@ def _reproduce(
     return path
 
 
+_REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
 def _buildable_controllers(robot_name: str) -> tuple[list[str], dict[str, str]]:
     """Every registered controller that builds for the robot, and why each other one does not."""
     ctrls, skipped = [], {}
@@ -201,7 +210,8 @@ def _buildable_controllers(robot_name: str) -> tuple[list[str], dict[str, str]]:
             make_controller(c, robot_model)
             ctrls.append(c)
         except PedibenchError as exc:  # e.g. no policy file yet: report it, run the others
-            skipped[c] = str(exc)
+            # paths inside the checkout as the reader's (SUMMARY.md is committed; this machine's root is not)
+            skipped[c] = str(exc).replace(f"{_REPO_ROOT}{os.sep}", "")
     return ctrls, skipped
 
 
@@ -677,12 +687,16 @@ def summary_markdown(
     )
     row("slippery (μ 0.1): standing rate", "slippery", rate("standing_rate"), "stays up")
     row("slippery: max stance-foot slip [m]", "slippery", lambda f: _fmt(f.get("stance_foot_slip_m_max")), "slips")
+
+    def payload_cell(f):
+        return f"{_fmt_ci(f.get('mean_error_m'), f.get('mean_error_m_ci95'))} / {_fmt(f.get('fall_rate'), digits=2)}"
+
+    row("payload: mean error [m] / fall rate, all masses", "payload", payload_cell, "–")
+    paper_kg = PAPER_PAYLOAD_KG * scale  # the paper's backpack, scaled to the robot like the sweep's masses
     row(
-        "payload: mean error [m] / fall rate",
+        f"payload {_fmt(paper_kg, digits=2 if scale != 1.0 else 0)} kg: mean error [m] / fall rate",
         "payload",
-        lambda f: (
-            f"{_fmt_ci(f.get('mean_error_m'), f.get('mean_error_m_ci95'))} / {_fmt(f.get('fall_rate'), digits=2)}"
-        ),
+        lambda f: payload_cell(payload_figures(f, paper_kg)),
         "2 kg carried",
     )
 

@@ -287,3 +287,15 @@ def test_workspace_counts_reaches_made_by_stepping_apart():
     untraced = [_row("c", "flat", 0, 0.01)]
     untraced[0]["key"]["experiment"] = "w"
     assert "n_reached_stepping" not in summarize(exp, untraced, None)["controllers"]["c"]
+
+
+def test_payload_figures_pick_the_papers_mass_scaled_to_the_robot():
+    from pedibench.report.summary import PAPER_PAYLOAD_KG, payload_figures
+
+    block = {"payload_kg=0.0": {"mean_error_m": 0.001}, "payload_kg=2.0": {"mean_error_m": 0.01}}
+    assert payload_figures({"by_param": block}, PAPER_PAYLOAD_KG) == {"mean_error_m": 0.01}
+    go2 = {"by_param": {"payload_kg=0.0": {}, "payload_kg=0.62": {"mean_error_m": 0.02}}}
+    assert payload_figures(go2, PAPER_PAYLOAD_KG * 0.31) == {"mean_error_m": 0.02}  # 0.62 kg, within 1 %
+    assert payload_figures({"by_param": {"payload_kg=1.0": {}}}, 2.0) == {}  # no such mass in the sweep
+    assert payload_figures({"by_param": {"force_n=2.0": {"mean_error_m": 1.0}}}, 2.0) == {}  # another sweep
+    assert payload_figures({}, 2.0) == {}

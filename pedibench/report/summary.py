@@ -28,6 +28,7 @@ from pedibench.harness.results import ResultsTable, atomic_write_json
 from pedibench.report.stats import N_BOOT, SEED, bootstrap_ci, wilson_ci
 
 PUSH_REFERENCE_N = 132.0  # the largest push in the paper
+PAPER_PAYLOAD_KG = 2.0  # the paper's backpack at the foot (Sec. IV-A)
 DEFAULT_TERRAIN = "flat"
 _ERROR_STATS = {"mean": "mean_error_m", "median": "median_error_m", "p90": "p90_error_m"}
 
@@ -417,6 +418,16 @@ def _by_param(rs: list[dict]) -> dict:
         }
         for k, g in sorted(groups.items())
     }
+
+
+def payload_figures(controller_summary: dict, payload_kg: float) -> dict:
+    """One controller's ``by_param`` block of a payload table at ``payload_kg`` (within 1 %), {} where the sweep
+    has no such mass (the masses are the experiment's, scaled to the robot: 2 kg is 0.62 kg on Go2)."""
+    for label, block in (controller_summary.get("by_param") or {}).items():
+        key, _, value = label.partition("=")
+        if key == "payload_kg" and abs(float(value) - payload_kg) <= 0.01 * max(payload_kg, 1e-9):
+            return block
+    return {}
 
 
 def scene_figures(rs: list[dict]) -> dict:
