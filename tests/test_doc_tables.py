@@ -140,4 +140,6 @@ def test_the_headline_puts_each_controllers_realistic_row_under_its_ideal_one(tm
         ["| a", "realistic", "0.7500"],
         ["| b", "ideal", "0.2500"],
         ["| b", "realistic", "–"],
+        ["| paper (learned, ANYmal D)", "simulation", "0.037"],  # the paper's figures close the table
     ]
+    assert lines[-1].count(" | ") == len(D.HEADLINE) + 1  # a cell for every column, "–" where it gives none

@@ -57,8 +57,8 @@ def _fmt(value, ci=None) -> str:
 
 
 def _fmt_key(key: str, value, ci=None) -> str:
-    """Rates and fractions (keys ending so) with 2 decimals, everything else as ``_fmt``."""
-    if key.endswith(("rate", "fraction")) and isinstance(value, int | float):
+    """Rates, fractions and shares (keys ending so) with 2 decimals, everything else as ``_fmt``."""
+    if key.endswith(("rate", "fraction", "share")) and isinstance(value, int | float):
         if ci and len(ci) == 2:
             return f"{value:.2f} [{ci[0]:.2f}–{ci[1]:.2f}]"
         return f"{value:.2f}"
@@ -98,8 +98,16 @@ HEADLINE = [
     Column("far-range mean error [m]", "far_range_tracking", "mean_error_m"),
     Column("far-range fall rate", "far_range_tracking", "fall_rate"),
     Column("moving-target error [m]", "teleop_tracking", "moving_error_mean_m_mean"),
+    Column("swing foot in the air while walking", "teleop_tracking", "swing_air_share"),
     Column("base push: fall rate", "base_disturbance", "fall_rate"),
 ]
+# The paper's figures for the headline's columns (its learned policy, Isaac Gym, ANYmal D; "–" where it gives
+# none): close and far range in simulation (Sec. IV-B), its tripod gait keeping the foot up (1.00)
+PAPER_HEADLINE = {
+    "close-range mean error [m]": "0.037",
+    "far-range mean error [m]": "0.043",
+    "swing foot in the air while walking": "1.00 (three legs)",
+}
 SECOND_PROFILE = "realistic"  # the headline experiments' twin tables: EXPERIMENT.realistic (pedibench reproduce)
 
 
@@ -119,6 +127,11 @@ def _headline(results: Path) -> str:
         lines.append(f"{head} | ideal | {rest}")
         twin = other[head].split(" | ", 1)[1] if head in other else " | ".join(["–"] * len(HEADLINE)) + " |"
         lines.append(f"{head} | {SECOND_PROFILE} | {twin}")
+    lines.append(
+        "| paper (learned, ANYmal D) | simulation | "
+        + " | ".join(PAPER_HEADLINE.get(c.label, "–") for c in HEADLINE)
+        + " |"
+    )
     return "\n".join(lines)
 
 
