@@ -24,6 +24,7 @@ from pedibench.harness.sweep import check_run_settings, run_experiment
 from pedibench.report.figures.overview import plot_overview
 from pedibench.report.figures.registry import figures_markdown, plot_run
 from pedibench.report.summary import (
+    ESTIMATE_LOST_M,
     PAPER_PAYLOAD_KG,
     PUSH_REFERENCE_N,
     payload_figures,
@@ -341,6 +342,28 @@ HEADLINE_BOTH_PROFILES = (
     "teleop_tracking",
 )
 BOTH_PROFILES = (SIM_TO_REAL, *HEADLINE_BOTH_PROFILES)
+
+
+def estimate_lost_lines(summaries: dict[str, dict]) -> list[str]:
+    """SUMMARY.md's episodes whose state estimate was lost (``n_estimate_lost``: the estimated base more than
+    ``ESTIMATE_LOST_M`` from the true one at some time), per table and controller; none where no table estimates."""
+    counts = {
+        name: {c: v["n_estimate_lost"] for c, v in s["controllers"].items() if "n_estimate_lost" in v}
+        for name, s in summaries.items()
+    }
+    counts = {name: cs for name, cs in counts.items() if cs}
+    if not counts:
+        return []
+    per_table = "; ".join(
+        f"{name}: " + (", ".join(f"{c} {n}" for c, n in sorted(cs.items()) if n) or "none")
+        for name, cs in counts.items()
+    )
+    return [
+        f"Lost state estimates (the estimated base more than {ESTIMATE_LOST_M:g} m from the true one at some time: "
+        "the controller acted on a state that was not the robot's; the row's figures are the true ones, "
+        f"docs/metrics.md) per table: {per_table}",
+        "",
+    ]
 
 
 def diverged_lines(summaries: dict[str, dict]) -> list[str]:
@@ -767,6 +790,10 @@ def summary_markdown(
         + ", ".join(f"{k}: {sum(v.get('n_failed_episodes', 0) for v in s[k]['controllers'].values())}" for k in s),
         "",
         *diverged_lines(s),
+        *estimate_lost_lines(
+            {f"{k}.{other}": v for k, v in s_other.items()}
+            | ({f"{SIM_TO_REAL}.{other}": _load(out, f"{SIM_TO_REAL}.{other}")} if other else {})
+        ),
         *(f"Controller `{c}` was not run: {why}" for c, why in (skipped or {}).items()),
         "",
         ("Run time per experiment [s]: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items())) if timings else "",

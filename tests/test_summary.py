@@ -299,3 +299,21 @@ def test_payload_figures_pick_the_papers_mass_scaled_to_the_robot():
     assert payload_figures({"by_param": {"payload_kg=1.0": {}}}, 2.0) == {}  # no such mass in the sweep
     assert payload_figures({"by_param": {"force_n=2.0": {"mean_error_m": 1.0}}}, 2.0) == {}  # another sweep
     assert payload_figures({}, 2.0) == {}
+
+
+def test_lost_state_estimates_are_counted_under_an_estimating_profile_only():
+    from pedibench.report.summary import ESTIMATE_LOST_M
+    from pedibench.reproduce import estimate_lost_lines
+
+    ideal = [_row("a", "flat", i, e) for i, e in enumerate(FLAT_ERRS)]
+    assert "n_estimate_lost" not in summarize(_tracking([{"name": "flat"}]), ideal, None)["controllers"]["a"]
+    estimated = [_row("a", "flat", i, e) for i, e in enumerate(FLAT_ERRS)]
+    for i, r in enumerate(estimated):  # two episodes whose estimate ran off, one of them on the threshold only
+        r["metrics"]["estimator_base_error_max_m"] = {2: 4.76, 5: ESTIMATE_LOST_M}.get(i, 0.02)
+    c = summarize(_tracking([{"name": "flat"}]), estimated, None)["controllers"]["a"]
+    assert c["n_estimate_lost"] == 1  # beyond the threshold, not at it
+    assert c["estimate_lost"] == [{"scenario": "flat", "episode": 2, "seed": 0, "base_error_max_m": 4.76}]
+    assert c["mean_error_m"] == summarize(_tracking([{"name": "flat"}]), ideal, None)["controllers"]["a"]["mean_error_m"]
+    lines = estimate_lost_lines({"x.realistic": {"controllers": {"a": c, "b": {**c, "n_estimate_lost": 0}}}})
+    assert "x.realistic: a 1" in lines[0] and "b 0" not in lines[0]
+    assert estimate_lost_lines({"x": {"controllers": {"a": {"mean_error_m": 0.1}}}}) == []  # no estimating table

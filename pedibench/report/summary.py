@@ -29,6 +29,9 @@ from pedibench.report.stats import N_BOOT, SEED, bootstrap_ci, wilson_ci
 
 PUSH_REFERENCE_N = 132.0  # the largest push in the paper
 PAPER_PAYLOAD_KG = 2.0  # the paper's backpack at the foot (Sec. IV-A)
+# An episode whose estimated base was once this far (3-D) from the true one: its controller acted on a state
+# that was not the robot's (a filter integrating the IMU alone drifts metres); counted apart in the summaries
+ESTIMATE_LOST_M = 0.5
 DEFAULT_TERRAIN = "flat"
 _ERROR_STATS = {"mean": "mean_error_m", "median": "median_error_m", "p90": "p90_error_m"}
 
@@ -84,6 +87,19 @@ def _base(rows: list[dict], error_stats: tuple[str, ...] = ("mean", "median", "p
     if heights:  # rows under an estimating profile: each episode's largest base-height error, over all episodes
         out["estimator_height_error_max_m_max"] = float(np.max(heights))
         out["estimator_height_error_max_m_median"] = float(np.median(heights))
+    estimated = [r for r in ok if "estimator_base_error_max_m" in r["metrics"]]  # rows under an estimating profile
+    lost = [r for r in estimated if r["metrics"]["estimator_base_error_max_m"] > ESTIMATE_LOST_M]
+    if estimated:
+        out["n_estimate_lost"] = len(lost)
+        out["estimate_lost"] = [
+            {
+                "scenario": r["key"]["scenario"],
+                "episode": r["key"]["episode"],
+                "seed": r["key"]["seed"],
+                "base_error_max_m": r["metrics"]["estimator_base_error_max_m"],
+            }
+            for r in lost
+        ][:MAX_DIVERGED_LISTED]
     return out
 
 
