@@ -440,8 +440,10 @@ def payload_figures(controller_summary: dict, payload_kg: float) -> dict:
     """One controller's ``by_param`` block of a payload table at ``payload_kg`` (within 1 %), {} where the sweep
     has no such mass (the masses are the experiment's, scaled to the robot: 2 kg is 0.62 kg on Go2)."""
     for label, block in (controller_summary.get("by_param") or {}).items():
-        key, _, value = label.partition("=")
-        if key == "payload_kg" and abs(float(value) - payload_kg) <= 0.01 * max(payload_kg, 1e-9):
+        # the label is _by_param's: "k=v" per parameter, comma-joined ("-" for none)
+        params = dict(p.partition("=")[::2] for p in label.split(","))
+        value = params.get("payload_kg")
+        if value is not None and abs(float(value) - payload_kg) <= 0.01 * max(payload_kg, 1e-9):
             return block
     return {}
 
